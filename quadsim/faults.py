@@ -1,0 +1,66 @@
+"""Rotor loss-of-effectiveness faults as data, eqs (7)-(8).
+
+From its fault time on, rotor ``j`` of quadrotor ``i`` delivers ``ρ_ij ω_ij²`` instead of
+``ω_ij²`` (thrust and drag torque together).  Effectiveness ``0 < ρ ≤ 1``.  Several
+faults on one rotor compound in time order: the latest one sets the effectiveness.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Fault:
+    """One loss-of-effectiveness event (0-based quadrotor and rotor indices)."""
+
+    quad: int
+    rotor: int
+    effectiveness: float
+    time: float
+
+
+class FaultSchedule:
+    """All faults of a run; answers ``K_ρ`` (the effectiveness matrix) at any physics step."""
+
+    def __init__(self, n_quads: int, faults: list[Fault]):
+        self.n_quads = int(n_quads)
+        self.faults = sorted(faults, key=lambda f: f.time)
+        for f in self.faults:
+            if not (0 <= f.quad < n_quads and 0 <= f.rotor < 4 and 0.0 < f.effectiveness <= 1.0):
+                raise ValueError(f"invalid fault {f}")
+
+    @classmethod
+    def none(cls, n_quads: int) -> "FaultSchedule":
+        return cls(n_quads, [])
+
+    @property
+    def first_time(self) -> float | None:
+        """Time of the first fault [s], or None for a healthy run."""
+        return self.faults[0].time if self.faults else None
+
+    @staticmethod
+    def _step_of(time: float, timestep: float) -> int:
+        return int(round(time / timestep))
+
+    def event_steps(self, timestep: float) -> list[int]:
+        """Physics-step indices at which the effectiveness changes, sorted."""
+        return sorted({self._step_of(f.time, timestep) for f in self.faults})
+
+    def effectiveness_at_step(self, step: int, timestep: float) -> np.ndarray:
+        """Effectiveness ``(N, 4)`` in force after ``step`` physics steps."""
+        eff = np.ones((self.n_quads, 4))
+        for f in self.faults:
+            if self._step_of(f.time, timestep) <= step:
+                eff[f.quad, f.rotor] = f.effectiveness
+        return eff
+
+    def effectiveness_at(self, times: np.ndarray) -> np.ndarray:
+        """Effectiveness ``(T, N, 4)`` at each time of ``times`` (for logs and figures)."""
+        times = np.asarray(times, dtype=float)
+        eff = np.ones((times.size, self.n_quads, 4))
+        for f in self.faults:
+            eff[times >= f.time - 1e-12, f.quad, f.rotor] = f.effectiveness
+        return eff
