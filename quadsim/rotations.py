@@ -45,10 +45,11 @@ def quat_to_euler(quat: np.ndarray) -> np.ndarray:
     """
     q = np.asarray(quat, dtype=float)
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
-    yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return np.stack([roll, pitch, yaw], axis=-1)
+    out = np.empty(q.shape[:-1] + (3,))
+    out[..., 0] = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    out[..., 1] = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
+    out[..., 2] = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return out
 
 
 def euler_to_quat(euler: np.ndarray) -> np.ndarray:
@@ -92,13 +93,14 @@ def body_rates_to_euler_rates(euler: np.ndarray, omega_body: np.ndarray) -> np.n
     euler = np.asarray(euler, dtype=float)
     w = np.asarray(omega_body, dtype=float)
     sf, cf = np.sin(euler[..., 0]), np.cos(euler[..., 0])
-    tt = np.tan(euler[..., 1])
     ct = np.cos(euler[..., 1])
-    p, q, r = w[..., 0], w[..., 1], w[..., 2]
-    dphi = p + sf * tt * q + cf * tt * r
-    dtheta = cf * q - sf * r
-    dpsi = (sf * q + cf * r) / ct
-    return np.stack([dphi, dtheta, dpsi], axis=-1)
+    q, r = w[..., 1], w[..., 2]
+    a = sf * q + cf * r  # ψ̇ cos θ
+    out = np.empty(w.shape)
+    out[..., 2] = a / ct
+    out[..., 0] = w[..., 0] + np.sin(euler[..., 1]) * out[..., 2]
+    out[..., 1] = cf * q - sf * r
+    return out
 
 
 def euler_rates_to_body_rates(euler: np.ndarray, euler_rate: np.ndarray) -> np.ndarray:

@@ -121,26 +121,35 @@ class Plant:
         raise NotImplementedError
 
 
+#: Beyond these a state is not a flight any more: position [m], speed [m/s], Euler rate [rad/s].
+SANE_BOUNDS = {"max_position": 1e4, "max_speed": 1e3, "max_rate": 1e3}
+#: |θ| beyond which the ZYX chart (and so the measurement) is meaningless [rad].
+PITCH_LIMIT = float(np.deg2rad(89.0))
+
+
 def first_bad_quad(state: TeamState, max_position: float, max_speed: float, max_rate: float) -> tuple[int, str] | None:
-    """Index and reason of the first quadrotor whose state is non-finite or beyond sane bounds."""
+    """Index and reason of the first quadrotor whose state is non-finite or beyond sane bounds.
+
+    Cheap when all is well (one pass of sums); the reason is worked out only on failure.
+    """
+    sq = {
+        "position": (np.einsum("ij,ij->i", state.p, state.p), max_position),
+        "speed": (np.einsum("ij,ij->i", state.v, state.v), max_speed),
+        "Euler-angle rate": (np.einsum("ij,ij->i", state.euler_rate, state.euler_rate), max_rate),
+    }
+    pitch = np.abs(state.euler[:, 1])
+    total = sum(v for v, _ in sq.values()) + pitch
+    if np.isfinite(total).all() and all((v <= b * b).all() for v, b in sq.values()) and (pitch <= PITCH_LIMIT).all():
+        return None
     stacked = np.concatenate([state.p, state.v, state.euler, state.euler_rate], axis=1)
     finite = np.isfinite(stacked).all(axis=1)
     if not finite.all():
-        i = int(np.argmin(finite))
-        return i, "non-finite state"
-    checks = (
-        (np.linalg.norm(state.p, axis=1), max_position, "position"),
-        (np.linalg.norm(state.v, axis=1), max_speed, "speed"),
-        (np.linalg.norm(state.euler_rate, axis=1), max_rate, "Euler-angle rate"),
-    )
-    for value, bound, what in checks:
-        over = value > bound
+        return int(np.argmin(finite)), "non-finite state"
+    for what, (value, bound) in sq.items():
+        over = value > bound * bound
         if over.any():
             i = int(np.argmax(over))
-            return i, f"{what} {value[i]:.3g} beyond the sane bound {bound:g}"
+            return i, f"{what} {np.sqrt(value[i]):.3g} beyond the sane bound {bound:g}"
     # the ZYX chart: |θ| at π/2 means the measurement itself is meaningless
-    pitch = np.abs(state.euler[:, 1])
-    if (pitch > np.deg2rad(89.0)).any():
-        i = int(np.argmax(pitch))
-        return i, f"pitch {np.rad2deg(pitch[i]):.1f} deg at the ZYX singularity"
-    return None
+    i = int(np.argmax(pitch))
+    return i, f"pitch {np.rad2deg(pitch[i]):.1f} deg at the ZYX singularity"

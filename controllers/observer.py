@@ -1,0 +1,109 @@
+"""Distributed observer of the leader, eq. (9), vectorised over the team.
+
+Each quadrotor *i* estimates ``ς_i = [p̂_ri; dp̂_ri]`` (the leader's state plus its own
+offset ``δ̄_i``) from its neighbours' estimates and, if pinned, the leader's state:
+
+    dς_i/dt = A_p0 ς_i + γ_i [ Σ_j w_ij (ς_j − ς_i + δ̄_ij) + ρ_i (x_p0 + δ̄_i − ς_i) ]
+
+With ``δ̄_ij = δ̄_i − δ̄_j`` the error ``x̃_i = ς_i − δ̄_i − x_p0`` obeys
+``dx̃/dt = (I_N ⊗ A_p0 − Γ(L + P) ⊗ I_6) x̃`` (PAPER.md §5).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import expm
+
+
+class DistributedObserver:
+    """Observer (9) for N quadrotors, integrated by RK4 with exact leader propagation.
+
+    Parameters
+    ----------
+    adjacency : (N, N) weights ``w_ij`` (i listens to j)
+    pin_gains : (N,) ``ρ_i``
+    gain : scalar or (N,) ``γ_i``
+    leader_dynamics : (6, 6) ``A_p0``
+    offsets : (N, 3) ``δ_i``; the pair offsets ``δ_ij = δ_i − δ_j`` follow
+    """
+
+    def __init__(self, adjacency, pin_gains, gain, leader_dynamics, offsets):
+        self.W = np.asarray(adjacency, dtype=float)
+        self.pins = np.asarray(pin_gains, dtype=float)
+        self.n = self.W.shape[0]
+        self.gamma = np.broadcast_to(np.asarray(gain, dtype=float), (self.n,)).copy()
+        self.A0 = np.asarray(leader_dynamics, dtype=float)
+        offsets = np.asarray(offsets, dtype=float)
+        self.delta_bar = np.concatenate([offsets, np.zeros_like(offsets)], axis=1)  # (N, 6)
+        self.degree = self.W.sum(axis=1)
+        # Σ_j w_ij δ̄_ij = d_i δ̄_i − Σ_j w_ij δ̄_j: constant, computed once
+        self._pair_term = self.degree[:, None] * self.delta_bar - self.W @ self.delta_bar
+
+    def derivative(self, zeta: np.ndarray, leader_state: np.ndarray) -> np.ndarray:
+        """Right-hand side of (9) for all quadrotors, ``(N, 6)``."""
+        coupling = self.W @ zeta - self.degree[:, None] * zeta + self._pair_term
+        pinning = self.pins[:, None] * (leader_state[None, :] + self.delta_bar - zeta)
+        return zeta @ self.A0.T + self.gamma[:, None] * (coupling + pinning)
+
+    def error_matrix(self) -> np.ndarray:
+        """``I_N ⊗ A_p0 − Γ(L + P) ⊗ I_6``: the estimation-error dynamics (6N × 6N)."""
+        L = np.diag(self.degree) - self.W
+        return np.kron(np.eye(self.n), self.A0) - np.kron(self.gamma[:, None] * (L + np.diag(self.pins)), np.eye(6))
+
+    def stable_substeps(self, period: float) -> int:
+        """RK4 substeps per ``period`` so that |λ| h ≤ 0.5 for every error eigenvalue."""
+        lam = np.abs(np.linalg.eigvals(self.error_matrix())).max()
+        return max(1, int(np.ceil(lam * period / 0.5)))
+
+
+class ObserverIntegrator:
+    """Steps a :class:`DistributedObserver` over a fixed period.
+
+    ``method="exact"``: (9) together with the leader is a linear time-invariant system
+    in ``[ς_1 … ς_N; x_p0; 1]``, so one period is one matrix product with its matrix
+    exponential (exact to round-off).  ``method="rk4"``: RK4 substeps with
+    ``|λ| h ≤ 0.5``, for teams too large for a dense ``(6N+7)²`` matrix.  ``"auto"``
+    picks exact up to N = 300.
+    """
+
+    def __init__(self, observer: DistributedObserver, period: float, method: str = "auto"):
+        if method == "auto":
+            method = "exact" if observer.n <= 300 else "rk4"
+        if method not in ("exact", "rk4"):
+            raise ValueError(f"observer method must be 'exact', 'rk4' or 'auto', got {method!r}")
+        self.observer, self.period, self.method = observer, period, method
+        if method == "exact":
+            self._transition = self._exact_transition()
+        else:
+            self.substeps = observer.stable_substeps(period)
+            self.h = period / self.substeps
+            self._half = expm(observer.A0 * self.h / 2).T
+            self._full = expm(observer.A0 * self.h).T
+
+    def _exact_transition(self) -> np.ndarray:
+        ob, n = self.observer, self.observer.n
+        size = 6 * n + 7
+        M = np.zeros((size, size))
+        M[: 6 * n, : 6 * n] = ob.error_matrix()  # ς-to-ς block of (9) is the error matrix
+        M[: 6 * n, 6 * n : 6 * n + 6] = np.kron((ob.gamma * ob.pins)[:, None], np.eye(6))
+        const = ob.gamma[:, None] * (ob._pair_term + ob.pins[:, None] * ob.delta_bar)
+        M[: 6 * n, -1] = const.ravel()
+        M[6 * n : 6 * n + 6, 6 * n : 6 * n + 6] = ob.A0
+        return expm(M * self.period)[: 6 * n]
+
+    def step(self, zeta: np.ndarray, leader_state: np.ndarray) -> np.ndarray:
+        """Advance ``ς`` (N, 6) by one period from a leader state at the period's start."""
+        if self.method == "exact":
+            z = np.concatenate([zeta.ravel(), leader_state, (1.0,)])
+            return (self._transition @ z).reshape(zeta.shape)
+        f, h = self.observer.derivative, self.h
+        x0 = np.asarray(leader_state, dtype=float)
+        for _ in range(self.substeps):
+            xm, x1 = x0 @ self._half, x0 @ self._full
+            k1 = f(zeta, x0)
+            k2 = f(zeta + 0.5 * h * k1, xm)
+            k3 = f(zeta + 0.5 * h * k2, xm)
+            k4 = f(zeta + h * k3, x1)
+            zeta = zeta + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+            x0 = x1
+        return zeta

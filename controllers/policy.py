@@ -1,0 +1,66 @@
+"""Policies ``u = W_aᵀ ψ(X)`` on a polynomial basis, one weight matrix per quadrotor.
+
+The learned actors of Algorithms 3.2/3.3 and the model-based LQR gains share this
+form (a linear gain is the basis of degree 1, an affine one adds degree 0), so the
+closed loop evaluates every policy the same way, for the whole team at once.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controllers.bases import PolynomialBasis
+
+
+class PolynomialPolicy:
+    """Team policy: ``u_i = W_iᵀ ψ(X_i)``.
+
+    Parameters
+    ----------
+    basis : the actor basis ψ (on the n-dimensional state)
+    weights : (N, nψ, m) one weight matrix per quadrotor
+    """
+
+    def __init__(self, basis: PolynomialBasis, weights: np.ndarray):
+        weights = np.asarray(weights, dtype=float)
+        if weights.ndim != 3 or weights.shape[1] != basis.n_features:
+            raise ValueError(f"weights must be (N, {basis.n_features}, m), got {weights.shape}")
+        self.basis = basis
+        self.weights = weights
+        # affine bases (degrees ⊆ {0, 1}) are evaluated as one batched matrix product
+        self._affine = set(basis.degrees) <= {0, 1}
+        if self._affine:
+            lin = basis.linear_indices() if 1 in basis.degrees else []
+            self._lin = np.ascontiguousarray(weights[:, lin, :])  # (N, n, m)
+            c = basis.constant_index()
+            self._const = weights[:, c, :].copy() if c is not None else np.zeros((weights.shape[0], weights.shape[2]))
+
+    @classmethod
+    def linear(cls, gain: np.ndarray, offset: np.ndarray | None = None) -> "PolynomialPolicy":
+        """``u = offset − gain·X`` from gains ``(N, m, n)`` and offsets ``(N, m)``."""
+        gain = np.asarray(gain, dtype=float)
+        n_quads, m, n = gain.shape
+        basis = PolynomialBasis(n, (0, 1))
+        weights = np.zeros((n_quads, basis.n_features, m))
+        weights[:, basis.linear_indices(), :] = -np.transpose(gain, (0, 2, 1))
+        if offset is not None:
+            weights[:, basis.constant_index(), :] = offset
+        return cls(basis, weights)
+
+    @property
+    def n_quads(self) -> int:
+        return self.weights.shape[0]
+
+    def __call__(self, X: np.ndarray) -> np.ndarray:
+        """``(N, m)`` inputs for states ``X`` shaped ``(N, n)``."""
+        if self._affine:
+            return (X[:, None, :] @ self._lin)[:, 0, :] + self._const
+        return np.einsum("nf,nfm->nm", self.basis(X), self.weights)
+
+    def at_zero(self) -> np.ndarray:
+        """The policy at ``X = 0``, ``(N, m)`` (the constant part)."""
+        return self(np.zeros((self.n_quads, self.basis.n_states)))
+
+    def gains(self) -> np.ndarray:
+        """Linear part ``(N, m, n)`` with ``u ≈ const − gain·X``."""
+        return -np.transpose(self.weights[:, self.basis.linear_indices(), :], (0, 2, 1))

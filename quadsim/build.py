@@ -1,0 +1,105 @@
+"""Scenario → the objects of one run: plant, controller, leader, initial state, faults."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controllers.formation import FormationConfig, FormationController
+from controllers.ftc import CompensatorConfig
+from controllers.observer import DistributedObserver
+from quadsim.airframe import Airframe
+from quadsim.faults import Fault, FaultSchedule
+from quadsim.leader import Leader
+from quadsim.plants.base import Plant, TeamState
+from quadsim.policies import PolicySet
+from quadsim.scenario import Scenario
+
+
+def fault_schedule(scenario: Scenario) -> FaultSchedule:
+    """The scenario's faults, 0-based internally."""
+    faults = [Fault(f.quad - 1, f.rotor - 1, f.effectiveness, f.time) for f in scenario.faults]
+    return FaultSchedule(scenario.n_quads, faults)
+
+
+def initial_state(scenario: Scenario) -> TeamState:
+    n = scenario.n_quads
+    tm = scenario.team
+    zeros = np.zeros((n, 3))
+    return TeamState(
+        p=np.asarray(tm.initial_positions, dtype=float),
+        v=zeros.copy() if tm.initial_velocities is None else np.asarray(tm.initial_velocities, dtype=float),
+        euler=zeros.copy() if tm.initial_euler is None else np.asarray(tm.initial_euler, dtype=float),
+        euler_rate=zeros.copy(),
+    )
+
+
+def build_leader(scenario: Scenario) -> Leader:
+    return Leader(scenario.leader.matrix(), scenario.leader.initial_state)
+
+
+def build_plant(scenario: Scenario, with_faults: bool = True, plant: str | None = None) -> Plant:
+    """The scenario's plant (``mujoco`` or ``paper``) with its fault schedule."""
+    faults = fault_schedule(scenario) if with_faults else FaultSchedule.none(scenario.n_quads)
+    kind = plant or scenario.plant
+    ph = scenario.physics
+    if kind == "mujoco":
+        from quadsim.plants.mujoco_plant import MujocoPlant
+        from quadsim.team import build_team
+
+        team = build_team(scenario.airframe_path, scenario.n_quads, ph.timestep, ph.contacts, ph.integrator)
+        return MujocoPlant(team, faults)
+    if kind == "paper":
+        from quadsim.plants.paper_plant import PaperPlant
+
+        airframe = Airframe.from_mjcf(scenario.airframe_path)
+        return PaperPlant(scenario.n_quads, airframe, ph.timestep, faults, attitude_model=ph.paper_attitude_model)
+    raise ValueError(f"unknown plant {kind!r}")
+
+
+def build_observer(scenario: Scenario) -> DistributedObserver:
+    return DistributedObserver(
+        scenario.graph.adjacency,
+        scenario.graph.pin_gains,
+        scenario.observer.gain,
+        scenario.leader.matrix(),
+        scenario.offsets(),
+    )
+
+
+def compensation_configs(scenario: Scenario) -> tuple[CompensatorConfig | None, CompensatorConfig | None]:
+    """Position and attitude compensator settings for the scenario's controller name."""
+    name = scenario.controller.name
+    if name in ("nominal", "model_based"):
+        return None, None
+    c = scenario.controller.compensation
+    practical = name == "ftc_practical"
+    mode = "practical" if practical else "paper"
+    floor = c.sigma_floor if practical else 0.0
+    pos = CompensatorConfig(
+        c.k_sigma_position, c.u_hat0_position, c.sigma_rate, mode, floor, c.u_hat_max_position if practical else np.inf
+    )
+    att = CompensatorConfig(
+        c.k_sigma_attitude, c.u_hat0_attitude, c.sigma_rate, mode, floor, c.u_hat_max_attitude if practical else np.inf
+    )
+    return pos, att
+
+
+def build_controller(scenario: Scenario, policies: PolicySet) -> FormationController:
+    """The formation controller named by ``controller.name`` around the given policies."""
+    c = scenario.controller
+    pos_comp, att_comp = compensation_configs(scenario)
+    config = FormationConfig(
+        attitude_period=1.0 / scenario.rates.attitude,
+        position_every=scenario.attitude_per_position(),
+        position_policy=policies.position,
+        attitude_policy=policies.attitude,
+        hover_command=policies.hover_command,
+        r_position=np.asarray(c.position.R, dtype=float),
+        r_attitude=np.asarray(c.attitude.R, dtype=float),
+        position_compensation=pos_comp,
+        attitude_compensation=att_comp,
+        gravity=c.gravity,
+        attitude_reference=c.attitude_reference,
+        yaw_reference=c.yaw_reference,
+    )
+    return FormationController(config, build_observer(scenario))
