@@ -16,6 +16,7 @@ fed forward and only the rest is compensated; with ``gravity="literal"`` the who
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -42,6 +43,10 @@ class FormationConfig:
     gravity : "feedforward" | "literal"
     attitude_reference : "exact" | "paper"
     yaw_reference : ψ_r [rad]
+    reference_override : for learning flights: ``t -> (N, 6)`` replaces the observer
+        state ς (the reference is then the learning episode's own, PAPER.md §6)
+    position_exploration : for learning flights: ``t -> (N, 3)`` added to ``u_p``
+        (the behaviour input of Algorithm 3.2)
     """
 
     attitude_period: float
@@ -56,6 +61,8 @@ class FormationConfig:
     gravity: str = "feedforward"
     attitude_reference: str = "exact"
     yaw_reference: float = 0.0
+    reference_override: Callable[[float], np.ndarray] | None = None
+    position_exploration: Callable[[float], np.ndarray] | None = None
 
 
 class FormationController:
@@ -110,6 +117,8 @@ class FormationController:
             u_p = self._hover_ff + self.pos_comp.step(t, u_star - self._hover_ff, self.position_period)
         else:
             u_p = self.pos_comp.step(t, u_star, self.position_period)
+        if c.position_exploration is not None:
+            u_p = u_p + c.position_exploration(t)
         if c.attitude_reference == "exact":
             u_z, phi_r, theta_r = exact_attitude_reference(u_p, meas.euler[:, 2])
         else:
@@ -131,6 +140,8 @@ class FormationController:
 
     def step(self, t: float, meas, leader_state: np.ndarray) -> np.ndarray:
         """Rotor commands ``ω̄²`` (N, 4) at time ``t`` from measurements and the leader's state."""
+        if self.config.reference_override is not None:
+            self.zeta = self.config.reference_override(t)
         if self.k % self.config.position_every == 0:
             self._position_step(t, meas)
         commands = self._attitude_step(t, meas)
@@ -142,6 +153,7 @@ class FormationController:
             "u_hat_position": self.pos_comp.u_hat if self.pos_comp else np.zeros(self.n),
             "u_hat_attitude": self.att_comp.u_hat if self.att_comp else np.zeros(self.n),
         }
-        self.zeta = self._integrator.step(self.zeta, leader_state)
+        if self.config.reference_override is None:
+            self.zeta = self._integrator.step(self.zeta, leader_state)
         self.k += 1
         return commands

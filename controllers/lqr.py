@@ -9,6 +9,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import solve_continuous_are
 
+from controllers.tracking import tracking_state_weight
+
 
 def discounted_lqr(A, B, Q, R, alpha: float) -> tuple[np.ndarray, np.ndarray]:
     """Gain ``K = R⁻¹BᵀP`` of ``min ∫e^{−αt}(xᵀQx + uᵀRu)``, ``P`` from the ARE on ``A − α/2·I``."""
@@ -18,14 +20,14 @@ def discounted_lqr(A, B, Q, R, alpha: float) -> tuple[np.ndarray, np.ndarray]:
     return K, P
 
 
-def tracking_model(b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def tracking_model(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Augmented double-integrator tracking model of (10)/(18) around hover.
 
     State ``X = [x; dx; x_r; dx_r]`` (each 3), ``ddx = b ⊙ u``, reference ``ddx_r = 0``.
 
     Returns
     -------
-    A (12, 12), B (12, 3), C (3, 12) with the tracking error ``e = C X = x − x_r``.
+    A (12, 12), B (12, 3)
     """
     b = np.asarray(b, dtype=float)
     A = np.zeros((12, 12))
@@ -33,19 +35,10 @@ def tracking_model(b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     A[6:9, 9:12] = np.eye(3)
     B = np.zeros((12, 3))
     B[3:6] = np.diag(b)
-    C = np.zeros((3, 12))
-    C[:, 0:3] = np.eye(3)
-    C[:, 6:9] = -np.eye(3)
-    return A, B, C
-
-
-def tracking_state_weight(Q: np.ndarray) -> np.ndarray:
-    """``Q_X = Cᵀ Q C``: the cost (11)/(20) on the augmented state ``X``."""
-    _, _, C = tracking_model(np.ones(3))
-    return C.T @ np.asarray(Q, dtype=float) @ C
+    return A, B
 
 
 def tracking_gain(b, Q, R, alpha: float) -> np.ndarray:
     """Optimal ``3×12`` gain on ``X = [x; dx; x_r; dx_r]`` (``u* = −K X``)."""
-    A, B, _ = tracking_model(b)
+    A, B = tracking_model(b)
     return discounted_lqr(A, B, tracking_state_weight(Q), R, alpha)[0]

@@ -13,25 +13,30 @@ from controllers.bases import PolynomialBasis
 
 
 class PolynomialPolicy:
-    """Team policy: ``u_i = W_iᵀ ψ(X_i)``.
+    """Team policy: ``u_i = W_iᵀ ψ(T X_i)``.
 
     Parameters
     ----------
-    basis : the actor basis ψ (on the n-dimensional state)
+    basis : the actor basis ψ on the learning coordinates ``z = T X``
     weights : (N, nψ, m) one weight matrix per quadrotor
+    input_map : ``T`` (n_basis, n) from the controller's state ``X`` to the basis
+        coordinates (e.g. the tracking error ``[x − x_r; dx − dx_r]``); identity if None
     """
 
-    def __init__(self, basis: PolynomialBasis, weights: np.ndarray):
+    def __init__(self, basis: PolynomialBasis, weights: np.ndarray, input_map: np.ndarray | None = None):
         weights = np.asarray(weights, dtype=float)
         if weights.ndim != 3 or weights.shape[1] != basis.n_features:
             raise ValueError(f"weights must be (N, {basis.n_features}, m), got {weights.shape}")
+        self.input_map = np.eye(basis.n_states) if input_map is None else np.asarray(input_map, dtype=float)
+        if self.input_map.shape[0] != basis.n_states:
+            raise ValueError(f"input_map must have {basis.n_states} rows, got {self.input_map.shape}")
         self.basis = basis
         self.weights = weights
         # affine bases (degrees ⊆ {0, 1}) are evaluated as one batched matrix product
         self._affine = set(basis.degrees) <= {0, 1}
         if self._affine:
             lin = basis.linear_indices() if 1 in basis.degrees else []
-            self._lin = np.ascontiguousarray(weights[:, lin, :])  # (N, n, m)
+            self._lin = np.ascontiguousarray(self.input_map.T @ weights[:, lin, :])  # (N, n, m) on X
             c = basis.constant_index()
             self._const = weights[:, c, :].copy() if c is not None else np.zeros((weights.shape[0], weights.shape[2]))
 
@@ -55,12 +60,18 @@ class PolynomialPolicy:
         """``(N, m)`` inputs for states ``X`` shaped ``(N, n)``."""
         if self._affine:
             return (X[:, None, :] @ self._lin)[:, 0, :] + self._const
-        return np.einsum("nf,nfm->nm", self.basis(X), self.weights)
+        return np.einsum("nf,nfm->nm", self.basis(X @ self.input_map.T), self.weights)
+
+    @property
+    def n_states(self) -> int:
+        """Dimension of the controller's state ``X``."""
+        return self.input_map.shape[1]
 
     def at_zero(self) -> np.ndarray:
         """The policy at ``X = 0``, ``(N, m)`` (the constant part)."""
-        return self(np.zeros((self.n_quads, self.basis.n_states)))
+        return self(np.zeros((self.n_quads, self.n_states)))
 
     def gains(self) -> np.ndarray:
-        """Linear part ``(N, m, n)`` with ``u ≈ const − gain·X``."""
-        return -np.transpose(self.weights[:, self.basis.linear_indices(), :], (0, 2, 1))
+        """Linear part ``(N, m, n)`` on ``X`` with ``u ≈ const − gain·X``."""
+        lin = self.weights[:, self.basis.linear_indices(), :]  # (N, n_basis, m)
+        return -np.transpose(self.input_map.T @ lin, (0, 2, 1))

@@ -44,7 +44,6 @@ TRAIL_POINTS = 21
 FAULT_RGBA = np.array([0.9, 0.05, 0.05, 1.0], dtype=np.float32)
 LEADER_RGBA = np.array([0.05, 0.05, 0.05, 0.45])
 SLOT_ALPHA = 0.35
-TRAIL_ALPHA = 0.8
 # Matplotlib's tab10 without its red: red means a faulty rotor.
 PALETTE = np.array(
     [
@@ -61,12 +60,13 @@ PALETTE = np.array(
 )
 LOOKAT_TAU_S = 0.3  # smoothing time constants of the follow and chase cameras
 DISTANCE_TAU_S = 1.0
-FIT_MARGIN = 1.15  # a fitted camera leaves this much room around what it shows
+FIT_MARGIN = 1.1  # a fitted camera leaves this much room around what it shows
 MIN_FOLLOW_DISTANCE = 1.5  # [m]
 CHASE_DISTANCE = 4.0  # [airframe radii]
-CHASE_ELEVATION = -20.0  # [deg]
+CHASE_ELEVATION = -25.0  # [deg] steep enough for the floor to fill the frame
 MARKER_DISTANCE = 5.0  # markers keep their size up to this camera distance [m], then grow
 SLOT_RADIUS, LEADER_RADIUS, TRAIL_RADIUS = 0.06, 0.05, 0.008  # [m] at MARKER_DISTANCE
+FAR_PLANE_MIN = 100.0  # [m] far enough for the floor to reach the top of most views
 LOG_ARRAYS = ("t", "p", "euler", "p_ref", "leader", "effectiveness")
 
 
@@ -185,9 +185,36 @@ def airframe_radius(team: Team) -> float:
     return float(np.max(np.linalg.norm(model.geom_pos[geoms], axis=1) + model.geom_rbound[geoms]))
 
 
-def _fit_distance(radius: np.ndarray | float, fovy_deg: float) -> np.ndarray:
-    """Distance at which a sphere of ``radius`` fills the vertical field of view, with margin."""
-    return FIT_MARGIN * np.asarray(radius) / math.sin(math.radians(fovy_deg) / 2.0)
+def _view_basis(azimuth: float, elevation: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(right, up, forward) unit vectors of a free camera looking along ``azimuth``, ``elevation`` [deg]."""
+    az, el = math.radians(azimuth), math.radians(elevation)
+    forward = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+    right = np.array([math.sin(az), -math.cos(az), 0.0])
+    return right, np.cross(right, forward), forward
+
+
+def fit_distance(
+    offsets: np.ndarray, azimuth: float, elevation: float, fovy_deg: float, aspect: float, radius: float
+) -> np.ndarray:
+    """Camera distance that keeps every point in view, with ``FIT_MARGIN``.
+
+    Parameters
+    ----------
+    offsets : (..., M, 3) points relative to the camera's lookat [m]
+    azimuth, elevation : view direction [deg]
+    fovy_deg : vertical field of view [deg]
+    aspect : width / height of the frame
+    radius : each point stands for a ball of this radius [m]
+
+    Returns
+    -------
+    np.ndarray
+        (...) the smallest distance at which all M balls project inside the frame, times ``FIT_MARGIN``.
+    """
+    right, up, forward = _view_basis(azimuth, elevation)
+    tan_v = math.tan(math.radians(fovy_deg) / 2.0)
+    lateral = np.maximum((np.abs(offsets @ right) + radius) / (aspect * tan_v), (np.abs(offsets @ up) + radius) / tan_v)
+    return FIT_MARGIN * np.max(lateral - offsets @ forward + radius, axis=-1)
 
 
 def _arena_view(model: mujoco.MjModel) -> tuple[float, float]:
@@ -200,7 +227,9 @@ def _arena_view(model: mujoco.MjModel) -> tuple[float, float]:
     return math.degrees(math.atan2(forward[1], forward[0])), math.degrees(math.asin(forward[2]))
 
 
-def camera_path(camera: str, team: Team, dt: float, p: np.ndarray, yaw: np.ndarray, marks: np.ndarray) -> CameraPath:
+def camera_path(
+    camera: str, team: Team, dt: float, aspect: float, p: np.ndarray, yaw: np.ndarray, marks: np.ndarray
+) -> CameraPath:
     """The free camera of every frame for ``follow``, ``wide`` or ``quad{i}``.
 
     Parameters
@@ -208,6 +237,7 @@ def camera_path(camera: str, team: Team, dt: float, p: np.ndarray, yaw: np.ndarr
     camera : camera name (see :func:`chase_index`)
     team : the team (its model gives the field of view, the airframe its size)
     dt : time between frames [s]
+    aspect : width / height of the frame
     p : (F, N, 3) quadrotor positions at the frames
     yaw : (F, N) unwrapped yaw angles at the frames [rad]
     marks : (F, M, 3) every other point to keep in view (slots, leader)
@@ -225,16 +255,16 @@ def camera_path(camera: str, team: Team, dt: float, p: np.ndarray, yaw: np.ndarr
         )
     points = np.concatenate([p, marks], axis=1)
     if camera == "wide":
-        low, high = points.reshape(-1, 3).min(axis=0), points.reshape(-1, 3).max(axis=0)
-        lookat = np.broadcast_to((low + high) / 2.0, (n_frames, 3))
-        distance = np.full(n_frames, _fit_distance(np.linalg.norm(high - low) / 2.0 + radius, fovy))
         azimuth, elevation = _arena_view(team.model)
+        points = points.reshape(-1, 3)
+        centre = (points.min(axis=0) + points.max(axis=0)) / 2.0
+        lookat = np.broadcast_to(centre, (n_frames, 3))
+        distance = np.full(n_frames, fit_distance(points - centre, azimuth, elevation, fovy, aspect, radius))
     else:
-        centroid = p.mean(axis=1)
-        spread = np.linalg.norm(points - centroid[:, None], axis=2).max(axis=1)
-        lookat = smooth(centroid, dt, LOOKAT_TAU_S)
-        distance = np.maximum(smooth(_fit_distance(spread + radius, fovy), dt, DISTANCE_TAU_S), MIN_FOLLOW_DISTANCE)
         azimuth, elevation = float(team.model.vis.global_.azimuth), float(team.model.vis.global_.elevation)
+        lookat = smooth(p.mean(axis=1), dt, LOOKAT_TAU_S)
+        fitted = fit_distance(points - lookat[:, None], azimuth, elevation, fovy, aspect, radius)
+        distance = np.maximum(smooth(fitted, dt, DISTANCE_TAU_S), MIN_FOLLOW_DISTANCE)
     return CameraPath(lookat, distance, np.full(n_frames, azimuth), np.full(n_frames, elevation))
 
 
@@ -336,7 +366,7 @@ class RunRenderer:
         self._effectiveness = hold(log.t, log.effectiveness, self.times)
         self._onsets = fault_onsets(log.t, log.effectiveness)
         marks = np.concatenate([self._p_ref, self._leader[:, None]], axis=1)
-        self.cameras = camera_path(camera, team, 1.0 / fps, self._p, euler[..., 2], marks)
+        self.cameras = camera_path(camera, team, 1.0 / fps, width / height, self._p, euler[..., 2], marks)
         self._colours = PALETTE[np.arange(team.n_quads) % len(PALETTE)]
         self._healthy_rgba = team.model.geom_rgba[team.rotor_geom_ids].copy()
         self._data = mujoco.MjData(team.model)
@@ -387,7 +417,7 @@ class RunRenderer:
         """Push the far clipping plane (a multiple of the model's extent) past what the camera sees."""
         model = self.team.model
         reach = self.cameras.distance.max() + np.ptp(np.concatenate([self._p, self._p_ref]).reshape(-1, 3), axis=0).max()
-        model.vis.map.zfar = max(model.vis.map.zfar, 4.0 * reach / model.stat.extent)
+        model.vis.map.zfar = max(model.vis.map.zfar, max(4.0 * reach, FAR_PLANE_MIN) / model.stat.extent)
 
     def _pose(self, k: int) -> None:
         """Frame ``k``'s state into ``qpos``, rotor colours from its effectiveness, then ``mj_forward``."""
@@ -426,7 +456,7 @@ class RunRenderer:
         trail = interpolate(self.log.t, self.log.p, times[times >= self.log.t[0]])
         for i, colour in enumerate(self._colours):
             for a, b in zip(trail[:-1, i], trail[1:, i]):
-                geom = self._add_geom(sphere, np.zeros(3), a, np.append(colour, TRAIL_ALPHA))
+                geom = self._add_geom(sphere, np.zeros(3), a, np.append(colour, 1.0))
                 mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, TRAIL_RADIUS * scale, a, b)
 
     def render_scene(self, k: int) -> np.ndarray:
@@ -460,7 +490,8 @@ class RunRenderer:
 
         Points behind the camera or outside the frame come out as NaN.
         """
-        camera = self._renderer.scene.camera[0]
+        scene = self._renderer.scene
+        camera = mujoco.mjv_averageCamera(scene.camera[0], scene.camera[1])  # mono: between the two eyes
         forward, up = np.asarray(camera.forward, float), np.asarray(camera.up, float)
         right = np.cross(forward, up)
         v = np.asarray(points, float) - np.asarray(camera.pos, float)

@@ -148,19 +148,46 @@ class Controller(_Strict):
 
 
 class Exploration(_Strict):
-    amplitude: float = Field(description="size of the exploration input on each channel (input units)")
+    amplitude: float = Field(gt=0, description="RMS of the exploration input on each channel (input units)")
     n_sinusoids: int = Field(40, ge=4, description="sinusoids summed per input channel")
     frequency_range: tuple[float, float] = Field((0.1, 5.0), description="their frequencies [Hz]")
 
 
 class LearnPhase(_Strict):
+    """One learning flight (the defaults differ per subsystem: see the two subclasses)."""
+
     duration: float = Field(gt=0, description="length of the data-collection flight [s]")
     exploration: Exploration
-    reference_amplitude: float = Field(description="reference excursion (rad for attitude, m/s for position)")
-    reference_hold: float = Field(0.25, gt=0, description="time between reference rate changes [s]")
+    reference_amplitude: float = Field(gt=0, description="reference excursion (rad for attitude, m/s for position)")
+    reference_hold: float = Field(gt=0, description="time between reference rate changes [s]")
     behaviour_gains: tuple[float, float] = Field(description="(k_p, k_d) of the admissible behaviour policy")
-    critic_degrees: list[int] = Field([0, 1, 2], description="monomial degrees of the critic basis φ")
-    actor_degrees: list[int] = Field([0, 1], description="monomial degrees of the actor basis ψ")
+    critic_degrees: list[int] = Field(description="monomial degrees of the critic basis φ")
+    actor_degrees: list[int] = Field(description="monomial degrees of the actor basis ψ")
+    coordinates: Literal["error", "augmented"] = Field(
+        "error",
+        description="bases on the tracking error [e; ė] (translation invariant) or on the paper's full "
+        "augmented state X = [x; dx; x_r; dx_r]",
+    )
+
+
+class AttitudeLearning(LearnPhase):
+    duration: float = Field(12.0, gt=0, description="length of the attitude flight [s]")
+    exploration: Exploration = Exploration(amplitude=0.02, frequency_range=(0.2, 8.0))
+    reference_amplitude: float = Field(0.05, gt=0, description="Θ_r knots uniform in ±this [rad]")
+    reference_hold: float = Field(0.25, gt=0, description="time between reference rate changes [s]")
+    behaviour_gains: tuple[float, float] = Field((0.5, 0.08), description="(k_p, k_d) of the behaviour PD on Θ")
+    critic_degrees: list[int] = Field([2], description="monomial degrees of the critic basis φ")
+    actor_degrees: list[int] = Field([1], description="monomial degrees of the actor basis ψ")
+
+
+class PositionLearning(LearnPhase):
+    duration: float = Field(30.0, gt=0, description="length of the position flight [s]")
+    exploration: Exploration = Exploration(amplitude=0.8, frequency_range=(0.05, 2.0))
+    reference_amplitude: float = Field(1.0, gt=0, description="reference speed bound per axis [m/s]")
+    reference_hold: float = Field(0.5, gt=0, description="time between reference velocity changes [s]")
+    behaviour_gains: tuple[float, float] = Field((2.0, 2.5), description="(k_p, k_d) of the behaviour PD on p")
+    critic_degrees: list[int] = Field([0, 1, 2], description="monomial degrees of the critic basis φ (affine: gravity)")
+    actor_degrees: list[int] = Field([0, 1], description="monomial degrees of the actor basis ψ (affine: gravity)")
 
 
 class Learning(_Strict):
@@ -169,24 +196,11 @@ class Learning(_Strict):
     max_iterations: int = Field(30, ge=1, description="policy-iteration limit")
     max_condition: float = Field(1e10, gt=1, description="largest accepted condition number of the LS matrix")
     altitude: float = Field(2.0, description="height of the learning flights above the start [m]")
-    attitude: LearnPhase = LearnPhase(
-        duration=12.0,
-        exploration=Exploration(amplitude=0.02, frequency_range=(0.2, 8.0)),
-        reference_amplitude=0.15,
-        reference_hold=0.25,
-        behaviour_gains=(0.5, 0.08),
-        critic_degrees=[2],
-        actor_degrees=[1],
+    altitude_gains: tuple[float, float, float] = Field(
+        (6.0, 5.0, 4.0), description="(k_p, k_d, k_i) of the behaviour altitude hold of the attitude flight"
     )
-    position: LearnPhase = LearnPhase(
-        duration=30.0,
-        exploration=Exploration(amplitude=0.8, frequency_range=(0.05, 2.0)),
-        reference_amplitude=1.0,
-        reference_hold=0.5,
-        behaviour_gains=(2.0, 2.5),
-        critic_degrees=[0, 1, 2],
-        actor_degrees=[0, 1],
-    )
+    attitude: AttitudeLearning = AttitudeLearning()
+    position: PositionLearning = PositionLearning()
 
 
 class FaultSpec(_Strict):
@@ -373,6 +387,10 @@ def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scena
     except yaml.YAMLError as exc:
         raise ScenarioError(source, "", f"not valid YAML: {exc}") from None
     if overrides and isinstance(data, dict):
+        try:  # apply onto every default, so `a.b.c=v` keeps the rest of `a.b`
+            data = Scenario.model_validate(data).model_dump(mode="json")
+        except ValidationError:
+            pass  # the overrides may be what makes it valid: apply them to the file as written
         data = apply_overrides(data, overrides, source)
     return parse_scenario(data, source)
 

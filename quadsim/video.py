@@ -23,7 +23,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco's GL
 import contextlib  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
-import tempfile  # noqa: E402
+import uuid  # noqa: E402
 from collections.abc import Iterator  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -36,6 +36,8 @@ INSTALL_HINT = (
     "install Mesa's EGL (Debian/Ubuntu: apt-get install libegl1 libgl1-mesa-dri) "
     "or OSMesa (Debian/Ubuntu: apt-get install libosmesa6, then run with MUJOCO_GL=osmesa)"
 )
+X264_CRF = 20  # constant quality (lower: better, bigger)
+X264_ARGS = "-preset veryfast"  # about twice the speed of x264's default preset here
 _PROBE_XML = "<mujoco/>"
 _PROBE_SCRIPT = (
     "import mujoco\n"
@@ -137,7 +139,8 @@ def backend_error_message(errors: dict[str, str]) -> str:
 def atomic_video_writer(out: str | Path, shape: tuple[int, int], fps: float) -> Iterator[mediapy.VideoWriter]:
     """An H.264/yuv420p MP4 writer whose file appears whole at ``out`` or not at all.
 
-    Frames stream to ffmpeg (the one imageio-ffmpeg ships) into a temporary file in
+    Frames stream to ffmpeg (the one imageio-ffmpeg ships; x264 at ``X264_CRF`` with
+    ``X264_ARGS``) into a temporary file in
     ``out``'s directory, which replaces ``out`` when the block ends without error and
     is deleted otherwise; an earlier file at ``out`` survives a failure untouched.
 
@@ -155,11 +158,11 @@ def atomic_video_writer(out: str | Path, shape: tuple[int, int], fps: float) -> 
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())
-    fd, name = tempfile.mkstemp(prefix=f".{out.stem}.", suffix=".part.mp4", dir=out.parent)
-    os.close(fd)
-    tmp = Path(name)
+    tmp = out.with_name(f".{out.stem}.{uuid.uuid4().hex}.part.mp4")  # ffmpeg creates it (umask applies)
     try:
-        with mediapy.VideoWriter(tmp, shape=shape, fps=fps, codec="h264", encoded_format="yuv420p") as writer:
+        with mediapy.VideoWriter(
+            tmp, shape=shape, fps=fps, codec="h264", encoded_format="yuv420p", crf=X264_CRF, ffmpeg_args=X264_ARGS
+        ) as writer:
             yield writer
         os.replace(tmp, out)
     finally:

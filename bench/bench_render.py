@@ -1,0 +1,133 @@
+"""Rendering speed: a synthetic 3-quadrotor run rendered at 640×480 and 1280×720.
+
+For each size it prints frames per second of the whole ``render_run`` (rendering and
+H.264 encoding, ffmpeg running beside the renderer), of rendering alone, and where a
+frame's time goes: the GL scene with its markers, the Pillow text overlay, and x264
+encoding alone; then rendering alone at ``quality="high"`` (shadows, reflections, 4×
+multisampling), which is what the default ``fast`` quality leaves out.
+
+Run: ``MUJOCO_GL=egl .venv/bin/python bench/bench_render.py``
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import platform  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from quadsim import video  # noqa: E402
+from quadsim.render import RunLog, RunRenderer, render_run  # noqa: E402
+from quadsim.team import build_team, load_team_xml  # noqa: E402
+
+AIRFRAME = Path(__file__).resolve().parent.parent / "models" / "paper_quad" / "paper_quad.xml"
+SIZES = ((640, 480), (1280, 720))
+N_QUADS, DURATION, LOG_RATE, FPS = 3, 4.0, 200.0, 30
+ENCODE_FRAMES = 40  # frames held in memory to time the encoder alone
+TARGET_FPS = 30.0  # at 640×480
+
+
+def synthetic_run(run_dir: Path) -> Path:
+    """A formation of ``N_QUADS`` on a circle behind a leader, rotor 1 of q1 at 10 % from half time."""
+    team = build_team(AIRFRAME, N_QUADS)
+    (run_dir / "team.xml").write_text(team.xml)
+    t = np.arange(round(DURATION * LOG_RATE) + 1) / LOG_RATE
+    w = 0.5  # leader's angular rate on a 2 m circle [rad/s]
+    leader = np.stack([2 * np.cos(w * t), 2 * np.sin(w * t), 1.5 + 0 * t, -2 * w * np.sin(w * t), 2 * w * np.cos(w * t), 0 * t], -1)
+    angle = 2 * np.pi * np.arange(N_QUADS) / N_QUADS
+    offset = 0.8 * np.stack([np.cos(angle), np.sin(angle), 0 * angle], -1)
+    p_ref = leader[:, None, :3] + offset
+    euler = np.zeros((len(t), N_QUADS, 3))
+    euler[..., 0] = 0.1 * np.sin(2 * t)[:, None]
+    euler[..., 2] = (w * t + np.pi / 2)[:, None]
+    effectiveness = np.ones((len(t), N_QUADS, 4))
+    effectiveness[t >= DURATION / 2, 0, 0] = 0.1
+    np.savez(
+        run_dir / "log.npz",
+        t=t,
+        p=p_ref + 0.05 * np.sin(3 * t)[:, None, None],
+        euler=euler,
+        p_ref=p_ref,
+        leader=leader,
+        effectiveness=effectiveness,
+    )
+    return run_dir
+
+
+def machine() -> str:
+    """CPU model and core count from /proc/cpuinfo, and the OS."""
+    model = "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{model}, {os.cpu_count()} cores, {platform.system()} {platform.release()}"
+
+
+def gl_renderer(model: mujoco.MjModel) -> str:
+    """The OpenGL renderer string (e.g. Mesa llvmpipe: software rendering on the CPU)."""
+    with mujoco.Renderer(model, 16, 16):
+        from OpenGL import GL  # the context is current here
+
+        return GL.glGetString(GL.GL_RENDERER).decode()
+
+
+def timed(fn, n: int) -> float:
+    """Seconds per call of ``fn(k)`` over ``k = 0 … n-1``."""
+    start = time.perf_counter()
+    for k in range(n):
+        fn(k)
+    return (time.perf_counter() - start) / n
+
+
+def encode_seconds(frames: list[np.ndarray], path: Path) -> float:
+    """Seconds per frame to encode ``frames`` to an MP4, until ffmpeg has finished the file."""
+    start = time.perf_counter()
+    with video.atomic_video_writer(path, frames[0].shape[:2], FPS) as writer:
+        for frame in frames:
+            writer.add_image(frame)
+    return (time.perf_counter() - start) / len(frames)
+
+
+def main() -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        run_dir = synthetic_run(Path(tmp))
+        team = load_team_xml(run_dir / "team.xml")
+        log = RunLog.load(run_dir / "log.npz", team.n_quads)
+        print(f"machine: {machine()}")
+        print(f"OpenGL: {gl_renderer(team.model)} (MUJOCO_GL={video.active_backend()})")
+        print(f"run: {N_QUADS} quadrotors, {DURATION:g} s, camera 'follow', {FPS} frames/s video\n")
+        header = f"{'size':>10} {'frames':>6} {'render+encode':>14} {'render only':>12} {'GL scene':>9} {'overlay':>8} {'encode':>7} {'high quality':>13}"
+        print(header)
+        print(f"{'':>10} {'':>6} {'[frames/s]':>14} {'[frames/s]':>12} {'[ms]':>9} {'[ms]':>8} {'[ms]':>7} {'[frames/s]':>13}")
+        for width, height in SIZES:
+            start = time.perf_counter()
+            render_run(run_dir, out=run_dir / "video.mp4", width=width, height=height, fps=FPS, progress=False)
+            whole_s = time.perf_counter() - start
+            with RunRenderer(team, log, "follow", width, height, FPS) as frames:
+                n = len(frames)
+                scene_s = timed(frames.render_scene, n)
+                render_s = timed(frames.render, n)
+                held = [frames.render(k) for k in range(ENCODE_FRAMES)]
+            encode_s = encode_seconds(held, run_dir / "encode.mp4")
+            with RunRenderer(load_team_xml(run_dir / "team.xml"), log, "follow", width, height, FPS, "high") as frames:
+                high_s = timed(frames.render, n)
+            print(
+                f"{width:>5}×{height:<4} {n:>6} {n / whole_s:>14.1f} {1 / render_s:>12.1f} {1e3 * scene_s:>9.1f} "
+                f"{1e3 * (render_s - scene_s):>8.1f} {1e3 * encode_s:>7.1f} {1 / high_s:>13.1f}"
+            )
+        print(f"\ntarget: ≥ {TARGET_FPS:g} frames/s render+encode at 640×480")
+
+
+if __name__ == "__main__":
+    main()
