@@ -3,7 +3,8 @@
 For each size it prints frames per second of the whole ``render_run`` (rendering and
 H.264 encoding, ffmpeg running beside the renderer), of rendering alone, and where a
 frame's time goes: the GL scene with its markers, the Pillow text overlay, and x264
-encoding alone; then rendering alone at ``quality="high"`` (shadows, reflections, 4×
+encoding alone (each the best of a few repeats: the machine may be shared); then
+rendering alone at ``quality="high"`` (shadows, reflections, 4×
 multisampling), which is what the default ``fast`` quality leaves out.
 
 Run: ``MUJOCO_GL=egl .venv/bin/python bench/bench_render.py``
@@ -25,13 +26,14 @@ import numpy as np  # noqa: E402
 
 from quadsim import video  # noqa: E402
 from quadsim.render import RunLog, RunRenderer, render_run  # noqa: E402
-from quadsim.team import build_team, load_team_xml  # noqa: E402
+from quadsim.team import Team, build_team, load_team_xml  # noqa: E402
 
 AIRFRAME = Path(__file__).resolve().parent.parent / "models" / "paper_quad" / "paper_quad.xml"
 SIZES = ((640, 480), (1280, 720))
 N_QUADS, DURATION, LOG_RATE, FPS = 3, 4.0, 200.0, 30
 ENCODE_FRAMES = 40  # frames held in memory to time the encoder alone
 TARGET_FPS = 30.0  # at 640×480
+REPEATS = 3
 
 
 def synthetic_run(run_dir: Path) -> Path:
@@ -82,21 +84,48 @@ def gl_renderer(model: mujoco.MjModel) -> str:
         return GL.glGetString(GL.GL_RENDERER).decode()
 
 
-def timed(fn, n: int) -> float:
-    """Seconds per call of ``fn(k)`` over ``k = 0 … n-1``."""
-    start = time.perf_counter()
-    for k in range(n):
-        fn(k)
-    return (time.perf_counter() - start) / n
+def best_seconds(fn, repeats: int = REPEATS) -> float:
+    """Fastest wall-clock time of ``repeats`` calls of ``fn()`` (the least disturbed by other load)."""
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return min(times)
 
 
-def encode_seconds(frames: list[np.ndarray], path: Path) -> float:
-    """Seconds per frame to encode ``frames`` to an MP4, until ffmpeg has finished the file."""
-    start = time.perf_counter()
+def render_all(frames: RunRenderer, draw) -> None:
+    """``draw(k)`` for every frame ``k``."""
+    for k in range(len(frames)):
+        draw(k)
+
+
+def encode(frames: list[np.ndarray], path: Path) -> None:
+    """Encode ``frames`` to an MP4 (returns when ffmpeg has finished the file)."""
     with video.atomic_video_writer(path, frames[0].shape[:2], FPS) as writer:
         for frame in frames:
             writer.add_image(frame)
-    return (time.perf_counter() - start) / len(frames)
+
+
+def bench_size(run_dir: Path, team: Team, log: RunLog, width: int, height: int) -> str:
+    """One table row: each stage's speed at ``width``×``height``."""
+    whole_s = best_seconds(
+        lambda: render_run(run_dir, out=run_dir / "video.mp4", width=width, height=height, fps=FPS, progress=False)
+    )
+    with RunRenderer(team, log, "follow", width, height, FPS) as frames:
+        n = len(frames)
+        frames.render(0)  # the first frame compiles llvmpipe's shaders
+        scene_s = best_seconds(lambda: render_all(frames, frames.render_scene)) / n
+        render_s = best_seconds(lambda: render_all(frames, frames.render)) / n
+        held = [frames.render(k) for k in range(ENCODE_FRAMES)]
+    encode_s = best_seconds(lambda: encode(held, run_dir / "encode.mp4")) / ENCODE_FRAMES
+    with RunRenderer(load_team_xml(run_dir / "team.xml"), log, "follow", width, height, FPS, "high") as frames:
+        frames.render(0)
+        high_s = best_seconds(lambda: render_all(frames, frames.render), 1) / n
+    return (
+        f"{width:>5}×{height:<4} {n:>6} {n / whole_s:>14.1f} {1 / render_s:>12.1f} {1e3 * scene_s:>9.1f} "
+        f"{1e3 * (render_s - scene_s):>8.1f} {1e3 * encode_s:>7.1f} {1 / high_s:>13.1f}"
+    )
 
 
 def main() -> None:
@@ -111,21 +140,7 @@ def main() -> None:
         print(header)
         print(f"{'':>10} {'':>6} {'[frames/s]':>14} {'[frames/s]':>12} {'[ms]':>9} {'[ms]':>8} {'[ms]':>7} {'[frames/s]':>13}")
         for width, height in SIZES:
-            start = time.perf_counter()
-            render_run(run_dir, out=run_dir / "video.mp4", width=width, height=height, fps=FPS, progress=False)
-            whole_s = time.perf_counter() - start
-            with RunRenderer(team, log, "follow", width, height, FPS) as frames:
-                n = len(frames)
-                scene_s = timed(frames.render_scene, n)
-                render_s = timed(frames.render, n)
-                held = [frames.render(k) for k in range(ENCODE_FRAMES)]
-            encode_s = encode_seconds(held, run_dir / "encode.mp4")
-            with RunRenderer(load_team_xml(run_dir / "team.xml"), log, "follow", width, height, FPS, "high") as frames:
-                high_s = timed(frames.render, n)
-            print(
-                f"{width:>5}×{height:<4} {n:>6} {n / whole_s:>14.1f} {1 / render_s:>12.1f} {1e3 * scene_s:>9.1f} "
-                f"{1e3 * (render_s - scene_s):>8.1f} {1e3 * encode_s:>7.1f} {1 / high_s:>13.1f}"
-            )
+            print(bench_size(run_dir, team, log, width, height))
         print(f"\ntarget: ≥ {TARGET_FPS:g} frames/s render+encode at 640×480")
 
 

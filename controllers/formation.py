@@ -138,6 +138,12 @@ class FormationController:
         self.u_tau = u_tau
         return allocate(u_tau, self.u_z)
 
+    def _per_channel(self, comp: Compensator | None) -> np.ndarray:
+        """Estimator state as (N, 3): one per input channel (the paper's single û repeated)."""
+        if comp is None:
+            return np.zeros((self.n, 3))
+        return comp.u_hat if comp.u_hat.ndim == 2 else np.repeat(comp.u_hat[:, None], 3, axis=1)
+
     def step(self, t: float, meas, leader_state: np.ndarray) -> np.ndarray:
         """Rotor commands ``ω̄²`` (N, 4) at time ``t`` from measurements and the leader's state."""
         if self.config.reference_override is not None:
@@ -150,8 +156,8 @@ class FormationController:
             "u_p": self.u_p,
             "u_tau": self.u_tau,
             "euler_ref": self.euler_ref,
-            "u_hat_position": self.pos_comp.u_hat if self.pos_comp else np.zeros(self.n),
-            "u_hat_attitude": self.att_comp.u_hat if self.att_comp else np.zeros(self.n),
+            "u_hat_position": self._per_channel(self.pos_comp),
+            "u_hat_attitude": self._per_channel(self.att_comp),
         }
         if self.config.reference_override is None:
             self.zeta = self._integrator.step(self.zeta, leader_state)

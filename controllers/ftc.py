@@ -17,24 +17,35 @@ from dataclasses import dataclass
 import numpy as np
 
 
-def compensated_input(u_star: np.ndarray, r_diag: np.ndarray, u_hat: np.ndarray, sigma: float) -> np.ndarray:
+def _magnitude(Ru: np.ndarray, per_channel: bool) -> np.ndarray:
+    """``‖R u*‖`` per quadrotor ``(N, 1)``, or ``|R u*|`` per input channel ``(N, m)``."""
+    return np.abs(Ru) if per_channel else np.sqrt(np.einsum("ij,ij->i", Ru, Ru))[:, None]
+
+
+def compensated_input(
+    u_star: np.ndarray, r_diag: np.ndarray, u_hat: np.ndarray, sigma: float, per_channel: bool = False
+) -> np.ndarray:
     """Fault-tolerant input of eq. (14) (position) or eq. (22) (attitude), ``(N, m)``.
 
     Parameters
     ----------
     u_star : (N, m) the optimal policy's output ``u*``
     r_diag : (m,) diagonal of ``R``
-    u_hat : (N,) bound estimate ``û``
+    u_hat : (N,) bound estimate ``û`` (paper), or (N, m) one per input channel
     sigma : ``σ(t) > 0``
+    per_channel : apply the law to each input channel as a scalar subsystem
     """
     Ru = u_star * r_diag
-    norm = np.linalg.norm(Ru, axis=1)
-    return 0.5 * u_star + (u_hat**2 / (norm * u_hat + sigma))[:, None] * Ru
+    u_hat = u_hat if per_channel else u_hat[:, None]
+    return 0.5 * u_star + u_hat**2 / (_magnitude(Ru, per_channel) * u_hat + sigma) * Ru
 
 
-def estimator_rate(u_star: np.ndarray, r_diag: np.ndarray, u_hat: np.ndarray, sigma: float, k_sigma: float) -> np.ndarray:
-    """``dû/dt`` of eq. (15) (position) or eq. (23) (attitude), ``(N,)``."""
-    return -k_sigma * sigma * u_hat + 2.0 * k_sigma * np.linalg.norm(u_star * r_diag, axis=1)
+def estimator_rate(
+    u_star: np.ndarray, r_diag: np.ndarray, u_hat: np.ndarray, sigma: float, k_sigma: float, per_channel: bool = False
+) -> np.ndarray:
+    """``dû/dt`` of eq. (15) (position) or eq. (23) (attitude), shaped like ``u_hat``."""
+    mag = _magnitude(u_star * r_diag, per_channel)
+    return -k_sigma * sigma * u_hat + 2.0 * k_sigma * (mag if per_channel else mag[:, 0])
 
 
 @dataclass(frozen=True)
@@ -47,6 +58,7 @@ class CompensatorConfig:
     mode: str = "paper"  # "paper" | "practical"
     sigma_floor: float = 0.0
     u_hat_max: float = np.inf
+    per_channel: bool = False
 
 
 class Compensator:
@@ -57,7 +69,8 @@ class Compensator:
             raise ValueError(f"compensation mode must be 'paper' or 'practical', got {config.mode!r}")
         self.config = config
         self.r_diag = np.asarray(r_diag, dtype=float)
-        self.u_hat = np.full(n, float(config.u_hat0))
+        shape = (n, len(self.r_diag)) if config.per_channel else (n,)
+        self.u_hat = np.full(shape, float(config.u_hat0))
 
     def sigma(self, t: float) -> float:
         """``σ(t) = e^{−rate·t}``, floored at ``σ_floor`` in practical mode."""
@@ -67,8 +80,9 @@ class Compensator:
     def step(self, t: float, u_star: np.ndarray, dt: float) -> np.ndarray:
         """Compensated input at ``t``, then advance ``û`` by ``dt`` (forward Euler)."""
         sigma = self.sigma(t)
-        u = compensated_input(u_star, self.r_diag, self.u_hat, sigma)
-        self.u_hat = self.u_hat + dt * estimator_rate(u_star, self.r_diag, self.u_hat, sigma, self.config.k_sigma)
+        per = self.config.per_channel
+        u = compensated_input(u_star, self.r_diag, self.u_hat, sigma, per)
+        self.u_hat = self.u_hat + dt * estimator_rate(u_star, self.r_diag, self.u_hat, sigma, self.config.k_sigma, per)
         if self.config.mode == "practical":
             self.u_hat = np.clip(self.u_hat, 0.0, self.config.u_hat_max)
         return u

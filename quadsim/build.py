@@ -72,16 +72,20 @@ def compensation_configs(scenario: Scenario) -> tuple[CompensatorConfig | None, 
     if name in ("nominal", "model_based"):
         return None, None
     c = scenario.controller.compensation
-    practical = name == "ftc_practical"
-    mode = "practical" if practical else "paper"
-    floor = c.sigma_floor if practical else 0.0
-    pos = CompensatorConfig(
-        c.k_sigma_position, c.u_hat0_position, c.sigma_rate, mode, floor, c.u_hat_max_position if practical else np.inf
+    if name == "ftc":
+        return (
+            CompensatorConfig(c.k_sigma_position, c.u_hat0_position, c.sigma_rate),
+            CompensatorConfig(c.k_sigma_attitude, c.u_hat0_attitude, c.sigma_rate),
+        )
+    p = c.practical
+    return (
+        CompensatorConfig(
+            p.k_sigma_position, c.u_hat0_position, c.sigma_rate, "practical", p.sigma_floor, p.u_hat_max_position, p.per_channel
+        ),
+        CompensatorConfig(
+            p.k_sigma_attitude, c.u_hat0_attitude, c.sigma_rate, "practical", p.sigma_floor, p.u_hat_max_attitude, p.per_channel
+        ),
     )
-    att = CompensatorConfig(
-        c.k_sigma_attitude, c.u_hat0_attitude, c.sigma_rate, mode, floor, c.u_hat_max_attitude if practical else np.inf
-    )
-    return pos, att
 
 
 def build_controller(scenario: Scenario, policies: PolicySet) -> FormationController:

@@ -187,8 +187,15 @@ def verdict_line(v: dict[str, Any], threshold: float) -> str:
         text = f"{head} {word} the formation: worst post-fault RMS {worst:.4g} m {rel} {threshold:g} m"
     if "improvement_over_nominal" in v:
         ratio = v["improvement_over_nominal"]
-        text += "; vs nominal: undefined" if ratio is None else f"; {ratio:.3g}x better than nominal (RMS ratio)"
+        text += f"; nominal's worst RMS / this one's = {fmt(ratio, '.3g')} (> 1: better than nominal)"
     return text
+
+
+def verdict_lines(report: dict[str, Any]) -> list[str]:
+    """The report's verdict sentences (one saying why there is none, if so)."""
+    if not report["verdicts"]:
+        return ["no verdict: neither ftc nor ftc_practical was flown"]
+    return [verdict_line(v, report["threshold_m"]) for v in report["verdicts"]]
 
 
 # --- outputs ------------------------------------------------------------------------------
@@ -233,9 +240,8 @@ def comparison_markdown(report: dict[str, Any]) -> str:
             _per_quad(r["chattering"]),
         ]
         lines.append("| " + " | ".join(cells) + " |")
-    if report["verdicts"]:
-        lines += ["", f"## Verdicts (threshold {report['threshold_m']:g} m)", ""]
-        lines += [f"- {verdict_line(v, report['threshold_m'])}" for v in report["verdicts"]]
+    lines += ["", f"## Verdicts (threshold {report['threshold_m']:g} m)", ""]
+    lines += [f"- {line}" for line in verdict_lines(report)]
     return "\n".join(lines) + "\n"
 
 
@@ -253,12 +259,14 @@ def comparison_table(report: dict[str, Any]) -> str:
             f"{fmt(largest(m['rms_error_post_fault_m'])):>10} {fmt(largest(m['max_error_post_fault_m'])):>10} "
             f"{fmt(sum(r['control_effort'])):>12} {fmt(largest(r['chattering'])):>12}"
         )
-    lines += [verdict_line(v, report["threshold_m"]) for v in report["verdicts"]]
+    lines += verdict_lines(report)
     return "\n".join(lines)
 
 
-def errors_figure(plant: str, logs: dict[str, dict], t_s: float | None, threshold: float, path: Path) -> Path:
-    """Formation error norm per quadrotor (one subplot each), every controller overlaid, log y."""
+def errors_figure(
+    plant: str, logs: dict[str, dict], diverged: set[str], t_s: float | None, threshold: float, path: Path
+) -> Path:
+    """Formation error norm per quadrotor (one subplot each), every controller overlaid, log y; × = diverged."""
     n = next(iter(logs.values()))["p"].shape[1]
     fig, axes = plt.subplots(n, 1, figsize=(7, 1.9 * n + 0.8), sharex=True, squeeze=False)
     for i, ax in enumerate(axes[:, 0]):
@@ -267,37 +275,61 @@ def errors_figure(plant: str, logs: dict[str, dict], t_s: float | None, threshol
         for controller, log in logs.items():
             err = formation_error(log)[:, i]
             style = {"color": CONTROLLER_COLOURS[controller], "ls": CONTROLLER_STYLES[controller], "lw": 1.1}
-            ax.plot(log["t"], err, label=controller, **style)
+            # dashed model_based on top: with controller.policy = model it coincides with nominal
+            ax.plot(log["t"], err, label=controller, zorder=3 if controller == "model_based" else 2, **style)
+            if controller in diverged:
+                ax.plot(log["t"][-1], err[-1], "x", color=style["color"], ms=8, mew=2)
         ax.set_yscale("log")
         mark_faults(ax, [] if t_s is None else [t_s])
         ax.set_ylabel(f"quad {i + 1}\n$\\|p_i - p_0 - \\delta_i\\|$ [m]", color=quad_colour(i))
         ax.grid(alpha=0.3, which="both")
     axes[0, 0].legend(loc="upper right", fontsize=7, ncol=3)
-    axes[0, 0].set_title(f"Formation errors on the {plant} plant (a line that stops: the run diverged)")
+    axes[0, 0].set_title(f"Formation errors on the {plant} plant (×: the run diverged there)")
     axes[-1, 0].set_xlabel("t [s]")
     return save(fig, path)
 
 
+ESTIMATORS = (
+    ("u_hat_position", "\\hat u_{\\Delta p}", ("x", "y", "z")),
+    ("u_hat_attitude", "\\hat u_{\\Delta\\Theta}", ("\\phi", "\\theta", "\\psi")),
+)
+
+
+def _per_channel(u_hat: np.ndarray) -> np.ndarray:
+    """``(T, N)`` or ``(T, N, C)`` bound estimates as ``(T, N, C)``."""
+    return u_hat.reshape(u_hat.shape[0], u_hat.shape[1], -1)
+
+
 def estimators_figure(plant: str, logs: dict[str, dict], t_s: float | None, path: Path) -> Path:
-    """Bound estimates û_Δp (15) and û_ΔΘ (23) of the compensated controllers, per quadrotor."""
-    fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
-    signals = (("u_hat_position", "$\\hat u_{\\Delta p}$"), ("u_hat_attitude", "$\\hat u_{\\Delta\\Theta}$"))
-    for ax, (key, label) in zip(axes, signals):
+    """Bound estimates û_Δp (15) and û_ΔΘ (23) of the compensated controllers per quadrotor.
+
+    One column per input channel when the log keeps one estimate per channel ``(T, N, 3)``,
+    one column for the paper's single estimate ``(T, N)``.
+    """
+    n_channels = _per_channel(next(iter(logs.values()))["u_hat_position"]).shape[2]
+    fig, axes = plt.subplots(2, n_channels, figsize=(4 + 3 * n_channels, 5), sharex=True, squeeze=False)
+    for row, (key, symbol, channels) in zip(axes, ESTIMATORS):
         for controller, log in logs.items():
-            for i in range(log[key].shape[1]):
+            u_hat = _per_channel(log[key])
+            for i in range(u_hat.shape[1]):
                 style = {"color": quad_colour(i), "ls": COMPENSATED_STYLES[controller], "lw": 1.1}
-                ax.plot(log["t"], log[key][:, i], label=f"quad {i + 1}, {controller}", **style)
-        mark_faults(ax, [] if t_s is None else [t_s])
-        ax.set_ylabel(label)
-        ax.grid(alpha=0.3)
-    axes[0].legend(loc="upper left", fontsize=7, ncol=2)
-    axes[0].set_title(f"Fault-bound estimators on the {plant} plant")
-    axes[-1].set_xlabel("t [s]")
+                for ax, u in zip(row, np.moveaxis(u_hat[:, i], 1, 0)):
+                    ax.plot(log["t"], u, label=f"quad {i + 1}, {controller}", **style)
+        for ax, channel in zip(row, channels):
+            mark_faults(ax, [] if t_s is None else [t_s])
+            ax.set_ylabel(f"${symbol}$" + (f" (${channel}$)" if n_channels > 1 else ""))
+            ax.grid(alpha=0.3)
+    axes[0, 0].legend(loc="upper left", fontsize=7, ncol=2)
+    fig.suptitle(f"Fault-bound estimators on the {plant} plant")
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
     return save(fig, path)
 
 
-def _plant_figures(plant: str, logs: dict[str, dict], t_s: float | None, out_dir: Path) -> list[Path]:
-    paths = [errors_figure(plant, logs, t_s, THRESHOLD_M, out_dir / "figures" / f"errors_{plant}.png")]
+def _plant_figures(
+    plant: str, logs: dict[str, dict], diverged: set[str], t_s: float | None, out_dir: Path
+) -> list[Path]:
+    paths = [errors_figure(plant, logs, diverged, t_s, THRESHOLD_M, out_dir / "figures" / f"errors_{plant}.png")]
     compensated = {c: log for c, log in logs.items() if c in COMPENSATED}
     if compensated:
         paths.append(estimators_figure(plant, compensated, t_s, out_dir / "figures" / f"estimators_{plant}.png"))
@@ -341,12 +373,14 @@ def compare(
     runs, figures = [], []
     for plant in plants:
         policies = plant_policies(scenario, plant, controllers, progress)
-        logs = {}
+        logs, diverged = {}, set()
         for controller in controllers:
             run = variant(scenario, plant, controller)
             entry, logs[controller] = _fly(run, policies[controller], out_dir, progress)
             runs.append(entry)
-        figures += [str(p.relative_to(out_dir)) for p in _plant_figures(plant, logs, t_s, out_dir)]
+            if entry["metrics"]["diverged"]:
+                diverged.add(controller)
+        figures += [str(p.relative_to(out_dir)) for p in _plant_figures(plant, logs, diverged, t_s, out_dir)]
     report = {
         "scenario": scenario.name,
         "fault_time_s": t_s,

@@ -33,8 +33,8 @@ LOG_FIELDS = {
     "u_p": ("(T, N, 3)", "input units", "position input u_p after compensation, eq. (14)"),
     "u_tau": ("(T, N, 3)", "input units", "attitude input u_τ after compensation, eq. (22)"),
     "euler_ref": ("(T, N, 3)", "rad", "attitude reference Θ_r from (17)"),
-    "u_hat_position": ("(T, N)", "input units", "bound estimate û_Δp of (15) (0 without compensation)"),
-    "u_hat_attitude": ("(T, N)", "input units", "bound estimate û_ΔΘ of (23) (0 without compensation)"),
+    "u_hat_position": ("(T, N, 3)", "input units", "bound estimate û_Δp of (15) per input channel (the paper's single û repeated; 0 without compensation)"),
+    "u_hat_attitude": ("(T, N, 3)", "input units", "bound estimate û_ΔΘ of (23) per input channel (as above)"),
 }
 
 
@@ -58,8 +58,6 @@ def _allocate(n_samples: int, n: int) -> dict[str, np.ndarray]:
         "rotor_cmd": (n_samples, n, 4),
         "effectiveness": (n_samples, n, 4),
         "observer_error": (n_samples, n, 6),
-        "u_hat_position": (n_samples, n),
-        "u_hat_attitude": (n_samples, n),
     }
     return {k: np.full(shapes.get(k, (n_samples, n, 3)), np.nan) for k in LOG_FIELDS}
 

@@ -106,21 +106,24 @@ class Subsystem(_Strict):
     alpha: float = Field(0.1, ge=0, description="discount α of (11)/(20) [1/s]")
 
 
+class PracticalCompensation(_Strict):
+    """``ftc_practical``: the same laws with σ(t) ≥ σ_floor and projected estimators (E12)."""
+
+    k_sigma_position: float = Field(2.0, gt=0, description="k_σ1 of (15)")
+    k_sigma_attitude: float = Field(2.0, gt=0, description="k_σ2 of (23)")
+    sigma_floor: float = Field(0.1, gt=0, description="σ(t) = max(exp(−sigma_rate·t), sigma_floor)")
+    u_hat_max_position: float = Field(50.0, gt=0, description="û_Δp projected onto [0, this]")
+    u_hat_max_attitude: float = Field(50.0, gt=0, description="û_ΔΘ projected onto [0, this]")
+    per_channel: bool = Field(True, description="one estimator per input channel (u_x, u_y, u_z; u_φ, u_θ, u_ψ)")
+
+
 class Compensation(_Strict):
-    k_sigma_position: float = Field(0.1, gt=0, description="k_σ1 of (15)")
-    k_sigma_attitude: float = Field(0.1, gt=0, description="k_σ2 of (23)")
-    u_hat0_position: float = Field(0.1, ge=0, description="û_Δp(0) of (15)")
-    u_hat0_attitude: float = Field(0.1, ge=0, description="û_ΔΘ(0) of (23)")
-    sigma_rate: float = Field(1.0, gt=0, description="σ(t) = exp(−sigma_rate·t) [1/s] (paper: 1)")
-    sigma_floor: float = Field(
-        0.5, gt=0, description="ftc_practical only: σ(t) ≥ sigma_floor (continuous law, E12)"
-    )
-    u_hat_max_position: float = Field(
-        8.0, gt=0, description="ftc_practical only: û_Δp projected onto [0, u_hat_max_position]"
-    )
-    u_hat_max_attitude: float = Field(
-        8.0, gt=0, description="ftc_practical only: û_ΔΘ projected onto [0, u_hat_max_attitude]"
-    )
+    k_sigma_position: float = Field(0.1, gt=0, description="k_σ1 of (15) (Section 4: 0.1)")
+    k_sigma_attitude: float = Field(0.1, gt=0, description="k_σ2 of (23) (Section 4: 0.1)")
+    u_hat0_position: float = Field(0.1, ge=0, description="û_Δp(0) of (15) (Section 4: 0.1)")
+    u_hat0_attitude: float = Field(0.1, ge=0, description="û_ΔΘ(0) of (23) (Section 4: 0.1)")
+    sigma_rate: float = Field(1.0, gt=0, description="σ(t) = exp(−sigma_rate·t) [1/s] (Section 4: 1)")
+    practical: PracticalCompensation = PracticalCompensation()
 
 
 class Controller(_Strict):

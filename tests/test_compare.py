@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from quadsim.airframe import Airframe
-from quadsim.compare import compare, comparison_table, improvement
+from quadsim.compare import compare, comparison_table, improvement, json_ready
 from quadsim.envelope import envelope, envelope_level, envelope_table, sweep_fault_time
 from quadsim.scenario import ScenarioError, load_scenario
 
@@ -107,12 +107,16 @@ def test_verdict_numbers(triangle):
     assert _load(out)["verdicts"] == report["verdicts"]  # all finite: JSON equals memory
 
 
-def test_improvement_orders_diverged_runs():
+def test_infinity_bookkeeping():
     assert improvement(0.4, 0.1) == pytest.approx(4.0)
     assert improvement(math.inf, 0.1) == math.inf  # nominal diverged, this one did not
     assert improvement(0.4, math.inf) == 0.0
     assert improvement(math.inf, math.inf) is None
     assert improvement(None, 0.1) is None
+    assert json_ready({"runs": [{"worst_rms_m": math.inf, "x": 1.5}], "y": None}) == {
+        "runs": [{"worst_rms_m": "inf", "x": 1.5}],
+        "y": None,
+    }
 
 
 def test_chattering_healthy_hover_is_small(tmp_path):
