@@ -1,11 +1,11 @@
 """Rendering speed: a synthetic 3-quadrotor run rendered at 640×480 and 1280×720.
 
 For each size it prints frames per second of the whole ``render_run`` (rendering and
-H.264 encoding, ffmpeg running beside the renderer), of rendering alone, and where a
-frame's time goes: the GL scene with its markers, the Pillow text overlay, and x264
-encoding alone (each the best of a few repeats: the machine may be shared); then
-rendering alone at ``quality="high"`` (shadows, reflections, 4×
-multisampling), which is what the default ``fast`` quality leaves out.
+H.264 encoding, ffmpeg running beside the renderer) and of rendering alone, where a
+frame's time goes (the GL scene with its markers, the Pillow text overlay, x264 encoding
+alone), and rendering alone at ``quality="high"`` (shadows, reflections, 4× multisampling:
+what the default ``fast`` quality leaves out).  Each figure is the best of a few repeats,
+since other work on a shared machine slows some of them; the load average is printed.
 
 Run: ``MUJOCO_GL=egl .venv/bin/python bench/bench_render.py``
 """
@@ -64,7 +64,7 @@ def synthetic_run(run_dir: Path) -> Path:
 
 
 def machine() -> str:
-    """CPU model and core count from /proc/cpuinfo, and the OS."""
+    """CPU model and core count from /proc/cpuinfo, the OS, and the load (other work skews the figures)."""
     model = "unknown CPU"
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -73,7 +73,8 @@ def machine() -> str:
                 break
     except OSError:
         pass
-    return f"{model}, {os.cpu_count()} cores, {platform.system()} {platform.release()}"
+    load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
+    return f"{model}, {os.cpu_count()} cores, {platform.system()} {platform.release()}; load average {load}"
 
 
 def gl_renderer(model: mujoco.MjModel) -> str:

@@ -43,6 +43,7 @@ class FormationConfig:
     gravity : "feedforward" | "literal"
     attitude_reference : "exact" | "paper"
     yaw_reference : ψ_r [rad]
+    observer_initial : (N, 6) ς(0); zeros if None
     reference_override : for learning flights: ``t -> (N, 6)`` replaces the observer
         state ς (the reference is then the learning episode's own, PAPER.md §6)
     position_exploration : for learning flights: ``t -> (N, 3)`` added to ``u_p``
@@ -61,6 +62,7 @@ class FormationConfig:
     gravity: str = "feedforward"
     attitude_reference: str = "exact"
     yaw_reference: float = 0.0
+    observer_initial: np.ndarray | None = None
     reference_override: Callable[[float], np.ndarray] | None = None
     position_exploration: Callable[[float], np.ndarray] | None = None
 
@@ -87,7 +89,9 @@ class FormationController:
     def reset(self, zeta0: np.ndarray | None = None) -> None:
         """Zero the observers (or set ``ζ(0)``), the estimators and the reference memory."""
         c, n = self.config, self.n
-        self.zeta = np.zeros((n, 6)) if zeta0 is None else np.array(zeta0, dtype=float)
+        if zeta0 is None:
+            zeta0 = c.observer_initial if c.observer_initial is not None else np.zeros((n, 6))
+        self.zeta = np.array(zeta0, dtype=float)
         self.k = 0
         self.pos_comp = Compensator(n, c.r_position, c.position_compensation) if c.position_compensation else None
         self.att_comp = Compensator(n, c.r_attitude, c.attitude_compensation) if c.attitude_compensation else None

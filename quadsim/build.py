@@ -105,5 +105,14 @@ def build_controller(scenario: Scenario, policies: PolicySet) -> FormationContro
         gravity=c.gravity,
         attitude_reference=c.attitude_reference,
         yaw_reference=c.yaw_reference,
+        observer_initial=observer_initial(scenario),
     )
     return FormationController(config, build_observer(scenario))
+
+
+def observer_initial(scenario: Scenario) -> np.ndarray:
+    """ς(0) (N, 6) as the scenario asks: zeros, or each quadrotor's own offset δ̄_i."""
+    zeta0 = np.zeros((scenario.n_quads, 6))
+    if scenario.observer.initial_state == "own_offset":
+        zeta0[:, :3] = scenario.offsets()
+    return zeta0

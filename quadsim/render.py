@@ -40,7 +40,7 @@ __all__ = ["RenderBackendError", "RunLog", "RunRenderer", "render_run", "CAMERA_
 CAMERA_CHOICES = "'follow', 'wide' or 'quad{i}' with 0 <= i < N"
 QUALITIES = ("fast", "high")
 TRAIL_SECONDS = 2.0
-TRAIL_POINTS = 21
+TRAIL_POINTS = 21  # opaque capsules between them: translucent ones cost a third of the frame rate on llvmpipe
 FAULT_RGBA = np.array([0.9, 0.05, 0.05, 1.0], dtype=np.float32)
 LEADER_RGBA = np.array([0.05, 0.05, 0.05, 0.45])
 SLOT_ALPHA = 0.35
@@ -327,7 +327,7 @@ class RunRenderer:
     team : the team the run flew (``load_team_xml(RUN_DIR/'team.xml')``)
     log : its log
     camera : ``follow`` (tracks the team centroid, zoom fitted to its spread, smoothed),
-        ``wide`` (the arena camera's view direction, fitted to the whole run's bounding box)
+        ``wide`` (the arena camera's view direction, fitted to everything the whole run visits)
         or ``quad{i}`` (chase camera behind quadrotor i, 0-based)
     width, height : frame size [pixels], even, within the model's offscreen buffer
     fps : video frame rate [frames/s]

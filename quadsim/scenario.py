@@ -92,6 +92,9 @@ class Formation(_Strict):
 
 class Observer(_Strict):
     gain: float = Field(80.0, gt=0, description="γ_i of the distributed observer (9)")
+    initial_state: Literal["zero", "own_offset"] = Field(
+        "zero", description="ς_i(0): zero, or the quadrotor's own offset δ̄_i (a leader assumed at rest at 0)"
+    )
 
 
 class Team(_Strict):

@@ -23,13 +23,14 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco's GL
 import contextlib  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
-import uuid  # noqa: E402
 from collections.abc import Iterator  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import imageio_ffmpeg  # noqa: E402
 import mediapy  # noqa: E402
 import mujoco  # noqa: E402
+
+from quadsim.atomic import atomic_path  # noqa: E402
 
 OFFSCREEN_BACKENDS = ("egl", "osmesa")
 INSTALL_HINT = (
@@ -140,9 +141,9 @@ def atomic_video_writer(out: str | Path, shape: tuple[int, int], fps: float) -> 
     """An H.264/yuv420p MP4 writer whose file appears whole at ``out`` or not at all.
 
     Frames stream to ffmpeg (the one imageio-ffmpeg ships; x264 at ``X264_CRF`` with
-    ``X264_ARGS``) into a temporary file in
-    ``out``'s directory, which replaces ``out`` when the block ends without error and
-    is deleted otherwise; an earlier file at ``out`` survives a failure untouched.
+    ``X264_ARGS``) into a temporary file beside ``out`` (:func:`quadsim.atomic.atomic_path`),
+    which replaces ``out`` when the block ends without error and is deleted otherwise
+    (Ctrl-C included); an earlier file at ``out`` survives a failure untouched.
 
     Parameters
     ----------
@@ -155,15 +156,8 @@ def atomic_video_writer(out: str | Path, shape: tuple[int, int], fps: float) -> 
     mediapy.VideoWriter
         Call ``add_image(frame)`` with ``(height, width, 3)`` uint8 frames.
     """
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())
-    tmp = out.with_name(f".{out.stem}.{uuid.uuid4().hex}.part.mp4")  # ffmpeg creates it (umask applies)
-    try:
-        with mediapy.VideoWriter(
-            tmp, shape=shape, fps=fps, codec="h264", encoded_format="yuv420p", crf=X264_CRF, ffmpeg_args=X264_ARGS
-        ) as writer:
-            yield writer
-        os.replace(tmp, out)
-    finally:
-        tmp.unlink(missing_ok=True)
+    with atomic_path(out, suffix=".mp4") as tmp, mediapy.VideoWriter(
+        tmp, shape=shape, fps=fps, codec="h264", encoded_format="yuv420p", crf=X264_CRF, ffmpeg_args=X264_ARGS
+    ) as writer:
+        yield writer

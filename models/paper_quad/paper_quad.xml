@@ -15,8 +15,9 @@
         <geom contype="1" conaffinity="1" group="3" density="0" mass="0"/>
       </default>
       <default class="rotor">
-        <!-- No saturation on the paper airframe: the paper has none (PAPER.md section 4). -->
-        <motor ctrllimited="false" gear="0 0 1 0 0 0"/>
+        <!-- A rotor cannot push: w^2 >= 0.  No practical upper saturation (the paper has none,
+             PAPER.md section 4): 1000 is ~400x the hover command of one rotor. -->
+        <motor ctrllimited="true" ctrlrange="0 1000" gear="0 0 1 0 0 0"/>
       </default>
     </default>
   </default>
