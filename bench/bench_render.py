@@ -42,7 +42,8 @@ def synthetic_run(run_dir: Path) -> Path:
     (run_dir / "team.xml").write_text(team.xml)
     t = np.arange(round(DURATION * LOG_RATE) + 1) / LOG_RATE
     w = 0.5  # leader's angular rate on a 2 m circle [rad/s]
-    leader = np.stack([2 * np.cos(w * t), 2 * np.sin(w * t), 1.5 + 0 * t, -2 * w * np.sin(w * t), 2 * w * np.cos(w * t), 0 * t], -1)
+    c, s, zero = np.cos(w * t), np.sin(w * t), np.zeros_like(t)
+    leader = np.stack([2 * c, 2 * s, zero + 1.5, -2 * w * s, 2 * w * c, zero], axis=-1)
     angle = 2 * np.pi * np.arange(N_QUADS) / N_QUADS
     offset = 0.8 * np.stack([np.cos(angle), np.sin(angle), 0 * angle], -1)
     p_ref = leader[:, None, :3] + offset
@@ -137,9 +138,9 @@ def main() -> None:
         print(f"machine: {machine()}")
         print(f"OpenGL: {gl_renderer(team.model)} (MUJOCO_GL={video.active_backend()})")
         print(f"run: {N_QUADS} quadrotors, {DURATION:g} s, camera 'follow', {FPS} frames/s video\n")
-        header = f"{'size':>10} {'frames':>6} {'render+encode':>14} {'render only':>12} {'GL scene':>9} {'overlay':>8} {'encode':>7} {'high quality':>13}"
-        print(header)
-        print(f"{'':>10} {'':>6} {'[frames/s]':>14} {'[frames/s]':>12} {'[ms]':>9} {'[ms]':>8} {'[ms]':>7} {'[frames/s]':>13}")
+        print(f"{'size':>10} {'frames':>6} {'render+encode':>14} {'render only':>12} {'GL scene':>9} ", end="")
+        print(f"{'overlay':>8} {'encode':>7} {'high quality':>13}")
+        print(f"{'':>17} {'[frames/s]':>14} {'[frames/s]':>12} {'[ms]':>9} {'[ms]':>8} {'[ms]':>7} {'[frames/s]':>13}")
         for width, height in SIZES:
             print(bench_size(run_dir, team, log, width, height))
         print(f"\ntarget: ≥ {TARGET_FPS:g} frames/s render+encode at 640×480")

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from controllers.allocation import allocate
+from controllers.allocation import allocate, virtual_inputs
 from controllers.bases import PolynomialBasis
 from controllers.exploration import SumOfSinusoids
 from controllers.formation import FormationConfig, FormationController
@@ -57,7 +57,7 @@ from quadsim.rotations import thrust_direction
 from quadsim.scenario import REPO_ROOT, LearnPhase, Scenario, ScenarioError
 
 #: Bump when the learning procedure changes: old cache entries are then ignored.
-CACHE_VERSION = 2
+CACHE_VERSION = 3
 CACHE_DIR = REPO_ROOT / ".cache" / "policies"
 WARMUP_S = 3.0  # behaviour flight before data collection: the altitude hold settles
 
@@ -181,6 +181,22 @@ def _fly(plant: Plant, n_control: int, steps_per_control: int, record_from: int,
     return samples
 
 
+def rotor_bounds(scenario: Scenario) -> tuple[float, float]:
+    """Limits ``[0, ω²_max]`` every rotor command is clipped to (the actuator's spec)."""
+    limit = Airframe.from_mjcf(scenario.airframe_path).rotor_limit
+    return 0.0, np.inf if limit is None else limit
+
+
+def applied_inputs(commands: np.ndarray, bounds: tuple[float, float]) -> np.ndarray:
+    """``[u_φ, u_θ, u_ψ, u_z]`` (N, 4) the rotors really received: eq. (4) on the clipped commands.
+
+    A flight computer knows its commands and its actuators' limits; using the
+    commanded rather than the applied input would corrupt the data whenever a
+    rotor saturates.
+    """
+    return virtual_inputs(np.clip(commands, *bounds))
+
+
 def _split_intervals(samples: np.ndarray, K: int, S: int) -> np.ndarray:
     """(J+1, N, d) physics samples → (N, K, S+1, d) interval blocks (shared ends)."""
     idx = np.arange(K)[:, None] * S + np.arange(S + 1)[None, :]
@@ -202,7 +218,8 @@ def attitude_flight(scenario: Scenario, rng: np.random.Generator, bar) -> tuple[
     kp, kd = ph.behaviour_gains
     kpz, kdz, kiz = scenario.learning.altitude_gains
     z_ref = start.p[:, 2].copy()
-    state = {"u_int": np.zeros(n), "u_tau": np.zeros((n, 3)), "trim": []}
+    bounds = rotor_bounds(scenario)
+    state = {"u_int": np.zeros(n), "applied": np.zeros((n, 4)), "trim": []}
 
     def control(k, meas):
         t = (k - warm) * t_att
@@ -216,11 +233,12 @@ def attitude_flight(scenario: Scenario, rng: np.random.Generator, bar) -> tuple[
         u_z = (state["u_int"] + kpz * ez - kdz * meas.v[:, 2]) / tilt
         if k >= warm:
             state["trim"].append(state["u_int"])
-        state["u_tau"] = u_tau
-        return allocate(u_tau, u_z)
+        commands = allocate(u_tau, u_z)
+        state["applied"] = applied_inputs(commands, bounds)
+        return commands
 
     def probe(meas):
-        return np.concatenate([meas.euler, meas.euler_rate, state["u_tau"]], axis=1)
+        return np.concatenate([meas.euler, meas.euler_rate, state["applied"][:, :3]], axis=1)
 
     samples = np.asarray(_fly(plant, warm + K * per_interval, spc, warm, control, probe, bar))
     blocks = _split_intervals(samples, K, S)  # (N, K, S+1, 9)
@@ -262,12 +280,16 @@ def position_flight(
     observer = DistributedObserver(np.zeros((n, n)), np.ones(n), 1.0, np.zeros((6, 6)), np.zeros((n, 3)))
     controller = FormationController(config, observer)
     leader = np.zeros(6)
+    bounds = rotor_bounds(scenario)
+    u_z = {"applied": hover.copy()}
 
     def control(k, meas):
-        return controller.step(k * t_att, meas, leader)
+        commands = controller.step(k * t_att, meas, leader)
+        u_z["applied"] = applied_inputs(commands, bounds)[:, 3]
+        return commands
 
     def probe(meas):
-        applied = thrust_direction(meas.euler) * controller.u_z[:, None]  # u_p = R(Θ) e3 u_z, eq. (5)
+        applied = thrust_direction(meas.euler) * u_z["applied"][:, None]  # u_p = R(Θ) e3 u_z, eq. (5)
         applied[:, 2] -= hover
         return np.concatenate([meas.p, meas.v, applied], axis=1)
 

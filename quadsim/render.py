@@ -302,7 +302,7 @@ class _Overlay:
         self.size = max(12, round(height / 30))
         self.font, self.arrow = _load_font(self.size)
 
-    def draw(self, pixels: np.ndarray, lines: list[tuple[str, tuple]], labels: list[tuple[str, np.ndarray, tuple]]) -> np.ndarray:
+    def draw(self, pixels: np.ndarray, lines: list[tuple], labels: list[tuple]) -> np.ndarray:
         """``pixels`` with ``lines`` (text, colour) top left and ``labels`` (text, pixel x y, colour) beside points."""
         image = Image.fromarray(pixels)
         draw = ImageDraw.Draw(image)
@@ -416,7 +416,8 @@ class RunRenderer:
     def _grow_far_plane(self) -> None:
         """Push the far clipping plane (a multiple of the model's extent) past what the camera sees."""
         model = self.team.model
-        reach = self.cameras.distance.max() + np.ptp(np.concatenate([self._p, self._p_ref]).reshape(-1, 3), axis=0).max()
+        extent = np.ptp(np.concatenate([self._p, self._p_ref]).reshape(-1, 3), axis=0).max()
+        reach = self.cameras.distance.max() + extent
         model.vis.map.zfar = max(model.vis.map.zfar, max(4.0 * reach, FAR_PLANE_MIN) / model.stat.extent)
 
     def _pose(self, k: int) -> None:
@@ -496,13 +497,14 @@ class RunRenderer:
         right = np.cross(forward, up)
         v = np.asarray(points, float) - np.asarray(camera.pos, float)
         depth = v @ forward
+        near = camera.frustum_near
         half_height = (camera.frustum_top - camera.frustum_bottom) / 2.0
         half_width = camera.frustum_width or half_height * self.width / self.height
         with np.errstate(divide="ignore", invalid="ignore"):
-            x = (camera.frustum_near * (v @ right) / depth - camera.frustum_center) / half_width
-            y = (camera.frustum_near * (v @ up) / depth - (camera.frustum_top + camera.frustum_bottom) / 2.0) / half_height
+            x = (near * (v @ right) / depth - camera.frustum_center) / half_width
+            y = (near * (v @ up) / depth - (camera.frustum_top + camera.frustum_bottom) / 2.0) / half_height
         xy = np.stack([(x + 1.0) / 2.0 * self.width, (1.0 - y) / 2.0 * self.height], axis=-1)
-        visible = (depth > camera.frustum_near) & (np.abs(x) <= 1.0) & (np.abs(y) <= 1.0)
+        visible = (depth > near) & (np.abs(x) <= 1.0) & (np.abs(y) <= 1.0)
         return np.where(visible[..., None], xy, np.nan)
 
 
