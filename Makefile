@@ -15,8 +15,11 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet --disable-pip-version-check -e '.[test]'
 	touch $(STAMP)
 
+# The paper's faults make some controllers diverge (exit 3): that is a result, not a failed demo.
 demo: $(STAMP)
-	$(VENV)/bin/quadsim run scenarios/paper_triangle.yaml --video
+	$(VENV)/bin/quadsim run scenarios/paper_triangle.yaml --video || [ $$? -eq 3 ]
+	$(VENV)/bin/quadsim compare scenarios/paper_triangle.yaml --controllers ftc,ftc_practical,nominal,model_based --plants mujoco,paper
+	@echo "outputs: runs/paper_triangle/ (video.mp4, figures/, metrics.json) and runs/paper_triangle_compare/"
 
 # pytest exits 5 when it collected no test: that is a failure here, not a pass.
 test: $(STAMP)

@@ -4,8 +4,9 @@ For each size it prints frames per second of the whole ``render_run`` (rendering
 H.264 encoding, ffmpeg running beside the renderer) and of rendering alone, where a
 frame's time goes (the GL scene with its markers, the Pillow text overlay, x264 encoding
 alone), and rendering alone at ``quality="high"`` (shadows, reflections, 4× multisampling:
-what the default ``fast`` quality leaves out).  Each figure is the best of a few repeats,
-since other work on a shared machine slows some of them; the load average is printed.
+what the default ``fast`` quality leaves out).  Whole runs are timed as the best of a few
+repeats, stages as per-frame medians, since other work on a shared machine slows some of
+them; the load average is printed.
 
 Run: ``MUJOCO_GL=egl .venv/bin/python bench/bench_render.py``
 """
@@ -96,10 +97,11 @@ def best_seconds(fn, repeats: int = REPEATS) -> float:
     return min(times)
 
 
-def render_all(frames: RunRenderer, draw) -> None:
-    """``draw(k)`` for every frame ``k``."""
-    for k in range(len(frames)):
-        draw(k)
+def seconds(fn, k: int) -> float:
+    """Wall-clock time of ``fn(k)``."""
+    start = time.perf_counter()
+    fn(k)
+    return time.perf_counter() - start
 
 
 def encode(frames: list[np.ndarray], path: Path) -> None:
@@ -110,23 +112,28 @@ def encode(frames: list[np.ndarray], path: Path) -> None:
 
 
 def bench_size(run_dir: Path, team: Team, log: RunLog, width: int, height: int) -> str:
-    """One table row: each stage's speed at ``width``×``height``."""
+    """One table row: each stage's speed at ``width``×``height``.
+
+    The stages are timed frame by frame, interleaved, and summarised by their medians,
+    which a burst of other work on the machine does not move.
+    """
     whole_s = best_seconds(
         lambda: render_run(run_dir, out=run_dir / "video.mp4", width=width, height=height, fps=FPS, progress=False)
     )
     with RunRenderer(team, log, "follow", width, height, FPS) as frames:
         n = len(frames)
         frames.render(0)  # the first frame compiles llvmpipe's shaders
-        scene_s = best_seconds(lambda: render_all(frames, frames.render_scene)) / n
-        render_s = best_seconds(lambda: render_all(frames, frames.render)) / n
+        stages = np.array([(seconds(frames.render_scene, k), seconds(frames.render, k)) for k in range(n)])
         held = [frames.render(k) for k in range(ENCODE_FRAMES)]
     encode_s = best_seconds(lambda: encode(held, run_dir / "encode.mp4")) / ENCODE_FRAMES
     with RunRenderer(load_team_xml(run_dir / "team.xml"), log, "follow", width, height, FPS, "high") as frames:
         frames.render(0)
-        high_s = best_seconds(lambda: render_all(frames, frames.render), 1) / n
+        high = np.array([seconds(frames.render, k) for k in range(0, n, 4)])
+    scene_s, render_s = np.median(stages, axis=0)
+    overlay_s = np.median(stages[:, 1] - stages[:, 0])
     return (
         f"{width:>5}×{height:<4} {n:>6} {n / whole_s:>14.1f} {1 / render_s:>12.1f} {1e3 * scene_s:>9.1f} "
-        f"{1e3 * (render_s - scene_s):>8.1f} {1e3 * encode_s:>7.1f} {1 / high_s:>13.1f}"
+        f"{1e3 * overlay_s:>8.1f} {1e3 * encode_s:>7.1f} {1 / np.median(high):>13.1f}"
     )
 
 

@@ -40,6 +40,7 @@ class Airframe:
     yaw_coeff : l_τ [N m per unit ω²] (drag torque)
     gravity : g [m/s²]
     rotor_limit : largest ω² a rotor accepts, or None for no saturation
+    rotor_min : smallest ω² a rotor accepts (the lower end of ``ctrlrange``), or None
     """
 
     name: str
@@ -51,6 +52,7 @@ class Airframe:
     yaw_coeff: float
     gravity: float
     rotor_limit: float | None
+    rotor_min: float | None = None
 
     @property
     def b_p(self) -> float:
@@ -106,4 +108,5 @@ class Airframe:
             yaw_coeff=float(yaw[0]),
             gravity=float(-model.opt.gravity[2]),
             rotor_limit=float(model.actuator_ctrlrange[ids[0], 1]) if limited else None,
+            rotor_min=float(model.actuator_ctrlrange[ids[0], 0]) if limited else None,
         )

@@ -182,9 +182,11 @@ def _fly(plant: Plant, n_control: int, steps_per_control: int, record_from: int,
 
 
 def rotor_bounds(scenario: Scenario) -> tuple[float, float]:
-    """Limits ``[0, ω²_max]`` every rotor command is clipped to (the actuator's spec)."""
-    limit = Airframe.from_mjcf(scenario.airframe_path).rotor_limit
-    return 0.0, np.inf if limit is None else limit
+    """Limits every rotor command is clipped to (the actuator's ``ctrlrange``; none if unlimited)."""
+    airframe = Airframe.from_mjcf(scenario.airframe_path)
+    if airframe.rotor_limit is None:
+        return -np.inf, np.inf
+    return airframe.rotor_min, airframe.rotor_limit
 
 
 def applied_inputs(commands: np.ndarray, bounds: tuple[float, float]) -> np.ndarray:
@@ -400,6 +402,10 @@ def learn(scenario: Scenario, progress: bool = False) -> tuple[PolicySet, dict[s
         source="learned",
     )
     report = _report(scenario, {"position": position, "attitude": attitude}, {"position": pos_data, "attitude": att_data}, hover)
+    # what the learned position loop really feeds forward at zero error: u_h + v*(0)_z
+    feedforward = hover + policies.position.at_zero()[:, 2]
+    for q, ff in zip(report["quads"], feedforward):
+        q["hover_feedforward"] = float(ff)
     report["timing_s"] = {
         "total": wall,
         "attitude_flight": t_fly_att,
@@ -557,5 +563,8 @@ def report_table(report: dict[str, Any]) -> str:
                 f"{q['quad']:>4} {name:>9} {s['iterations']:>4} {s['rank']:>4}/{s['n_unknowns']:<4} "
                 f"{s['condition_number']:>9.2e} {s['relative_error']:>10.4f}"
             )
-    lines.append(f"hover command: learned {[round(q['hover_command'], 4) for q in report['quads']]}, model {report['hover_command_oracle']:.4f}")
+    lines.append(
+        f"hover thrust fed forward (u_h + v*(0)): {[round(q['hover_feedforward'], 4) for q in report['quads']]}, "
+        f"model m g/k_w = {report['hover_command_oracle']:.4f} (measured u_h alone: {report['quads'][0]['hover_command']:.4f})"
+    )
     return "\n".join(lines)

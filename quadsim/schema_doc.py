@@ -1,6 +1,8 @@
-"""The scenario format as a Markdown table, generated from the schema (README, "Scenario format").
+"""README tables generated from the code: the scenario schema and the log arrays.
 
-``python -m quadsim.schema_doc`` prints it; a test checks the README holds every field.
+``python -m quadsim.schema_doc --write README.md`` refreshes the blocks between the
+``<!-- schema-table:… -->`` and ``<!-- log-table:… -->`` markers; a test checks the
+README is up to date.
 """
 
 from __future__ import annotations
@@ -64,5 +66,47 @@ def markdown_table() -> str:
     return "\n".join(lines)
 
 
+def log_table() -> str:
+    from quadsim.loop import LOG_FIELDS
+
+    lines = ["| array | shape | unit | meaning |", "|---|---|---|---|"]
+    for name, (shape, unit, meaning) in LOG_FIELDS.items():
+        lines.append(f"| `{name}` | {shape} | {unit} | {meaning} |")
+    return "\n".join(lines)
+
+
+BLOCKS = {"schema-table": markdown_table, "log-table": log_table}
+
+
+def refresh(text: str) -> str:
+    """``text`` with every generated block replaced by its current content."""
+    for name, make in BLOCKS.items():
+        begin, end = f"<!-- {name}:begin -->", f"<!-- {name}:end -->"
+        head, sep, rest = text.partition(begin)
+        if not sep:
+            raise ValueError(f"README has no {begin} marker")
+        _, sep2, tail = rest.partition(end)
+        if not sep2:
+            raise ValueError(f"README has no {end} marker")
+        text = f"{head}{begin}\n{make()}\n{end}{tail}"
+    return text
+
+
+def main(argv: list[str] | None = None) -> None:
+    import argparse
+    from pathlib import Path
+
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--write", metavar="README", help="refresh the generated blocks of this file in place")
+    args = ap.parse_args(argv)
+    if args.write:
+        path = Path(args.write)
+        path.write_text(refresh(path.read_text()))
+    else:
+        print(markdown_table())
+        print()
+        print(log_table())
+
+
 if __name__ == "__main__":
-    print(markdown_table())
+    main()

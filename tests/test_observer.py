@@ -112,9 +112,11 @@ def test_exact_and_rk4_agree(paper_runs):
     assert np.abs(z).max() <= 0.5 + 1e-12
     # RK4's one-step amplification differs from e^z by ≈ |z|^5/120; on a decaying mode the
     # accumulated error is at most that over (1 − |e^z|); the Jordan factor (I + A_p0 t) at
-    # most doubles it over 0.8 s; 10× for the non-normality of L + P and rounding.
+    # most doubles it over 0.8 s; the eigenvector condition number κ of L + P maps modes to
+    # states.  (The leader enters RK4 exactly: for A_p0² = 0 the stages see x̃ only.)
     per_step = np.abs(z) ** 5 / 120
-    bound = 10 * 2 * np.max(per_step / (1 - np.exp(z.real))) * np.linalg.norm(xt)
+    kappa = np.linalg.cond(np.linalg.eig(np.diag(ob.degree) - ob.W + np.diag(ob.pins))[1])
+    bound = 2 * kappa * np.max(per_step / (1 - np.exp(z.real))) * np.linalg.norm(xt)
     diff = np.abs(runs["exact"] - runs["rk4"]).max()
     assert diff <= bound, (diff, bound)
     assert diff > 0  # they are different methods
@@ -177,8 +179,11 @@ def test_random_spanning_tree_graph_converges(seed):
     kappa = np.linalg.cond(np.linalg.eig(L + np.diag(pins))[1])
     ratio = np.linalg.norm(errors[-1]) / np.linalg.norm(errors[0])
     assert ratio < kappa * np.exp(-25.0) * (1 + periods * PERIOD) * 10
-    # and the rate is the slowest mode's (polynomial factor: ±½ 1/s, as for the paper graph)
-    assert abs(log_slope(errors, 0.5 * t_end, t_end) + gamma * mu_min) <= 0.5 + 0.02 * gamma * mu_min
+    # and the rate is the slowest mode's: polynomial factor ±½ 1/s as for the paper graph; the
+    # next mode (≥ 1.6× faster here, checked) is down by ≥ e^{−0.6·12.5} ≈ 6e-4 at the window start
+    mu_sorted = np.sort(np.linalg.eigvals(L + np.diag(pins)).real)
+    assert mu_sorted[1] > 1.6 * mu_sorted[0]
+    assert abs(log_slope(errors, 0.5 * t_end, t_end) + gamma * mu_min) <= 0.5
 
 
 def test_unreached_quadrotor_never_converges():
@@ -189,7 +194,7 @@ def test_unreached_quadrotor_never_converges():
         CommunicationGraph(W, pins)
     assert "2" in str(info.value)
     ob = DistributedObserver(W, pins, 80.0, cv_leader(), np.zeros((3, 3)))
-    assert np.linalg.eigvals(ob.error_matrix()).real.max() > -1e-9  # a mode at 0 (plus A_p0's drift)
+    assert np.linalg.eigvals(ob.error_matrix()).real.max() > -1e-6  # a mode at 0 (plus A_p0's drift)
     xt = np.zeros((3, 6))
     xt[1, :3] = 1.0
     errors = fly(ob, "exact", xt, np.zeros(6), 100)

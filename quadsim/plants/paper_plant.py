@@ -117,11 +117,13 @@ class PaperPlant(Plant):
     def _held_inputs(self, commands: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per-quad ``b_p u_z`` ``(N,)`` and the gained torque input ``(N, 3)``, eqs (4), (6), (8).
 
-        Commands are clipped to ``[0, rotor_limit]`` when the airframe has a limit.
+        Commands are clipped to ``[rotor_min, rotor_limit]`` (lower end 0 if unset) when the
+        airframe has a limit, as MuJoCo clips a ``ctrllimited`` actuator.
         """
         limit = self.airframe.rotor_limit
         if limit is not None:
-            commands = np.clip(commands, 0.0, limit)
+            low = 0.0 if self.airframe.rotor_min is None else self.airframe.rotor_min
+            commands = np.clip(commands, low, limit)
         u = np.einsum("nij,nj->ni", self._allocation, commands)
         return self._b_p * u[:, 3], self._input_gain * u[:, :3]
 
