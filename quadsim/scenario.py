@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 import yaml
@@ -33,7 +33,11 @@ class ScenarioError(ValueError):
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+NonNegative = Annotated[float, Field(ge=0)]
+Positive = Annotated[float, Field(gt=0)]
 
 
 class Physics(_Strict):
@@ -104,8 +108,10 @@ class Team(_Strict):
 
 
 class Subsystem(_Strict):
-    Q: Vec3 = Field(description="diagonal of the tracking-error weight Q (cost (11)/(20))")
-    R: Vec3 = Field((1.0, 1.0, 1.0), description="diagonal of the input weight R")
+    Q: tuple[NonNegative, NonNegative, NonNegative] = Field(
+        description="diagonal of the tracking-error weight Q ≥ 0 (cost (11)/(20))"
+    )
+    R: tuple[Positive, Positive, Positive] = Field((1.0, 1.0, 1.0), description="diagonal of the input weight R > 0")
     alpha: float = Field(0.1, ge=0, description="discount α of (11)/(20) [1/s]")
 
 
@@ -227,7 +233,7 @@ class Scenario(_Strict):
     """One experiment (see README, "Scenario format")."""
 
     name: str = Field(description="run name; default output folder runs/<name>")
-    seed: int = Field(0, description="the one seed of every random number in the run")
+    seed: int = Field(0, ge=0, description="the one seed of every random number in the run")
     plant: PlantName = Field("mujoco", description="mujoco | paper")
     duration: float = Field(20.0, gt=0, description="simulated time [s]")
     airframe: str = Field("models/paper_quad/paper_quad.xml", description="MJCF airframe (repo-relative or absolute)")

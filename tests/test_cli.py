@@ -78,11 +78,6 @@ def test_bad_input_exit_code_of_the_process(tmp_path):
     assert "plant" in proc.stderr and PAPER in proc.stderr and not out.exists()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="quadsim/scenario.py Subsystem.R has no R > 0 constraint: scipy's solve_continuous_are raises "
-    "ValueError('Matrix r is numerically singular') out of main() instead of exit 2",
-)
 def test_singular_input_weight_exits_2(tmp_path, capsys):
     out = tmp_path / "out"
     rc = main(["run", PAPER, "--out", str(out), "--quiet", "--set", "controller.policy=model", "--set", "duration=1",

@@ -185,14 +185,6 @@ def test_missing_file_and_bad_yaml(tmp_path):
         parse_scenario([1, 2, 3])
 
 
-VALIDATION_GAP = pytest.mark.xfail(
-    strict=True,
-    reason="quadsim/scenario.py accepts it (no allow_inf_nan=False in _Strict.model_config; no Q >= 0, R > 0, "
-    "seed >= 0 bounds): the run then fails later (traceback/exit 1, or NaN commands reported as a divergence, "
-    "exit 3) instead of exit 2 naming the field",
-)
-
-
 @pytest.mark.parametrize(
     "override, field",
     [
@@ -201,16 +193,16 @@ VALIDATION_GAP = pytest.mark.xfail(
         ("observer.gain=.nan", "observer.gain"),
         ("graph.adjacency.0.2=.nan", "graph.adjacency"),
         ("leader.initial_state=[0, 0, 0, .inf, 0, 0]", "leader.initial_state"),
-        pytest.param("duration=.inf", "duration", marks=VALIDATION_GAP),  # simulate(): OverflowError
-        pytest.param("observer.gain=.inf", "observer.gain", marks=VALIDATION_GAP),  # NaN observer
-        pytest.param("controller.position.alpha=.inf", "controller.position.alpha", marks=VALIDATION_GAP),
-        pytest.param("controller.yaw_reference=.nan", "controller.yaw_reference", marks=VALIDATION_GAP),
-        pytest.param("learning.interval=.inf", "learning.interval", marks=VALIDATION_GAP),
-        pytest.param("controller.position.Q=[.nan, 1, 1]", "controller.position.Q", marks=VALIDATION_GAP),
-        pytest.param("controller.position.Q=[-1, 1, 1]", "controller.position.Q", marks=VALIDATION_GAP),  # CARE fails
-        pytest.param("controller.position.R=[0, 1, 1]", "controller.position.R", marks=VALIDATION_GAP),  # R singular
-        pytest.param("controller.attitude.R=[-1, 1, 1]", "controller.attitude.R", marks=VALIDATION_GAP),
-        pytest.param("seed=-1", "seed", marks=VALIDATION_GAP),  # np.random.default_rng(-1) raises in learning
+        ("duration=.inf", "duration"),  # simulate(): OverflowError
+        ("observer.gain=.inf", "observer.gain"),  # NaN observer
+        ("controller.position.alpha=.inf", "controller.position.alpha"),
+        ("controller.yaw_reference=.nan", "controller.yaw_reference"),
+        ("learning.interval=.inf", "learning.interval"),
+        ("controller.position.Q=[.nan, 1, 1]", "controller.position.Q"),
+        ("controller.position.Q=[-1, 1, 1]", "controller.position.Q"),  # CARE fails
+        ("controller.position.R=[0, 1, 1]", "controller.position.R"),  # R singular
+        ("controller.attitude.R=[-1, 1, 1]", "controller.attitude.R"),
+        ("seed=-1", "seed"),  # np.random.default_rng(-1) raises in learning
     ],
 )
 def test_non_finite_or_meaningless_numbers(override, field):
