@@ -19,7 +19,7 @@ import numpy as np
 
 def _magnitude(Ru: np.ndarray, per_channel: bool) -> np.ndarray:
     """``‖R u*‖`` per quadrotor ``(N, 1)``, or ``|R u*|`` per input channel ``(N, m)``."""
-    return np.abs(Ru) if per_channel else np.sqrt(np.einsum("ij,ij->i", Ru, Ru))[:, None]
+    return np.abs(Ru) if per_channel else np.sqrt((Ru * Ru).sum(axis=1, keepdims=True))
 
 
 def compensated_input(

@@ -77,6 +77,15 @@ def cmd_compare(args) -> int:
     return EXIT_OK
 
 
+def _levels(text: str, source: str) -> list[float]:
+    from quadsim.scenario import ScenarioError
+
+    try:
+        return [float(x) for x in _csv(text)]
+    except ValueError:
+        raise ScenarioError(source, "--levels", f"not a comma-separated list of numbers: {text!r}") from None
+
+
 def cmd_envelope(args) -> int:
     from quadsim.envelope import envelope, envelope_table
 
@@ -88,7 +97,7 @@ def cmd_envelope(args) -> int:
         plants=_csv(args.plants) if args.plants else [scenario.plant],
         quad=args.quad,
         rotor=args.rotor,
-        levels=[float(x) for x in _csv(args.levels)] if args.levels else None,
+        levels=_levels(args.levels, scenario.name) if args.levels else None,
         threshold=args.threshold,
         out_dir=out,
         progress=not args.quiet,

@@ -110,8 +110,9 @@ def simulate(
         divergence = plant.check()
         if divergence is not None:
             break
-        if k % 200 == 0:
-            bar.update(min(200, n_steps - bar.n))
+        if (k + 1) % 200 == 0:
+            bar.update(200)
+    bar.update(k - bar.n)
     bar.close()
     wall = time.perf_counter() - start
     if divergence is not None:

@@ -78,11 +78,31 @@ def compute_metrics(scenario: Scenario, result: RunResult, controller: str | Non
         "formation_error_at_4s_m": _per_quad(err[k4] if k4 is not None else None),
         "formation_error_final_m": _per_quad(err[-1] if t.size else None),
         "observer_error_final": _per_quad(obs),
+        "rotor_command_clipped_fraction": _per_quad(clipped_fraction(scenario, log)),
         "max_rotor_command": float(np.nanmax(log["rotor_cmd"])) if t.size else None,
         "min_rotor_command": float(np.nanmin(log["rotor_cmd"])) if t.size else None,
         "wall_time_s": float(result.wall_time),
         "real_time_factor": float(simulated / result.wall_time) if result.wall_time > 0 else None,
     }
+
+
+def clipped_fraction(scenario: Scenario, log: dict[str, np.ndarray]) -> np.ndarray | None:
+    """Per quad, the fraction of samples where a rotor command lay outside the rotors' range.
+
+    The plants clip such commands (a rotor cannot push, nor spin past its limit):
+    a run that leans on clipping says so here (PAPER.md §4).
+    """
+    from quadsim.airframe import Airframe
+
+    if log["t"].size == 0:
+        return None
+    airframe = Airframe.from_mjcf(scenario.airframe_path)
+    if airframe.rotor_limit is None:
+        return np.zeros(scenario.n_quads)
+    low = 0.0 if airframe.rotor_min is None else airframe.rotor_min
+    cmd = log["rotor_cmd"]
+    outside = ((cmd < low) | (cmd > airframe.rotor_limit)).any(axis=2)
+    return outside.mean(axis=0)
 
 
 def control_effort(log: dict[str, np.ndarray]) -> list[float]:

@@ -80,7 +80,7 @@ def summary_table(metrics: dict[str, Any]) -> str:
     lines = [
         f"{m['scenario']}  plant={m['plant']}  controller={m['controller']}  policy={m['policy']}",
         f"simulated {m['simulated_s']:.2f} of {m['duration_s']:.2f} s in {m['wall_time_s']:.2f} s"
-        f" ({m['real_time_factor']:.0f}x real time)" if m["real_time_factor"] else "",
+        + (f" ({m['real_time_factor']:.0f}x real time)" if m["real_time_factor"] else ""),
     ]
     if m["diverged"]:
         who = f"quadrotor {m['diverged_quad']}" if m["diverged_quad"] else "the team"
@@ -102,6 +102,10 @@ def summary_table(metrics: dict[str, Any]) -> str:
             v = None if vals is None else vals[i]
             cells.append(f"{'-':>13}" if v is None else f"{v:>13.4f}")
         lines.append(f"{i + 1:>4} " + " ".join(cells))
+    clipped = m.get("rotor_command_clipped_fraction") or []
+    if any(c > 0 for c in clipped):
+        share = ", ".join(f"{100 * c:.1f} %" for c in clipped)
+        lines.append(f"ROTOR LIMITS HIT: commands outside the rotors' range in {share} of the samples (per quad); the plant clipped them")
     if m["fault_time_s"] is not None:
         lines.append(f"faults from t = {m['fault_time_s']:.2f} s; RMS over [t_s + 2 s, end], max over [t_s, end]")
     return "\n".join(line for line in lines if line)

@@ -232,7 +232,9 @@ class FaultSpec(_Strict):
 class Scenario(_Strict):
     """One experiment (see README, "Scenario format")."""
 
-    name: str = Field(description="run name; default output folder runs/<name>")
+    name: str = Field(
+        min_length=1, pattern=r"^[A-Za-z0-9_.-]+$", description="run name (letters, digits, _ . -); default output folder runs/<name>"
+    )
     seed: int = Field(0, ge=0, description="the one seed of every random number in the run")
     plant: PlantName = Field("mujoco", description="mujoco | paper")
     duration: float = Field(20.0, gt=0, description="simulated time [s]")
@@ -425,6 +427,7 @@ def _matrix(value: Any, shape: tuple[int, ...], source: str, field: str) -> np.n
 def check_scenario(s: Scenario, source: str) -> None:
     """Checks that span several fields: sizes, indices, graph, rates, fault times."""
     from quadsim.graph import CommunicationGraph, GraphError
+    from quadsim.plants.base import PITCH_LIMIT
 
     n = s.n_quads
     if n < 1:
@@ -433,6 +436,8 @@ def check_scenario(s: Scenario, source: str) -> None:
         val = getattr(s.team, field)
         if val is not None:
             _matrix(val, (n, 3), source, f"team.{field}")
+    if s.team.initial_euler is not None and (np.abs(np.asarray(s.team.initial_euler)[:, 1]) >= PITCH_LIMIT).any():
+        raise ScenarioError(source, "team.initial_euler", "|pitch| must be below 89° (the ZYX chart is singular at 90°)")
     _matrix(s.team.initial_positions, (n, 3), source, "team.initial_positions")
     _matrix(s.leader.matrix(), (6, 6), source, "leader.dynamics")
     _matrix(s.leader.initial_state, (6,), source, "leader.initial_state")

@@ -8,6 +8,7 @@ and reports measurements ``p, ṗ, Θ, dΘ`` shaped ``(N, 3)``.
 
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass
 
 import numpy as np
@@ -89,12 +90,14 @@ class Plant:
         commands = np.asarray(commands, dtype=float)
         remaining = int(n_steps)
         while remaining > 0:
-            upcoming = [s for s in self._event_steps if s > self.steps]
-            k = remaining if not upcoming else min(remaining, upcoming[0] - self.steps)
+            i = bisect.bisect_right(self._event_steps, self.steps)
+            upcoming = self._event_steps[i] if i < len(self._event_steps) else None
+            k = remaining if upcoming is None else min(remaining, upcoming - self.steps)
             self._advance(commands, k)
             self.steps += k
             remaining -= k
-            self._apply_due_faults()
+            if self.steps == upcoming:
+                self._apply_due_faults()
 
     def _apply_due_faults(self) -> None:
         eff = self.faults.effectiveness_at_step(self.steps, self.timestep)

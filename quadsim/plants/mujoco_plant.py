@@ -37,6 +37,8 @@ class MujocoPlant(Plant):
         # dof and actuator index → quadrotor, for naming the culprit of a warning
         self._dof_owner = np.full(self.model.nv, -1)
         self._dof_owner[self._qvel.ravel()] = np.repeat(np.arange(self.n_quads), 6)
+        self._qpos_owner = np.full(self.model.nq, -1)
+        self._qpos_owner[self._qpos.ravel()] = np.repeat(np.arange(self.n_quads), 7)
         self._act_owner = np.full(self.model.nu, -1)
         self._act_owner[self._act] = np.repeat(np.arange(self.n_quads), 4)
 
@@ -74,8 +76,10 @@ class MujocoPlant(Plant):
             if info.number > 0:
                 last = int(info.lastinfo)
                 owner = -1
-                if name == "mjWARN_BADQACC" and 0 <= last < self.model.nv:
+                if name in ("mjWARN_BADQACC", "mjWARN_BADQVEL") and 0 <= last < self.model.nv:
                     owner = int(self._dof_owner[last])
+                elif name == "mjWARN_BADQPOS" and 0 <= last < self.model.nq:
+                    owner = int(self._qpos_owner[last])
                 elif name == "mjWARN_BADCTRL" and 0 <= last < self.model.nu:
                     owner = int(self._act_owner[last])
                 extra = " (MuJoCo reset the state)" if name == "mjWARN_BADQACC" else ""
