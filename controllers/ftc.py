@@ -1,4 +1,4 @@
-"""Fault-tolerant compensation: laws (14)/(22) and bound estimators (15)/(23).
+"""Fault-tolerant compensation: laws (14)/(22) and bound estimators (15)/(23), and a practical variant.
 
 Both subsystems use the same structure::
 
@@ -7,7 +7,11 @@ Both subsystems use the same structure::
 
 The paper's ``σ(t) = e^{−t}`` vanishes, so the law tends to ``û·u*/‖u*‖`` (PAPER.md
 E12).  ``mode="practical"`` keeps ``σ(t) ≥ σ_floor`` (a continuous law) and projects
-``û`` onto ``[0, û_max]`` (a bounded estimator).
+``û`` onto ``[0, û_max]`` (a bounded estimator), optionally one estimator per input
+channel.  ``signed=True`` (practical, per channel) replaces the law by integral
+action on the policy's demand: ``u = u* + û``, ``dû/dt = k_σ(R u* − λ û)``, which
+can hold a constant input loss with zero steady error (the bound law cannot without
+σ → 0, i.e. without chattering).
 """
 
 from __future__ import annotations
@@ -59,6 +63,7 @@ class CompensatorConfig:
     sigma_floor: float = 0.0
     u_hat_max: float = np.inf
     per_channel: bool = False
+    signed: bool = False
 
 
 class Compensator:
@@ -69,6 +74,8 @@ class Compensator:
             raise ValueError(f"compensation mode must be 'paper' or 'practical', got {config.mode!r}")
         self.config = config
         self.r_diag = np.asarray(r_diag, dtype=float)
+        if config.signed and not (config.per_channel and config.mode == "practical"):
+            raise ValueError("a signed estimator is per channel and practical-mode only")
         shape = (n, len(self.r_diag)) if config.per_channel else (n,)
         self.u_hat = np.full(shape, float(config.u_hat0))
 
@@ -79,10 +86,27 @@ class Compensator:
 
     def step(self, t: float, u_star: np.ndarray, dt: float) -> np.ndarray:
         """Compensated input at ``t``, then advance ``û`` by ``dt`` (forward Euler)."""
+        if self.config.signed:
+            return self._signed_step(u_star, dt)
         sigma = self.sigma(t)
         per = self.config.per_channel
         u = compensated_input(u_star, self.r_diag, self.u_hat, sigma, per)
         self.u_hat = self.u_hat + dt * estimator_rate(u_star, self.r_diag, self.u_hat, sigma, self.config.k_sigma, per)
         if self.config.mode == "practical":
             self.u_hat = np.clip(self.u_hat, 0.0, self.config.u_hat_max)
+        return u
+
+    def _signed_step(self, u_star: np.ndarray, dt: float) -> np.ndarray:
+        """Signed per-channel loss estimate: ``u = u* + û``, ``dû/dt = k_σ (R u* − λ û)``.
+
+        ``λ`` is ``sigma_floor`` of the config (the leak).
+
+        The estimate integrates the optimal policy's demand, so a constant input loss is
+        cancelled with zero steady error and ``u → u*`` in healthy flight; projected onto
+        ``|û| ≤ û_max``.
+        """
+        c = self.config
+        u = u_star + self.u_hat
+        rate = c.k_sigma * (u_star * self.r_diag - c.sigma_floor * self.u_hat)
+        self.u_hat = np.clip(self.u_hat + dt * rate, -c.u_hat_max, c.u_hat_max)
         return u

@@ -78,13 +78,23 @@ def compensation_configs(scenario: Scenario) -> tuple[CompensatorConfig | None, 
             CompensatorConfig(c.k_sigma_attitude, c.u_hat0_attitude, c.sigma_rate),
         )
     p = c.practical
+    signed = p.estimator == "signed"
+
+    def practical(k_sigma: float, u_hat0: float, u_hat_max: float) -> CompensatorConfig:
+        return CompensatorConfig(
+            k_sigma,
+            0.0 if signed else u_hat0,
+            c.sigma_rate,
+            "practical",
+            p.leak if signed else p.sigma_floor,
+            u_hat_max,
+            per_channel=p.per_channel or signed,
+            signed=signed,
+        )
+
     return (
-        CompensatorConfig(
-            p.k_sigma_position, c.u_hat0_position, c.sigma_rate, "practical", p.sigma_floor, p.u_hat_max_position, p.per_channel
-        ),
-        CompensatorConfig(
-            p.k_sigma_attitude, c.u_hat0_attitude, c.sigma_rate, "practical", p.sigma_floor, p.u_hat_max_attitude, p.per_channel
-        ),
+        practical(p.k_sigma_position, c.u_hat0_position, p.u_hat_max_position),
+        practical(p.k_sigma_attitude, c.u_hat0_attitude, p.u_hat_max_attitude),
     )
 
 

@@ -116,14 +116,20 @@ class Subsystem(_Strict):
 
 
 class PracticalCompensation(_Strict):
-    """``ftc_practical``: the same laws with σ(t) ≥ σ_floor and projected estimators (E12)."""
+    """``ftc_practical``: a practical variant of the compensation (E12), per input channel."""
 
-    k_sigma_position: float = Field(2.0, gt=0, description="k_σ1 of (15)")
-    k_sigma_attitude: float = Field(2.0, gt=0, description="k_σ2 of (23)")
-    sigma_floor: float = Field(0.1, gt=0, description="σ(t) = max(exp(−sigma_rate·t), sigma_floor)")
-    u_hat_max_position: float = Field(50.0, gt=0, description="û_Δp projected onto [0, this]")
-    u_hat_max_attitude: float = Field(50.0, gt=0, description="û_ΔΘ projected onto [0, this]")
-    per_channel: bool = Field(True, description="one estimator per input channel (u_x, u_y, u_z; u_φ, u_θ, u_ψ)")
+    estimator: Literal["signed", "bound"] = Field(
+        "signed",
+        description="`signed`: u = u* + û with a signed loss estimate per input channel, dû/dt = k_σ(R u* − leak·û) "
+        "(integral action); `bound`: the paper's law (14)/(22) on bound estimates (15)/(23) with σ(t) ≥ sigma_floor",
+    )
+    k_sigma_position: float = Field(1.0, gt=0, description="k_σ1 (tuned for `signed`; `bound` was tuned at 2)")
+    k_sigma_attitude: float = Field(20.0, gt=0, description="k_σ2 (tuned for `signed`; `bound` was tuned at 2)")
+    leak: float = Field(1e-4, ge=0, description="`signed`: leakage of the estimate [1/s per k_σ]")
+    sigma_floor: float = Field(0.1, gt=0, description="`bound`: σ(t) = max(exp(−sigma_rate·t), sigma_floor)")
+    per_channel: bool = Field(True, description="`bound`: one estimator per input channel (u_x, u_y, u_z; u_φ, u_θ, u_ψ)")
+    u_hat_max_position: float = Field(50.0, gt=0, description="|û_Δp| projected onto [0, this]")
+    u_hat_max_attitude: float = Field(50.0, gt=0, description="|û_ΔΘ| projected onto [0, this]")
 
 
 class Compensation(_Strict):
