@@ -103,6 +103,7 @@ class FormationController:
         self.u_p[:, 2] = self.u_z
         self._hover_ff = self._gravity_feedforward()
         self.signals: dict[str, np.ndarray] = {}
+        self._no_estimate = np.zeros((n, 1))
 
     def _gravity_feedforward(self) -> np.ndarray:
         ff = self.config.position_policy.at_zero()
@@ -143,10 +144,11 @@ class FormationController:
         return allocate(u_tau, self.u_z)
 
     def _per_channel(self, comp: Compensator | None) -> np.ndarray:
-        """Estimator state as (N, 3): one per input channel (the paper's single û repeated)."""
+        """Estimator state per input channel, (N, 3) — or (N, 1) for the paper's single û,
+        which broadcasts to every channel."""
         if comp is None:
-            return np.zeros((self.n, 3))
-        return comp.u_hat if comp.u_hat.ndim == 2 else np.repeat(comp.u_hat[:, None], 3, axis=1)
+            return self._no_estimate
+        return comp.u_hat if comp.u_hat.ndim == 2 else comp.u_hat[:, None]
 
     def step(self, t: float, meas, leader_state: np.ndarray) -> np.ndarray:
         """Rotor commands ``ω̄²`` (N, 4) at time ``t`` from measurements and the leader's state."""

@@ -118,19 +118,27 @@ def simulate(
     if divergence is not None:
         # the state after the failing step is not trustworthy: the log ends before it
         log = {key: arr[: k + 1] for key, arr in log.items()}
+    _derive_references(log, delta_bar)
     return RunResult(log=log, divergence=divergence, wall_time=wall)
 
 
 def _record(log, k, t, meas, commands, signals, x0, delta_bar, effectiveness) -> None:
+    """One sample: only copies (what can be derived is derived after the loop)."""
     log["t"][k] = t
     log["p"][k], log["v"][k] = meas.p, meas.v
     log["euler"][k], log["euler_rate"][k] = meas.euler, meas.euler_rate
     log["rotor_cmd"][k] = commands
     log["leader"][k] = x0
-    log["p_ref"][k] = x0[:3] + delta_bar[:, :3]
-    zeta = signals["zeta"]
-    log["p_ref_hat"][k] = zeta[:, :3]
-    log["observer_error"][k] = zeta - delta_bar - x0
+    log["observer_error"][k] = signals["zeta"]  # ς for now; turned into x̃ by _derive_references
     log["effectiveness"][k] = effectiveness
     for key in ("u_p", "u_tau", "euler_ref", "u_hat_position", "u_hat_attitude"):
         log[key][k] = signals[key]
+
+
+def _derive_references(log, delta_bar) -> None:
+    """True reference p_0 + δ_i, observer estimate p̂_ri and error x̃_i = ς_i − δ̄_i − x_p0, for all samples."""
+    zeta = log["observer_error"]
+    leader = log["leader"][:, None, :]
+    log["p_ref"] = leader[..., :3] + delta_bar[None, :, :3]
+    log["p_ref_hat"] = zeta[..., :3].copy()
+    log["observer_error"] = zeta - delta_bar[None] - leader

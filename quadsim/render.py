@@ -67,6 +67,7 @@ CHASE_ELEVATION = -25.0  # [deg] steep enough for the floor to fill the frame
 MARKER_DISTANCE = 5.0  # markers keep their size up to this camera distance [m], then grow
 SLOT_RADIUS, LEADER_RADIUS, TRAIL_RADIUS = 0.06, 0.05, 0.008  # [m] at MARKER_DISTANCE
 FAR_PLANE_MIN = 100.0  # [m] far enough for the floor to reach the top of most views
+CHILD_BACKEND_ERROR = 4  # exit status of a child render whose GL failed
 LOG_ARRAYS = ("t", "p", "euler", "p_ref", "leader", "effectiveness")
 
 
@@ -318,7 +319,8 @@ class _Overlay:
 class RunRenderer:
     """The frames of one run's video: interpolated state → qpos → scene + markers → pixels + text.
 
-    Use as a context manager (it holds a GL context); ``render(k)`` draws frame ``k``.
+    Use as a context manager (it holds a GL context, in this process: its ``mujoco`` must
+    have been imported with an off-screen ``MUJOCO_GL``); ``render(k)`` draws frame ``k``.
     Setting it up changes the team model in memory: rotor disc colours per frame and, for
     ``quality="fast"``, no multisampling; the far clipping plane grows to fit the camera.
 
@@ -338,6 +340,8 @@ class RunRenderer:
     ------
     ValueError
         For an unknown camera or quality, a non-positive fps, or a bad frame size.
+    RenderBackendError
+        On entering, when this process has no working off-screen GL.
     """
 
     def __init__(
@@ -391,6 +395,7 @@ class RunRenderer:
         return self._data
 
     def __enter__(self) -> "RunRenderer":
+        video.check_offscreen()
         model = self.team.model
         self._grow_far_plane()
         if self.quality == "fast":
@@ -548,8 +553,8 @@ def render_run(
     frames = RunRenderer(team, RunLog.load(run_dir / "log.npz", team.n_quads), camera, width, height, fps, quality)
     backend = video.select_backend()
     if backend != video.active_backend():
-        args = dict(run_dir=str(run_dir), out=str(out), camera=camera, width=width, height=height, fps=fps)
-        return _render_in_child(backend, {**args, "progress": progress, "quality": quality})
+        args = dict(camera=camera, width=width, height=height, fps=fps, progress=progress, quality=quality)
+        return _render_in_child(backend, {"run_dir": str(run_dir), "out": str(out), **args})
     with frames, video.atomic_video_writer(out, (height, width), fps) as writer:
         for k in tqdm(range(len(frames)), desc=f"render {out.name}", unit="frame", disable=not progress):
             writer.add_image(frames.render(k))
@@ -559,13 +564,23 @@ def render_run(
 def _render_in_child(backend: str, kwargs: dict) -> Path:
     """``render_run(**kwargs)`` in a child Python process whose GL backend is ``backend``."""
     proc = subprocess.run([sys.executable, "-m", "quadsim.render", json.dumps(kwargs)], env=video.backend_env(backend))
+    failure = f"rendering with MUJOCO_GL={backend} in a child process failed (its error is printed above)"
+    if proc.returncode == CHILD_BACKEND_ERROR:
+        raise RenderBackendError(failure)
     if proc.returncode:
-        raise RuntimeError(
-            f"rendering with MUJOCO_GL={backend} in a child process failed (exit code {proc.returncode}); "
-            "its error is printed above"
-        )
+        raise RuntimeError(f"{failure}: exit code {proc.returncode}")
     return Path(kwargs["out"])
 
 
+def _child_main(argv: list[str]) -> int:
+    """Entry point of the child: ``render_run(**json.loads(argv[1]))``, ``CHILD_BACKEND_ERROR`` on a GL failure."""
+    try:
+        render_run(**json.loads(argv[1]))
+    except RenderBackendError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return CHILD_BACKEND_ERROR
+    return 0
+
+
 if __name__ == "__main__":
-    render_run(**json.loads(sys.argv[1]))
+    sys.exit(_child_main(sys.argv))

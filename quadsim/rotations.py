@@ -45,10 +45,12 @@ def quat_to_euler(quat: np.ndarray) -> np.ndarray:
     """
     q = np.asarray(quat, dtype=float)
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    yy = y * y
     out = np.empty(q.shape[:-1] + (3,))
-    out[..., 0] = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    out[..., 1] = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
-    out[..., 2] = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    out[..., 0] = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + yy))
+    s = 2.0 * (w * y - z * x)
+    out[..., 1] = np.arcsin(np.minimum(np.maximum(s, -1.0), 1.0))
+    out[..., 2] = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (yy + z * z))
     return out
 
 

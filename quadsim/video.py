@@ -35,7 +35,7 @@ from quadsim.atomic import atomic_path  # noqa: E402
 OFFSCREEN_BACKENDS = ("egl", "osmesa")
 INSTALL_HINT = (
     "install Mesa's EGL (Debian/Ubuntu: apt-get install libegl1 libgl1-mesa-dri) "
-    "or OSMesa (Debian/Ubuntu: apt-get install libosmesa6, then run with MUJOCO_GL=osmesa)"
+    "or OSMesa (Debian/Ubuntu: apt-get install libosmesa6; used by itself when EGL fails)"
 )
 X264_CRF = 20  # constant quality (lower: better, bigger)
 X264_ARGS = "-preset veryfast"  # about twice the speed of x264's default preset here
@@ -64,6 +64,23 @@ def active_backend() -> str:
     """
     context = getattr(mujoco, "GLContext", None)
     return getattr(context, "__module__", "none").rsplit(".", 1)[-1]
+
+
+def check_offscreen() -> None:
+    """Refuse a non-off-screen backend in this process (GLFW would open a window or need a display).
+
+    Raises
+    ------
+    RenderBackendError
+        When this process's ``mujoco`` was imported without ``MUJOCO_GL=egl`` or ``osmesa``.
+    """
+    active = active_backend()
+    if active not in OFFSCREEN_BACKENDS:
+        raise RenderBackendError(
+            f"this process's mujoco was imported with GL backend {active!r}, not an off-screen one: set "
+            "MUJOCO_GL=egl (or osmesa) before anything imports mujoco, or use quadsim.render.render_run, "
+            "which then renders in a child process"
+        )
 
 
 def backend_env(backend: str) -> dict[str, str]:

@@ -294,6 +294,33 @@ def test_practical_compensation_settles_on_its_closed_form(plain_flight, per_cha
     assert np.abs(np.diff(us[-int(WINDOW / DT) :], axis=0)).max() < 1e-3
 
 
+def test_signed_estimate_removes_the_loss_exactly(plain_flight):
+    """Signed practical estimator: u = u* + û, dû/dt = k(u* − λû) with λ = 0 is integral action.
+
+    At its fixed point dû/dt = 0 needs u* = 0, i.e. x = ẋ = 0, and the plant at rest needs
+    u = d, so û = d: the loss is cancelled with zero steady error (the bound law cannot do
+    this without σ → 0).  Closed loop per axis: s³ + k2 s² + k1 s + k k1 (b = 1) — Hurwitz
+    for k < k2 (Routh: k2·k1 > k·k1); with k = 1 < k2 ≈ 2.4 the slowest pole is ≈ −0.6, so by
+    18 s the error is below e^{−0.6·18} ≈ 2e−5 of d/k1: assert 1e−3 of the plain error.
+    """
+    cfg = CompensatorConfig(1.0, 0.0, 1.0, "practical", sigma_floor=0.0, u_hat_max=50.0, per_channel=True, signed=True)
+    comp = Compensator(1, np.ones(3), cfg)
+    xs, us = _fly_axes(comp)
+    plain = np.linalg.norm(plain_flight[0][-1])
+    assert np.linalg.norm(xs[-1]) < 1e-3 * plain
+    np.testing.assert_allclose(comp.u_hat[0], DIST, rtol=1e-3)
+    np.testing.assert_allclose(us[-1], DIST, rtol=1e-3)
+
+
+def test_signed_estimate_is_zero_in_healthy_flight():
+    """With no loss and no error, u* = 0 and the signed estimate stays 0: u = u* exactly."""
+    cfg = CompensatorConfig(5.0, 0.0, 1.0, "practical", sigma_floor=1e-4, u_hat_max=50.0, per_channel=True, signed=True)
+    comp = Compensator(2, np.ones(3), cfg)
+    u_star = np.array([[0.3, -0.2, 0.1], [0.0, 0.0, 0.0]])
+    np.testing.assert_array_equal(comp.step(0.0, u_star, 0.01), u_star)  # û(0) = 0
+    np.testing.assert_allclose(comp.u_hat, 0.01 * 5.0 * u_star)  # one Euler step of k(R u* − λ·0)
+
+
 # --- attitude references (17) and the exact inversion (E13); allocation (4) ------------------
 
 

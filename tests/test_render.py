@@ -200,3 +200,12 @@ def test_frame_times_cover_the_run_at_the_frame_rate():
     times = render.frame_times(np.linspace(0.5, 2.5, 401), 30)
     assert len(times) == 61 and times[0] == 0.5 and times[-1] <= 2.5
     np.testing.assert_allclose(np.diff(times), 1 / 30)
+
+
+def test_child_reports_a_gl_failure_with_its_own_exit_status(monkeypatch, capsys):
+    def no_gl(**kwargs):
+        raise RenderBackendError("simulated: no GL in the child")
+
+    monkeypatch.setattr(render, "render_run", no_gl)
+    assert render._child_main(["quadsim.render", "{}"]) == render.CHILD_BACKEND_ERROR
+    assert "simulated: no GL in the child" in capsys.readouterr().err
