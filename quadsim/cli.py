@@ -107,11 +107,13 @@ def cmd_envelope(args) -> int:
     return EXIT_OK
 
 
-def _render(run_dir: Path, out, camera, width, height, fps, progress: bool) -> int:
+def _render(run_dir: Path, out, camera, width, height, fps, progress: bool, quality: str = "fast") -> int:
     from quadsim.render import RenderBackendError, render_run
 
     try:
-        path = render_run(run_dir, out=out, camera=camera, width=width, height=height, fps=fps, progress=progress)
+        path = render_run(
+            run_dir, out=out, camera=camera, width=width, height=height, fps=fps, progress=progress, quality=quality
+        )
     except RenderBackendError as exc:
         _err(str(exc))
         return EXIT_RENDER
@@ -125,7 +127,13 @@ def cmd_render(args) -> int:
         if not (run_dir / needed).is_file():
             _err(f"{run_dir}: not a run directory (no {needed})")
             return EXIT_BAD_INPUT
-    return _render(run_dir, args.out, args.camera, args.width, args.height, args.fps, progress=not args.quiet)
+    try:
+        return _render(
+            run_dir, args.out, args.camera, args.width, args.height, args.fps, progress=not args.quiet, quality=args.quality
+        )
+    except ValueError as exc:  # bad camera, size or fps: named by the renderer
+        _err(str(exc))
+        return EXIT_BAD_INPUT
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -168,19 +176,36 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("render", help="render a finished run directory to MP4 (off-screen)")
     sp.add_argument("run_dir")
     sp.add_argument("--out", default=None, help="video file (default RUN_DIR/video.mp4)")
-    sp.add_argument("--camera", default="follow", help="follow | wide | quad{i}")
+    sp.add_argument("--camera", default="follow", help="follow | wide | quad{i} (0-based: quad0 chases q1)")
     sp.add_argument("--width", type=int, default=640)
     sp.add_argument("--height", type=int, default=480)
     sp.add_argument("--fps", type=int, default=30)
+    sp.add_argument("--quality", choices=("fast", "high"), default="fast", help="high: shadows, reflections, 4x MSAA (slower)")
     sp.add_argument("--quiet", action="store_true")
     sp.set_defaults(func=cmd_render)
     return p
+
+
+def _mujoco_importable() -> bool:
+    """MuJoCo imports (with a broken GL library, PyOpenGL fails inside ``import mujoco``)."""
+    try:
+        import mujoco  # noqa: F401
+    except Exception as exc:  # noqa: BLE001 - any failure here is the GL stack's
+        _err(
+            f"cannot import MuJoCo with MUJOCO_GL={os.environ.get('MUJOCO_GL')!r} ({type(exc).__name__}: {exc}). "
+            "Off-screen rendering needs EGL (Debian: libegl1 libgl1-mesa-dri) or OSMesa (libosmesa6); "
+            "or set MUJOCO_GL=egl"
+        )
+        return False
+    return True
 
 
 def main(argv: list[str] | None = None) -> int:
     from quadsim.scenario import ScenarioError
 
     args = build_parser().parse_args(argv)
+    if not _mujoco_importable():
+        return EXIT_RENDER
     try:
         return args.func(args)
     except ScenarioError as exc:

@@ -6,6 +6,7 @@ reference ``p_0(0) + dp_0 t + δ_i`` (δ_i of PAPER.md E6).
 """
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -180,3 +181,18 @@ def test_diverging_run(tmp_path, capsys):
     for key in log.files:
         assert np.isfinite(log[key]).all(), key
     assert m["simulated_s"] == pytest.approx(t[-1])
+
+
+def test_broken_gl_stack_exits_4_with_what_to_install(tmp_path):
+    """With MUJOCO_GL naming a backend whose library is missing, `import mujoco` itself fails
+    inside PyOpenGL; the CLI says what to install and exits 4 instead of a traceback."""
+    env = dict(os.environ, MUJOCO_GL="osmesa")
+    env.pop("PYOPENGL_PLATFORM", None)  # let MUJOCO_GL choose, as in a fresh shell
+    probe = subprocess.run([sys.executable, "-c", "import mujoco"], env=env, capture_output=True, timeout=60)
+    if probe.returncode == 0:
+        pytest.skip("this machine has OSMesa: the broken-GL case cannot be produced here")
+    proc = subprocess.run(
+        [sys.executable, "-m", "quadsim.cli", "render", str(tmp_path)], env=env, capture_output=True, text=True, timeout=60
+    )
+    assert proc.returncode == 4
+    assert "libosmesa6" in proc.stderr and "Traceback" not in proc.stderr
