@@ -205,6 +205,16 @@ def _split_intervals(samples: np.ndarray, K: int, S: int) -> np.ndarray:
     return np.transpose(samples[idx], (2, 0, 1, 3))
 
 
+def _flight_data(scenario: Scenario, samples: np.ndarray, ref: PiecewiseLinearReference, K: int, S: int) -> FlightData:
+    """Physics-rate probes ``[x (3), dx (3), applied input (3)]`` (J+1, N, 9) and the reference
+    → interval blocks of ``X = [x; dx; x_r; dx_r]`` and ``U``."""
+    blocks = _split_intervals(samples, K, S)  # (N, K, S+1, 9)
+    starts = np.arange(K) * scenario.learning.interval
+    reference = np.transpose(ref.interval_samples(starts, scenario.physics.timestep, S), (2, 0, 1, 3))
+    X = np.concatenate([blocks[..., :6], reference], axis=-1)
+    return FlightData(X, blocks[:, :, :-1, 6:9], scenario.physics.timestep)
+
+
 def attitude_flight(scenario: Scenario, rng: np.random.Generator, bar) -> tuple[FlightData, np.ndarray]:
     """Behaviour flight for Algorithm 3.3; returns its data and the measured hover command (N,)."""
     ph = scenario.learning.attitude
@@ -243,12 +253,7 @@ def attitude_flight(scenario: Scenario, rng: np.random.Generator, bar) -> tuple[
         return np.concatenate([meas.euler, meas.euler_rate, state["applied"][:, :3]], axis=1)
 
     samples = np.asarray(_fly(plant, warm + K * per_interval, spc, warm, control, probe, bar))
-    blocks = _split_intervals(samples, K, S)  # (N, K, S+1, 9)
-    starts = np.arange(K) * scenario.learning.interval
-    reference = np.transpose(ref.interval_samples(starts, scenario.physics.timestep, S), (2, 0, 1, 3))
-    X = np.concatenate([blocks[..., :6], reference], axis=-1)
-    U = blocks[:, :, :-1, 6:9]
-    return FlightData(X, U, scenario.physics.timestep), np.mean(state["trim"], axis=0)
+    return _flight_data(scenario, samples, ref, K, S), np.mean(state["trim"], axis=0)
 
 
 def position_flight(
@@ -296,12 +301,7 @@ def position_flight(
         return np.concatenate([meas.p, meas.v, applied], axis=1)
 
     samples = np.asarray(_fly(plant, warm + K * per_interval, spc, warm, control, probe, bar))
-    blocks = _split_intervals(samples, K, S)
-    starts = np.arange(K) * scenario.learning.interval
-    reference = np.transpose(ref.interval_samples(starts, scenario.physics.timestep, S), (2, 0, 1, 3))
-    X = np.concatenate([blocks[..., :6], reference], axis=-1)
-    U = blocks[:, :, :-1, 6:9]
-    return FlightData(X, U, scenario.physics.timestep)
+    return _flight_data(scenario, samples, ref, K, S)
 
 
 # --- learning ----------------------------------------------------------------------------
