@@ -19,7 +19,8 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/quadsim run scenarios/paper_triangle.yaml --video || [ $$? -eq 3 ]
 	$(VENV)/bin/quadsim compare scenarios/paper_triangle.yaml --controllers ftc,ftc_practical,nominal,model_based --plants mujoco,paper
-	@echo "outputs: runs/paper_triangle/ (video.mp4, figures/, metrics.json) and runs/paper_triangle_compare/"
+	$(VENV)/bin/quadsim render runs/paper_triangle_compare/runs/mujoco_ftc_practical
+	@echo "outputs: runs/paper_triangle/ (video.mp4, figures/, metrics.json) and runs/paper_triangle_compare/ (the practical variant's video in runs/mujoco_ftc_practical/)"
 
 # pytest exits 5 when it collected no test: that is a failure here, not a pass.
 test: $(STAMP)
