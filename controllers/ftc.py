@@ -27,7 +27,12 @@ def _magnitude(Ru: np.ndarray, per_channel: bool) -> np.ndarray:
 
 
 def compensated_input(
-    u_star: np.ndarray, r_diag: np.ndarray, u_hat: np.ndarray, sigma: float, per_channel: bool = False
+    u_star: np.ndarray,
+    r_diag: np.ndarray,
+    u_hat: np.ndarray,
+    sigma: float,
+    per_channel: bool = False,
+    magnitude: np.ndarray | None = None,
 ) -> np.ndarray:
     """Fault-tolerant input of eq. (14) (position) or eq. (22) (attitude), ``(N, m)``.
 
@@ -38,17 +43,25 @@ def compensated_input(
     u_hat : (N,) bound estimate ``û`` (paper), or (N, m) one per input channel
     sigma : ``σ(t) > 0``
     per_channel : apply the law to each input channel as a scalar subsystem
+    magnitude : ``‖R u*‖`` if already computed (see :func:`_magnitude`)
     """
     Ru = u_star * r_diag
+    mag = _magnitude(Ru, per_channel) if magnitude is None else magnitude
     u_hat = u_hat if per_channel else u_hat[:, None]
-    return 0.5 * u_star + u_hat**2 / (_magnitude(Ru, per_channel) * u_hat + sigma) * Ru
+    return 0.5 * u_star + u_hat**2 / (mag * u_hat + sigma) * Ru
 
 
 def estimator_rate(
-    u_star: np.ndarray, r_diag: np.ndarray, u_hat: np.ndarray, sigma: float, k_sigma: float, per_channel: bool = False
+    u_star: np.ndarray,
+    r_diag: np.ndarray,
+    u_hat: np.ndarray,
+    sigma: float,
+    k_sigma: float,
+    per_channel: bool = False,
+    magnitude: np.ndarray | None = None,
 ) -> np.ndarray:
     """``dû/dt`` of eq. (15) (position) or eq. (23) (attitude), shaped like ``u_hat``."""
-    mag = _magnitude(u_star * r_diag, per_channel)
+    mag = _magnitude(u_star * r_diag, per_channel) if magnitude is None else magnitude
     return -k_sigma * sigma * u_hat + 2.0 * k_sigma * (mag if per_channel else mag[:, 0])
 
 
@@ -90,8 +103,10 @@ class Compensator:
             return self._signed_step(u_star, dt)
         sigma = self.sigma(t)
         per = self.config.per_channel
-        u = compensated_input(u_star, self.r_diag, self.u_hat, sigma, per)
-        self.u_hat = self.u_hat + dt * estimator_rate(u_star, self.r_diag, self.u_hat, sigma, self.config.k_sigma, per)
+        mag = _magnitude(u_star * self.r_diag, per)  # shared by the law and the estimator
+        u = compensated_input(u_star, self.r_diag, self.u_hat, sigma, per, mag)
+        rate = estimator_rate(u_star, self.r_diag, self.u_hat, sigma, self.config.k_sigma, per, mag)
+        self.u_hat = self.u_hat + dt * rate
         if self.config.mode == "practical":
             self.u_hat = np.clip(self.u_hat, 0.0, self.config.u_hat_max)
         return u
