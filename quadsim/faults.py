@@ -36,11 +36,6 @@ class FaultSchedule:
     def none(cls, n_quads: int) -> "FaultSchedule":
         return cls(n_quads, [])
 
-    @property
-    def first_time(self) -> float | None:
-        """Time of the first fault [s], or None for a healthy run."""
-        return self.faults[0].time if self.faults else None
-
     @staticmethod
     def _step_of(time: float, timestep: float) -> int:
         return int(round(time / timestep))
@@ -55,12 +50,4 @@ class FaultSchedule:
         for f in self.faults:
             if self._step_of(f.time, timestep) <= step:
                 eff[f.quad, f.rotor] = f.effectiveness
-        return eff
-
-    def effectiveness_at(self, times: np.ndarray) -> np.ndarray:
-        """Effectiveness ``(T, N, 4)`` at each time of ``times`` (for logs and figures)."""
-        times = np.asarray(times, dtype=float)
-        eff = np.ones((times.size, self.n_quads, 4))
-        for f in self.faults:
-            eff[times >= f.time - 1e-12, f.quad, f.rotor] = f.effectiveness
         return eff
