@@ -63,6 +63,13 @@ controller:
     u_hat0_position: 0.1            # u_hat_Delta_p(0) (Section 4)
     u_hat0_attitude: 0.1            # u_hat_Delta_Theta(0) (Section 4)
     sigma_rate: 1.0                 # sigma_1 = sigma_2 = exp(-t) (Section 4)
+    practical:                      # ftc_practical only (E12; not in the paper): see README, "Reproducing the paper"
+      estimator: signed             # u = u* + u_hat, d(u_hat)/dt = k (R u* - leak u_hat), per input channel
+      k_sigma_position: 1.0
+      k_sigma_attitude: 20.0
+      leak: 1.0e-4
+      u_hat_max_position: 50.0
+      u_hat_max_attitude: 50.0
   gravity: feedforward              # E11 choice: hover thrust fed forward, outside the compensated term
   attitude_reference: exact         # E13: exact inversion of (5); `paper` is (17) as printed
   yaw_reference: 0.0                # rad
