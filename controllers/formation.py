@@ -25,6 +25,7 @@ from controllers.attitude_reference import exact_attitude_reference, paper_attit
 from controllers.ftc import Compensator, CompensatorConfig
 from controllers.observer import DistributedObserver, ObserverIntegrator
 from controllers.policy import PolynomialPolicy
+from controllers.tracking import angles_near
 
 
 @dataclass
@@ -137,7 +138,8 @@ class FormationController:
     # --- attitude subsystem ----------------------------------------------------------
     def _attitude_step(self, t: float, meas) -> np.ndarray:
         c = self.config
-        X_att = np.concatenate([meas.euler, meas.euler_rate, self.euler_ref, self.euler_ref_rate], axis=1)
+        euler = angles_near(meas.euler, self.euler_ref)
+        X_att = np.concatenate([euler, meas.euler_rate, self.euler_ref, self.euler_ref_rate], axis=1)
         u_star = c.attitude_policy(X_att)
         u_tau = u_star if self.att_comp is None else self.att_comp.step(t, u_star, c.attitude_period)
         self.u_tau = u_tau
@@ -148,7 +150,7 @@ class FormationController:
         which broadcasts to every channel."""
         if comp is None:
             return self._no_estimate
-        return comp.u_hat if comp.u_hat.ndim == 2 else comp.u_hat[:, None]
+        return comp.applied if comp.applied.ndim == 2 else comp.applied[:, None]
 
     def step(self, t: float, meas, leader_state: np.ndarray) -> np.ndarray:
         """Rotor commands ``ω̄²`` (N, 4) at time ``t`` from measurements and the leader's state."""
@@ -163,7 +165,7 @@ class FormationController:
             "u_tau": self.u_tau,
             "euler_ref": self.euler_ref,
             "u_hat_position": self._per_channel(self.pos_comp),
-            "u_hat_attitude": self._per_channel(self.att_comp),
+            "u_hat_attitude": self._per_channel(self.att_comp),  # the û each law used at t
         }
         if self.config.reference_override is None:
             self.zeta = self._integrator.step(self.zeta, leader_state)

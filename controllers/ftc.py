@@ -77,6 +77,7 @@ class CompensatorConfig:
     u_hat_max: float = np.inf
     per_channel: bool = False
     signed: bool = False
+    leak: float = 0.0
 
 
 class Compensator:
@@ -91,6 +92,7 @@ class Compensator:
             raise ValueError("a signed estimator is per channel and practical-mode only")
         shape = (n, len(self.r_diag)) if config.per_channel else (n,)
         self.u_hat = np.full(shape, float(config.u_hat0))
+        self.applied = self.u_hat  # the estimate the law used at the last step
 
     def sigma(self, t: float) -> float:
         """``σ(t) = e^{−rate·t}``, floored at ``σ_floor`` in practical mode."""
@@ -99,6 +101,7 @@ class Compensator:
 
     def step(self, t: float, u_star: np.ndarray, dt: float) -> np.ndarray:
         """Compensated input at ``t``, then advance ``û`` by ``dt`` (forward Euler)."""
+        self.applied = self.u_hat
         if self.config.signed:
             return self._signed_step(u_star, dt)
         sigma = self.sigma(t)
@@ -114,7 +117,7 @@ class Compensator:
     def _signed_step(self, u_star: np.ndarray, dt: float) -> np.ndarray:
         """Signed per-channel loss estimate: ``u = u* + û``, ``dû/dt = k_σ (R u* − λ û)``.
 
-        ``λ`` is ``sigma_floor`` of the config (the leak).
+        ``λ`` is the config's ``leak``.
 
         The estimate integrates the optimal policy's demand, so a constant input loss is
         cancelled with zero steady error and ``u → u*`` in healthy flight; projected onto
@@ -122,6 +125,6 @@ class Compensator:
         """
         c = self.config
         u = u_star + self.u_hat
-        rate = c.k_sigma * (u_star * self.r_diag - c.sigma_floor * self.u_hat)
+        rate = c.k_sigma * (u_star * self.r_diag - c.leak * self.u_hat)
         self.u_hat = np.clip(self.u_hat + dt * rate, -c.u_hat_max, c.u_hat_max)
         return u

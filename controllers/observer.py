@@ -16,7 +16,7 @@ from scipy.linalg import expm
 
 
 class DistributedObserver:
-    """Observer (9) for N quadrotors, integrated by RK4 with exact leader propagation.
+    """Observer (9) for N quadrotors: its right-hand side and error dynamics (see :class:`ObserverIntegrator`).
 
     Parameters
     ----------

@@ -23,6 +23,14 @@ def error_matrix() -> np.ndarray:
     return C
 
 
+def angles_near(angles: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """``reference + wrap(angles − reference)``: the same attitude, within ±π of its reference.
+
+    A measured ψ in (−π, π] against ψ_r = 3.1 rad would otherwise look 2π away.
+    """
+    return reference + (angles - reference + np.pi) % (2.0 * np.pi) - np.pi
+
+
 def error_coordinates() -> np.ndarray:
     """``T`` (6, 12) with ``T X = [x − x_r; dx − dx_r]``: the tracking-error coordinates."""
     T = np.zeros((6, 12))

@@ -14,15 +14,7 @@ import numpy as np
 
 from quadsim import names
 
-#: Allocation matrix G_m of eq. (4): [u_φ, u_θ, u_ψ, u_z] = G_m ω̄².
-G_M = np.array(
-    [
-        [0.0, 1.0, 0.0, -1.0],
-        [1.0, 0.0, -1.0, 0.0],
-        [1.0, -1.0, 1.0, -1.0],
-        [1.0, 1.0, 1.0, 1.0],
-    ]
-)
+from controllers.allocation import G_M  # noqa: F401  (eq. (4), re-exported for the plants)
 
 
 @dataclass(frozen=True)
@@ -53,6 +45,13 @@ class Airframe:
     gravity: float
     rotor_limit: float | None
     rotor_min: float | None = None
+
+    @property
+    def rotor_range(self) -> tuple[float, float] | None:
+        """``(low, high)`` every rotor command is clipped to, or None for an unlimited actuator."""
+        if self.rotor_limit is None:
+            return None
+        return (0.0 if self.rotor_min is None else self.rotor_min), self.rotor_limit
 
     @property
     def b_p(self) -> float:

@@ -86,10 +86,11 @@ def compensation_configs(scenario: Scenario) -> tuple[CompensatorConfig | None, 
             0.0 if signed else u_hat0,
             c.sigma_rate,
             "practical",
-            p.leak if signed else p.sigma_floor,
+            p.sigma_floor,
             u_hat_max,
             per_channel=p.per_channel or signed,
             signed=signed,
+            leak=p.leak,
         )
 
     return (

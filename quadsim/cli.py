@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import zipfile
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -131,8 +132,8 @@ def cmd_render(args) -> int:
         return _render(
             run_dir, args.out, args.camera, args.width, args.height, args.fps, progress=not args.quiet, quality=args.quality
         )
-    except ValueError as exc:  # bad camera, size or fps: named by the renderer
-        _err(str(exc))
+    except (ValueError, KeyError, zipfile.BadZipFile) as exc:  # bad camera/size/fps, or a damaged log
+        _err(f"{run_dir}: {exc}")
         return EXIT_BAD_INPUT
 
 
@@ -210,6 +211,9 @@ def main(argv: list[str] | None = None) -> int:
         return args.func(args)
     except ScenarioError as exc:
         _err(str(exc))
+        return EXIT_BAD_INPUT
+    except (FileExistsError, NotADirectoryError, IsADirectoryError, PermissionError) as exc:
+        _err(f"cannot write the outputs: {exc}")
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         _err("interrupted")

@@ -2,7 +2,7 @@
 
 From its fault time on, rotor ``j`` of quadrotor ``i`` delivers ``ρ_ij ω_ij²`` instead of
 ``ω_ij²`` (thrust and drag torque together).  Effectiveness ``0 < ρ ≤ 1``.  Several
-faults on one rotor compound in time order: the latest one sets the effectiveness.
+faults on one rotor do not multiply: the latest one sets the rotor's effectiveness.
 """
 
 from __future__ import annotations

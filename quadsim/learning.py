@@ -41,6 +41,7 @@ from controllers.observer import DistributedObserver
 from controllers.policy import PolynomialPolicy
 from controllers.tracking import (
     ATTITUDE_STATE,
+    angles_near,
     POSITION_STATE,
     error_coordinates,
     error_state_weight,
@@ -183,10 +184,8 @@ def _fly(plant: Plant, n_control: int, steps_per_control: int, record_from: int,
 
 def rotor_bounds(scenario: Scenario) -> tuple[float, float]:
     """Limits every rotor command is clipped to (the actuator's ``ctrlrange``; none if unlimited)."""
-    airframe = Airframe.from_mjcf(scenario.airframe_path)
-    if airframe.rotor_limit is None:
-        return -np.inf, np.inf
-    return airframe.rotor_min, airframe.rotor_limit
+    bounds = Airframe.from_mjcf(scenario.airframe_path).rotor_range
+    return (-np.inf, np.inf) if bounds is None else bounds
 
 
 def applied_inputs(commands: np.ndarray, bounds: tuple[float, float]) -> np.ndarray:
@@ -236,7 +235,7 @@ def attitude_flight(scenario: Scenario, rng: np.random.Generator, bar) -> tuple[
     def control(k, meas):
         t = (k - warm) * t_att
         r = ref.at(t) if k >= warm else np.zeros((n, 6))
-        u_tau = -kp * (meas.euler - r[:, :3]) - kd * (meas.euler_rate - r[:, 3:])
+        u_tau = -kp * (angles_near(meas.euler, r[:, :3]) - r[:, :3]) - kd * (meas.euler_rate - r[:, 3:])
         if k >= warm:
             u_tau = u_tau + explore(t)
         ez = z_ref - meas.p[:, 2]
@@ -538,8 +537,7 @@ def _store_cache(scenario: Scenario, arrays, report) -> None:
 def learned_policies(scenario: Scenario, progress: bool = False) -> PolicySet:
     """The scenario's learned policies: from ``controller.policy_path``, the cache, or learned now."""
     if scenario.controller.policy_path:
-        p = Path(scenario.controller.policy_path)
-        return load_policy(p if p.is_absolute() else REPO_ROOT / p, scenario)
+        return load_policy(Path(scenario.controller.policy_path), scenario)
     npz, _ = _cache_paths(scenario)
     if npz.is_file():
         try:

@@ -96,12 +96,11 @@ def clipped_fraction(scenario: Scenario, log: dict[str, np.ndarray]) -> np.ndarr
 
     if log["t"].size == 0:
         return None
-    airframe = Airframe.from_mjcf(scenario.airframe_path)
-    if airframe.rotor_limit is None:
+    bounds = Airframe.from_mjcf(scenario.airframe_path).rotor_range
+    if bounds is None:
         return np.zeros(scenario.n_quads)
-    low = 0.0 if airframe.rotor_min is None else airframe.rotor_min
     cmd = log["rotor_cmd"]
-    outside = ((cmd < low) | (cmd > airframe.rotor_limit)).any(axis=2)
+    outside = ((cmd < bounds[0]) | (cmd > bounds[1])).any(axis=2)
     return outside.mean(axis=0)
 
 

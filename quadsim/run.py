@@ -64,6 +64,7 @@ def write_outputs(scenario: Scenario, result: RunResult, out_dir: Path, figures:
     """Write the run directory; return the metrics."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    _remove_stale_outputs(out_dir)
     metrics = compute_metrics(scenario, result)
     write_yaml(out_dir / "scenario.yaml", scenario.resolved())
     write_text(out_dir / "team.xml", team_xml(scenario))
@@ -72,6 +73,13 @@ def write_outputs(scenario: Scenario, result: RunResult, out_dir: Path, figures:
     if figures and result.log["t"].size > 1:
         write_run_figures(result.log, out_dir / "figures", [f.time for f in scenario.faults], scenario.controller.name)
     return metrics
+
+
+def _remove_stale_outputs(out_dir: Path) -> None:
+    """A re-used run folder must not mix two runs: drop an earlier video and figures."""
+    (out_dir / "video.mp4").unlink(missing_ok=True)
+    for png in (out_dir / "figures").glob("*.png"):
+        png.unlink()
 
 
 def summary_table(metrics: dict[str, Any]) -> str:

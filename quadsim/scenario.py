@@ -45,7 +45,7 @@ class Physics(_Strict):
     integrator: Literal["Euler", "RK4", "implicit", "implicitfast"] = Field(
         "Euler", description="MuJoCo integrator (the paper plant always uses fixed-step RK4)"
     )
-    contacts: bool = Field(False, description="collisions between quadrotors and with the floor")
+    contacts: bool = Field(False, description="collisions between quadrotors and with the floor (MuJoCo plant only)")
     paper_attitude_model: Literal["constant", "exact"] = Field(
         "constant", description="paper plant: constant J_Θ as in (1) (paper) or exact J(Θ) = WᵀIW"
     )
@@ -128,8 +128,8 @@ class PracticalCompensation(_Strict):
     leak: float = Field(1e-4, ge=0, description="`signed`: leakage of the estimate [1/s per k_σ]")
     sigma_floor: float = Field(0.1, gt=0, description="`bound`: σ(t) = max(exp(−sigma_rate·t), sigma_floor)")
     per_channel: bool = Field(True, description="`bound`: one estimator per input channel (u_x, u_y, u_z; u_φ, u_θ, u_ψ)")
-    u_hat_max_position: float = Field(50.0, gt=0, description="|û_Δp| projected onto [0, this]")
-    u_hat_max_attitude: float = Field(50.0, gt=0, description="|û_ΔΘ| projected onto [0, this]")
+    u_hat_max_position: float = Field(50.0, gt=0, description="û_Δp projected onto [−this, this] (signed) or [0, this] (bound)")
+    u_hat_max_attitude: float = Field(50.0, gt=0, description="û_ΔΘ projected onto [−this, this] (signed) or [0, this] (bound)")
 
 
 class Compensation(_Strict):
@@ -149,7 +149,7 @@ class Controller(_Strict):
         "(LQR on the known model); `model_based` always uses `model`",
     )
     policy_path: str | None = Field(
-        None, description="policy.npz written by `quadsim learn`; default: learn and cache"
+        None, description="policy.npz written by `quadsim learn` (relative to the working folder); default: learn and cache"
     )
     position: Subsystem = Subsystem(Q=(10.0, 10.0, 10.0))
     attitude: Subsystem = Subsystem(Q=(100.0, 100.0, 100.0))
@@ -168,7 +168,14 @@ class Controller(_Strict):
 class Exploration(_Strict):
     amplitude: float = Field(gt=0, description="RMS of the exploration input on each channel (input units)")
     n_sinusoids: int = Field(40, ge=4, description="sinusoids summed per input channel")
-    frequency_range: tuple[float, float] = Field((0.1, 5.0), description="their frequencies [Hz]")
+    frequency_range: tuple[Positive, Positive] = Field((0.1, 5.0), description="their frequencies, low < high [Hz]")
+
+    @field_validator("frequency_range")
+    @classmethod
+    def _ordered(cls, v):
+        if not v[0] < v[1]:
+            raise ValueError(f"need low < high, got {list(v)}")
+        return v
 
 
 class LearnPhase(_Strict):
@@ -186,6 +193,17 @@ class LearnPhase(_Strict):
         description="bases on the tracking error [e; ė] (translation invariant) or on the paper's full "
         "augmented state X = [x; dx; x_r; dx_r]",
     )
+
+    @field_validator("critic_degrees", "actor_degrees")
+    @classmethod
+    def _degrees(cls, v, info):
+        if not v or min(v) < 0 or len(set(v)) != len(v):
+            raise ValueError(f"need distinct degrees ≥ 0, got {v}")
+        if info.field_name == "actor_degrees" and 1 not in v:
+            raise ValueError("the actor basis needs degree 1 (the linear gain)")
+        if info.field_name == "critic_degrees" and 2 not in v:
+            raise ValueError("the critic basis needs degree 2 (a quadratic value)")
+        return v
 
 
 class AttitudeLearning(LearnPhase):
@@ -239,7 +257,9 @@ class Scenario(_Strict):
     """One experiment (see README, "Scenario format")."""
 
     name: str = Field(
-        min_length=1, pattern=r"^[A-Za-z0-9_.-]+$", description="run name (letters, digits, _ . -); default output folder runs/<name>"
+        min_length=1,
+        pattern=r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$",
+        description="run name (letters, digits, _ . -, not starting with a dot); default output folder runs/<name>",
     )
     seed: int = Field(0, ge=0, description="the one seed of every random number in the run")
     plant: PlantName = Field("mujoco", description="mujoco | paper")
@@ -432,6 +452,7 @@ def _matrix(value: Any, shape: tuple[int, ...], source: str, field: str) -> np.n
 
 def check_scenario(s: Scenario, source: str) -> None:
     """Checks that span several fields: sizes, indices, graph, rates, fault times."""
+    from quadsim.airframe import Airframe
     from quadsim.graph import CommunicationGraph, GraphError
     from quadsim.plants.base import PITCH_LIMIT
 
@@ -445,7 +466,8 @@ def check_scenario(s: Scenario, source: str) -> None:
     if s.team.initial_euler is not None and (np.abs(np.asarray(s.team.initial_euler)[:, 1]) >= PITCH_LIMIT).any():
         raise ScenarioError(source, "team.initial_euler", "|pitch| must be below 89° (the ZYX chart is singular at 90°)")
     _matrix(s.team.initial_positions, (n, 3), source, "team.initial_positions")
-    _matrix(s.leader.matrix(), (6, 6), source, "leader.dynamics")
+    if s.leader.dynamics is not None:
+        _matrix(s.leader.dynamics, (6, 6), source, "leader.dynamics")
     _matrix(s.leader.initial_state, (6,), source, "leader.initial_state")
     W = _matrix(s.graph.adjacency, (n, n), source, "graph.adjacency")
     pins = _matrix(s.graph.pin_gains, (n,), source, "graph.pin_gains")
@@ -456,6 +478,12 @@ def check_scenario(s: Scenario, source: str) -> None:
     resolve_offsets(s.formation, n, source)
     if not s.airframe_path.is_file():
         raise ScenarioError(source, "airframe", f"no such file: {s.airframe_path}")
+    try:
+        Airframe.from_mjcf(s.airframe_path)
+    except (ValueError, KeyError) as exc:
+        raise ScenarioError(source, "airframe", f"not a quadsim airframe ({exc})") from None
+    if abs(s.duration * s.rates.attitude - round(s.duration * s.rates.attitude)) > 1e-9:
+        raise ScenarioError(source, "duration", "must be a whole number of attitude periods (rates.attitude)")
     try:
         s.steps_per_attitude()
     except ValueError as exc:

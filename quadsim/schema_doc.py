@@ -7,6 +7,7 @@ README is up to date.
 
 from __future__ import annotations
 
+import re
 import typing
 
 from pydantic import BaseModel
@@ -14,8 +15,13 @@ from pydantic import BaseModel
 from quadsim.scenario import Scenario
 
 
+_BOUND = re.compile(r"Annotated\[(\w+), FieldInfo\([^\]]*metadata=\[(Gt|Ge|Lt|Le)\(\w+=([^)]+)\)\]\)\]")
+_SYMBOL = {"Gt": ">", "Ge": "≥", "Lt": "<", "Le": "≤"}
+
+
 def _type_name(annotation) -> str:
-    text = str(annotation).replace("typing.", "")
+    text = _BOUND.sub(lambda m: f"{m.group(1)} {_SYMBOL[m.group(2)]} {m.group(3)}", str(annotation))
+    text = text.replace("typing.", "")
     for long, short in (("quadsim.scenario.", ""), ("<class '", ""), ("'>", "")):
         text = text.replace(long, short)
     return text
@@ -100,8 +106,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--write", metavar="README", help="refresh the generated blocks of this file in place")
     args = ap.parse_args(argv)
     if args.write:
+        from quadsim.atomic import write_text
+
         path = Path(args.write)
-        path.write_text(refresh(path.read_text()))
+        write_text(path, refresh(path.read_text()))
     else:
         print(markdown_table())
         print()

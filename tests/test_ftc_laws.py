@@ -314,7 +314,7 @@ def test_signed_estimate_removes_the_loss_exactly(plain_flight):
 
 def test_signed_estimate_is_zero_in_healthy_flight():
     """With no loss and no error, u* = 0 and the signed estimate stays 0: u = u* exactly."""
-    cfg = CompensatorConfig(5.0, 0.0, 1.0, "practical", sigma_floor=1e-4, u_hat_max=50.0, per_channel=True, signed=True)
+    cfg = CompensatorConfig(5.0, 0.0, 1.0, "practical", u_hat_max=50.0, per_channel=True, signed=True, leak=1e-4)
     comp = Compensator(2, np.ones(3), cfg)
     u_star = np.array([[0.3, -0.2, 0.1], [0.0, 0.0, 0.0]])
     np.testing.assert_array_equal(comp.step(0.0, u_star, 0.01), u_star)  # û(0) = 0
@@ -480,3 +480,14 @@ def test_attitude_law_22_inside_the_controller():
     np.testing.assert_allclose(ctrl.signals["euler_ref"], 0.0, atol=1e-15)
     by_hand = np.array([[0, 1, 0, -1], [1, 0, -1, 0], [1, -1, 1, -1], [1, 1, 1, 1]], dtype=float)
     np.testing.assert_allclose(cmd @ by_hand.T, np.column_stack([expected, np.full(2, HOVER)]), atol=1e-12)
+
+
+def test_yaw_error_is_wrapped():
+    """ψ = −3.1 rad against ψ_r = 3.1 rad is 0.083 rad away, not 6.2: the policy sees the short way."""
+    from controllers.tracking import angles_near
+
+    got = angles_near(np.array([[0.0, 0.0, -3.1]]), np.array([[0.0, 0.0, 3.1]]))
+    np.testing.assert_allclose(got[0, 2] - 3.1, 2 * np.pi - 6.2, atol=1e-12)
+    # far from the branch cut nothing changes
+    angles = np.array([[0.1, -0.2, 0.3]])
+    np.testing.assert_allclose(angles_near(angles, np.zeros((1, 3))), angles, atol=1e-15)

@@ -290,3 +290,23 @@ def test_resolved_round_trip(load_paper):
     s = load_paper("plant=paper")
     again = parse_scenario(yaml.safe_load(yaml.safe_dump(s.resolved())))
     assert again.resolved() == s.resolved()
+
+
+@pytest.mark.parametrize(
+    "override, field",
+    [
+        ("leader.dynamics=[[1, 2], [3]]", "leader.dynamics"),  # ragged
+        ("airframe=models/arena.xml", "airframe"),  # an MJCF, but not an airframe
+        ("airframe=README.md", "airframe"),  # not MJCF at all
+        ("learning.attitude.actor_degrees=[2]", "learning.attitude.actor_degrees"),  # no linear gain
+        ("learning.position.critic_degrees=[]", "learning.position.critic_degrees"),
+        ("learning.position.actor_degrees=[-1, 1]", "learning.position.actor_degrees"),
+        ("learning.attitude.exploration.frequency_range=[2.0, 1.0]", "learning.attitude.exploration.frequency_range"),
+        ("name=..", "name"),  # would write outside runs/
+        ("duration=10.0025", "duration"),  # not a whole number of 5 ms attitude periods
+    ],
+)
+def test_more_bad_inputs_name_their_field(override, field):
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(PAPER_YAML, [override])
+    assert info.value.field.startswith(field), (info.value.field, str(info.value))

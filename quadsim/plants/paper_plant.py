@@ -120,10 +120,9 @@ class PaperPlant(Plant):
         Commands are clipped to ``[rotor_min, rotor_limit]`` (lower end 0 if unset) when the
         airframe has a limit, as MuJoCo clips a ``ctrllimited`` actuator.
         """
-        limit = self.airframe.rotor_limit
-        if limit is not None:
-            low = 0.0 if self.airframe.rotor_min is None else self.airframe.rotor_min
-            commands = np.clip(commands, low, limit)
+        bounds = self.airframe.rotor_range
+        if bounds is not None:
+            commands = np.clip(commands, *bounds)
         u = np.einsum("nij,nj->ni", self._allocation, commands)
         return self._b_p * u[:, 3], self._input_gain * u[:, :3]
 
