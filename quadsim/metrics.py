@@ -36,7 +36,7 @@ def _per_quad(values: np.ndarray | None) -> list[float] | None:
     return None if values is None else [float(v) for v in values]
 
 
-def compute_metrics(scenario: Scenario, result: RunResult, controller: str | None = None) -> dict[str, Any]:
+def compute_metrics(scenario: Scenario, result: RunResult) -> dict[str, Any]:
     """The ``metrics.json`` of a run (fields documented in the README, "Outputs")."""
     log = result.log
     t = log["t"]
@@ -58,15 +58,14 @@ def compute_metrics(scenario: Scenario, result: RunResult, controller: str | Non
             max_post = err[window].max(axis=0)
     k4 = _sample_at(t, 4.0)
     obs = np.linalg.norm(log["observer_error"][-1], axis=1) if t.size else None
-    simulated = t_end
     return {
         "scenario": scenario.name,
         "plant": scenario.plant,
-        "controller": controller or scenario.controller.name,
-        "policy": "model" if (controller or scenario.controller.name) == "model_based" else scenario.controller.policy,
+        "controller": scenario.controller.name,
+        "policy": "model" if scenario.controller.name == "model_based" else scenario.controller.policy,
         "n_quads": scenario.n_quads,
         "duration_s": float(scenario.duration),
-        "simulated_s": simulated,
+        "simulated_s": t_end,
         "diverged": div is not None,
         "diverged_at_s": None if div is None else float(div.time),
         "diverged_quad": None if div is None or div.quad < 0 else int(div.quad) + 1,
@@ -82,7 +81,7 @@ def compute_metrics(scenario: Scenario, result: RunResult, controller: str | Non
         "max_rotor_command": float(np.nanmax(log["rotor_cmd"])) if t.size else None,
         "min_rotor_command": float(np.nanmin(log["rotor_cmd"])) if t.size else None,
         "wall_time_s": float(result.wall_time),
-        "real_time_factor": float(simulated / result.wall_time) if result.wall_time > 0 else None,
+        "real_time_factor": float(t_end / result.wall_time) if result.wall_time > 0 else None,
     }
 
 
