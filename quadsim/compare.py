@@ -295,22 +295,16 @@ ESTIMATORS = (
 )
 
 
-def _per_channel(u_hat: np.ndarray) -> np.ndarray:
-    """``(T, N)`` or ``(T, N, C)`` bound estimates as ``(T, N, C)``."""
-    return u_hat.reshape(u_hat.shape[0], u_hat.shape[1], -1)
-
-
 def estimators_figure(plant: str, logs: dict[str, dict], t_s: float | None, path: Path) -> Path:
     """Bound estimates û_Δp (15) and û_ΔΘ (23) of the compensated controllers per quadrotor.
 
-    One column per input channel when the log keeps one estimate per channel ``(T, N, 3)``,
-    one column for the paper's single estimate ``(T, N)``.
+    One column per input channel: logs hold ``(T, N, 3)`` (the paper's single û repeated).
     """
-    n_channels = _per_channel(next(iter(logs.values()))["u_hat_position"]).shape[2]
+    n_channels = next(iter(logs.values()))["u_hat_position"].shape[2]
     fig, axes = plt.subplots(2, n_channels, figsize=(4 + 3 * n_channels, 5), sharex=True, squeeze=False)
     for row, (key, symbol, channels) in zip(axes, ESTIMATORS):
         for controller, log in logs.items():
-            u_hat = _per_channel(log[key])
+            u_hat = log[key]
             for i in range(u_hat.shape[1]):
                 style = {"color": quad_colour(i), "ls": COMPENSATED_STYLES[controller], "lw": 1.1}
                 for ax, u in zip(row, np.moveaxis(u_hat[:, i], 1, 0)):

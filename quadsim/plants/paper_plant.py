@@ -21,7 +21,7 @@ import numpy as np
 
 from quadsim.airframe import G_M, Airframe
 from quadsim.faults import FaultSchedule
-from quadsim.plants.base import Divergence, Plant, TeamState, first_bad_quad
+from quadsim.plants.base import SANE_BOUNDS, Divergence, Plant, TeamState, first_bad_quad
 from quadsim.plants.coriolis import coriolis_force_trig
 from quadsim.rotations import body_rate_matrix
 
@@ -29,7 +29,6 @@ from quadsim.rotations import body_rate_matrix
 ATTITUDE_MODELS = ("constant", "exact")
 
 #: Bounds beyond which :meth:`PaperPlant.check` declares the state untrustworthy.
-MAX_POSITION, MAX_SPEED, MAX_RATE = 1e4, 1e3, 1e3
 
 
 class PaperPlant(Plant):
@@ -106,7 +105,7 @@ class PaperPlant(Plant):
 
     def check(self) -> Divergence | None:
         """A :class:`Divergence` for the first quadrotor with a non-finite or runaway state."""
-        bad = first_bad_quad(self._state_view(), max_position=MAX_POSITION, max_speed=MAX_SPEED, max_rate=MAX_RATE)
+        bad = first_bad_quad(self._state_view(), **SANE_BOUNDS)
         return None if bad is None else Divergence(self.time, bad[0], bad[1])
 
     # --- model ----------------------------------------------------------------------
