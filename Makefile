@@ -4,9 +4,10 @@ PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
-export MUJOCO_GL ?= egl
+# make's runs keep their learned policies in the checkout, so `make clean` removes them
+export QUADSIM_CACHE_DIR ?= $(CURDIR)/.cache/policies
 
-.PHONY: demo test bench venv clean
+.PHONY: demo test lint bench venv wheel-check clean
 
 venv: $(STAMP)
 
@@ -17,15 +18,22 @@ $(STAMP): pyproject.toml
 
 # The paper's faults make some controllers diverge (exit 3): that is a result, not a failed demo.
 demo: $(STAMP)
-	$(VENV)/bin/quadsim run scenarios/paper_triangle.yaml --video || [ $$? -eq 3 ]
-	$(VENV)/bin/quadsim compare scenarios/paper_triangle.yaml --controllers ftc,ftc_practical,nominal,model_based --plants mujoco,paper
+	$(VENV)/bin/quadsim run paper_triangle --video || [ $$? -eq 3 ]
+	$(VENV)/bin/quadsim compare paper_triangle --controllers ftc,ftc_practical,nominal,model_based --plants mujoco,paper
 	$(VENV)/bin/quadsim render runs/paper_triangle_compare/runs/mujoco_ftc_practical
 	@echo "outputs: runs/paper_triangle/ (video.mp4, figures/, metrics.json) and runs/paper_triangle_compare/ (the practical variant's video in runs/mujoco_ftc_practical/)"
 
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+
 # pytest exits 5 when it collected no test: that is a failure here, not a pass.
-test: $(STAMP)
+test: $(STAMP) lint
 	@$(PY) -m pytest -q; rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "pytest collected no tests: failing"; exit 1; fi; exit $$rc
+
+# the wheel installs anywhere: build it, install it in a fresh venv, fly a shipped scenario elsewhere
+wheel-check:
+	bash .ci/wheel_check
 
 bench: $(STAMP)
 	$(PY) bench/bench_sim.py
@@ -33,4 +41,4 @@ bench: $(STAMP)
 	$(PY) bench/bench_render.py
 
 clean:
-	rm -rf $(VENV) runs .pytest_cache
+	rm -rf $(VENV) runs .pytest_cache .ruff_cache .cache build dist *.egg-info

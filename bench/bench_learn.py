@@ -12,7 +12,8 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from bench_sim import machine  # noqa: E402
-from quadsim.learning import learn  # noqa: E402
+
+from quadsim.learning.learn import learn  # noqa: E402
 from quadsim.scenario import load_scenario  # noqa: E402
 
 
@@ -21,13 +22,17 @@ def main() -> None:
     ap.add_argument("--plants", default="mujoco,paper")
     args = ap.parse_args()
     print(f"machine: {machine()}")
-    print(f"{'plant':<7} {'total':>7} {'att. flight':>11} {'pos. flight':>11} {'LS':>6}  data (intervals × samples)        iterations (att/pos)  worst rel. error (att/pos)")
+    print(
+        f"{'plant':<7} {'total':>7} {'att. flight':>11} {'pos. flight':>11} {'LS':>6}  "
+        "data (intervals × samples)        iterations (att/pos)  worst rel. error (att/pos)"
+    )
     for plant in args.plants.split(","):
         scenario = load_scenario("scenarios/paper_triangle.yaml", [f"plant={plant}"])
         _, report, _ = learn(scenario)
         t = report["timing_s"]
         d = report["data"]
-        data = f"att {d['attitude']['intervals']}×{d['attitude']['samples_per_interval']}, pos {d['position']['intervals']}×{d['position']['samples_per_interval']}"
+        att, pos = d["attitude"], d["position"]
+        data = f"att {att['intervals']}×{att['samples_per_interval']}, pos {pos['intervals']}×{pos['samples_per_interval']}"
         its = "/".join(f"{q['attitude']['iterations']},{q['position']['iterations']}" for q in report["quads"])
         worst = (
             max(q["attitude"]["relative_error"] for q in report["quads"]),

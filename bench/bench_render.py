@@ -25,9 +25,9 @@ from pathlib import Path  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from quadsim import video  # noqa: E402
-from quadsim.render import RunLog, RunRenderer, render_run  # noqa: E402
-from quadsim.team import Team, build_team, load_team_xml  # noqa: E402
+from quadsim.output import video  # noqa: E402
+from quadsim.output.render import RunLog, RunRenderer, render_run  # noqa: E402
+from quadsim.sim.team import Team, build_team, load_team_xml  # noqa: E402
 
 AIRFRAME = Path(__file__).resolve().parent.parent / "models" / "paper_quad" / "paper_quad.xml"
 SIZES = ((640, 480), (1280, 720))

@@ -16,9 +16,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from quadsim.run import execute  # noqa: E402
 from quadsim.scenario import load_scenario, parse_scenario  # noqa: E402
-from quadsim.team import build_team  # noqa: E402
+from quadsim.sim.run import execute  # noqa: E402
+from quadsim.sim.team import build_team  # noqa: E402
 
 
 def machine() -> str:
@@ -80,7 +80,10 @@ def main() -> None:
     # no faults: the paper faults make some controllers diverge, and a short run times nothing
     paper = load_scenario("scenarios/paper_triangle.yaml", ["controller.policy=model", "faults=[]"])
     cases = [
-        ("paper_triangle N=3, model_based", paper.model_copy(update={"controller": paper.controller.model_copy(update={"name": "model_based"})})),
+        (
+            "paper_triangle N=3, model_based",
+            paper.model_copy(update={"controller": paper.controller.model_copy(update={"name": "model_based"})}),
+        ),
         ("paper_triangle N=3, ftc", paper),
         ("ring N=30, model_based", parse_scenario(ring_scenario(30, 10.0), "ring30")),
     ]
@@ -91,7 +94,8 @@ def main() -> None:
     paper_plant = load_scenario(
         "scenarios/paper_triangle.yaml", ["controller.policy=model", "plant=paper", "controller.name=model_based", "faults=[]"]
     )
-    rows.append(("paper plant N=3, model_based", paper_plant.physics.timestep, closed_loop_rate(paper_plant, 1), float("nan"), float("nan")))
+    plant_rate = closed_loop_rate(paper_plant, 1)
+    rows.append(("paper plant N=3, model_based", paper_plant.physics.timestep, plant_rate, float("nan"), float("nan")))
     print(f"{'case':<34} {'physics':>8} {'closed loop':>12} {'bare mj_step':>13} {'bare/closed':>11}")
     for label, dt, rtf, bare, ratio in rows:
         print(f"{label:<34} {1 / dt:>6.0f}Hz {rtf:>10.1f}x {bare:>12.0f}x {ratio:>11.1f}")

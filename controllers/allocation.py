@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-#: G_m of eq. (4), rotor layout of PAPER.md E1.
+#: G_m of eq. (4), rotor layout of docs/decisions.md E1.
 G_M = np.array(
     [
         [0.0, 1.0, 0.0, -1.0],

@@ -1,4 +1,4 @@
-"""Attitude references from the position input, eq. (17) and its exact form (PAPER.md E13).
+"""Attitude references from the position input, eq. (17) and its exact form (docs/decisions.md E13).
 
 The position loop asks for ``u_p = R(Θ) e3 u_z`` (eq. (5)).  Given a yaw ψ, the exact
 inversion is ``u_z = ‖u_p‖``, ``φ_r = asin((u_px sψ − u_py cψ)/u_z)``,

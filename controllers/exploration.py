@@ -1,4 +1,4 @@
-"""Exploration signals for off-policy learning: sums of many sinusoids (PAPER.md §6).
+"""Exploration signals for off-policy learning: sums of many sinusoids (docs/paper-notes.md §6).
 
 One sinusoid per channel is not enough to excite every direction of the
 least-squares problem; many random frequencies are.

@@ -20,12 +20,47 @@ from typing import Callable
 
 import numpy as np
 
-from controllers.allocation import allocate
-from controllers.attitude_reference import exact_attitude_reference, paper_attitude_reference
-from controllers.ftc import Compensator, CompensatorConfig
-from controllers.observer import DistributedObserver, ObserverIntegrator
-from controllers.policy import PolynomialPolicy
-from controllers.tracking import angles_near
+from .allocation import allocate
+from .attitude_reference import exact_attitude_reference, paper_attitude_reference
+from .effectiveness import EffectivenessEstimator, FaultDetector, euler_rate_matrix, measured_outputs
+from .fault_allocation import allocate_with_effectiveness
+from .ftc import Compensator, CompensatorConfig
+from .observer import DistributedObserver, ObserverIntegrator
+from .policy import PolynomialPolicy
+from .tracking import angles_near
+
+
+@dataclass
+class EffectivenessConfig:
+    """Rotor effectiveness from flight data and the allocation that uses it (controllers ``realloc``).
+
+    Attributes
+    ----------
+    B : (N, 4, 4) healthy input map ``y = B ω² + offset``, ``y = [f, ω̇_x, ω̇_y, ω̇_z]`` (from data)
+    offset : (N, 4)
+    residual_std : (N, 4) output noise the estimator weighs the outputs by
+    rotor_range : (low, high) the actuators' command range (ω²), the flight computer's own limits
+    forgetting_time : memory of the recursive least squares [s]
+    gravity : g [m/s²] of the accelerometer reference
+    threshold, dwell, release_ratio : the fault detector's (:class:`~.effectiveness.FaultDetector`)
+    reallocate : invert the estimated map (True) or only estimate and detect (False, allocation (4))
+    confidence_sigmas : the detector sees ``ρ̂ + this · standard error``, an upper confidence bound
+    rate_scale : body rate [rad/s] at which a sample's weight halves: the map ``B`` leaves out the
+        gyroscopic term ``ω × I ω``, which grows as ``|ω|²`` (weight ``1 / (1 + |ω|²/rate_scale²)``)
+    """
+
+    B: np.ndarray
+    offset: np.ndarray
+    residual_std: np.ndarray
+    rotor_range: tuple[float, float]
+    forgetting_time: float = 0.1
+    gravity: float = 9.81
+    threshold: float = 0.15
+    dwell: float = 0.05
+    release_ratio: float = 0.5
+    reallocate: bool = True
+    rate_scale: float = 10.0
+    confidence_sigmas: float = 2.0
 
 
 @dataclass
@@ -46,9 +81,11 @@ class FormationConfig:
     yaw_reference : ψ_r [rad]
     observer_initial : (N, 6) ς(0); zeros if None
     reference_override : for learning flights: ``t -> (N, 6)`` replaces the observer
-        state ς (the reference is then the learning episode's own, PAPER.md §6)
+        state ς (the reference is then the learning episode's own, docs/paper-notes.md §6)
     position_exploration : for learning flights: ``t -> (N, 3)`` added to ``u_p``
         (the behaviour input of Algorithm 3.2)
+    effectiveness : rotor effectiveness estimation, fault detection and fault-aware allocation
+        (None: allocation (4) with ``G_m``)
     """
 
     attitude_period: float
@@ -66,6 +103,7 @@ class FormationConfig:
     observer_initial: np.ndarray | None = None
     reference_override: Callable[[float], np.ndarray] | None = None
     position_exploration: Callable[[float], np.ndarray] | None = None
+    effectiveness: EffectivenessConfig | None = None
 
 
 class FormationController:
@@ -105,6 +143,24 @@ class FormationController:
         self._hover_ff = self._gravity_feedforward()
         self.signals: dict[str, np.ndarray] = {}
         self._no_estimate = np.zeros((n, 1))
+        self._reset_effectiveness()
+
+    def _reset_effectiveness(self) -> None:
+        e = self.config.effectiveness
+        self.estimator = self.detector = None
+        self._previous = None  # (v, Θ, dΘ) of the last attitude step
+        self._applied = None  # the commands the rotors received since then (clipped to their range)
+        self.allocation_level = np.zeros(self.n)
+        if e is None:
+            return
+        # the map was fitted at a noise level; a floor of 1 % of each output's hover scale keeps
+        # a near-perfect fit (noiseless simulation) from being trusted beyond the model's fidelity
+        hover_scale = np.abs(e.B).sum(axis=2) * np.mean(self.config.hover_command) / 4.0
+        sigma = np.maximum(np.asarray(e.residual_std, dtype=float), 0.01 * hover_scale)
+        self.estimator = EffectivenessEstimator(
+            e.B, e.offset, e.forgetting_time, self.config.attitude_period, residual_std=sigma
+        )
+        self.detector = FaultDetector(self.n, e.threshold, e.dwell, e.release_ratio)
 
     def _gravity_feedforward(self) -> np.ndarray:
         ff = self.config.position_policy.at_zero()
@@ -143,7 +199,30 @@ class FormationController:
         u_star = c.attitude_policy(X_att)
         u_tau = u_star if self.att_comp is None else self.att_comp.step(t, u_star, c.attitude_period)
         self.u_tau = u_tau
-        return allocate(u_tau, self.u_z)
+        if c.effectiveness is None:
+            return allocate(u_tau, self.u_z)
+        return self._allocate_with_estimate(t, meas, u_tau)
+
+    def _allocate_with_estimate(self, t: float, meas, u_tau: np.ndarray) -> np.ndarray:
+        """Update ρ̂ from the last interval, detect, and invert ``G_m diag(ρ̂)`` within the rotor range."""
+        e = self.config.effectiveness
+        if self._previous is not None:
+            v0, euler0, rate0 = self._previous
+            y = measured_outputs(v0, meas.v, euler0, meas.euler, rate0, meas.euler_rate, self.config.attitude_period, e.gravity)
+            rate = np.einsum("nij,nj->ni", euler_rate_matrix(meas.euler), meas.euler_rate)
+            weight = 1.0 / (1.0 + np.einsum("ni,ni->n", rate, rate) / e.rate_scale**2)
+            rho = self.estimator.update(y, self._applied, weight)
+            # flag on an upper confidence bound: a dip the data do not yet support raises nothing
+            self.detector.update(t, rho + e.confidence_sigmas * self.estimator.confidence)
+        self._previous = (meas.v.copy(), meas.euler.copy(), meas.euler_rate.copy())
+        lo, hi = e.rotor_range
+        if e.reallocate:
+            v = np.concatenate([u_tau, self.u_z[:, None]], axis=1)
+            commands, self.allocation_level, _ = allocate_with_effectiveness(v, self.estimator.rho, lo, hi)
+        else:
+            commands = allocate(u_tau, self.u_z)
+        self._applied = np.clip(commands, lo, hi)
+        return commands
 
     def _per_channel(self, comp: Compensator | None) -> np.ndarray:
         """Estimator state per input channel, (N, 3) — or (N, 1) for the paper's single û,
@@ -167,6 +246,10 @@ class FormationController:
             "u_hat_position": self._per_channel(self.pos_comp),
             "u_hat_attitude": self._per_channel(self.att_comp),  # the û each law used at t
         }
+        if self.estimator is not None:
+            self.signals["effectiveness_estimate"] = self.estimator.rho
+            self.signals["fault_detected"] = self.detector.flags
+            self.signals["allocation_level"] = self.allocation_level
         if self.config.reference_override is None:
             self.zeta = self._integrator.step(self.zeta, leader_state)
         self.k += 1

@@ -5,8 +5,8 @@ Both subsystems use the same structure::
     u = ½ u* + û² R u* / (‖R u*‖ û + σ(t))              (14), (22)
     dû/dt = −k_σ σ(t) û + 2 k_σ ‖R u*‖                   (15), (23)
 
-The paper's ``σ(t) = e^{−t}`` vanishes, so the law tends to ``û·u*/‖u*‖`` (PAPER.md
-E12).  ``mode="practical"`` keeps ``σ(t) ≥ σ_floor`` (a continuous law) and projects
+The paper's ``σ(t) = e^{−t}`` vanishes, so the law tends to ``û·u*/‖u*‖``
+(docs/decisions.md E12).  ``mode="practical"`` keeps ``σ(t) ≥ σ_floor`` (a continuous law) and projects
 ``û`` onto ``[0, û_max]`` (a bounded estimator), optionally one estimator per input
 channel.  ``signed=True`` (practical, per channel) replaces the law by integral
 action on the policy's demand: ``u = u* + û``, ``dû/dt = k_σ(R u* − λ û)``, which

@@ -7,7 +7,7 @@ were applied, the cost weights — and never a model of the plant.
 
 Critic and actor are linear in their weights, ``V(X) = W_c^T phi(X)`` and
 ``u(X) = W_a^T psi(X)`` with ``W_a`` shaped ``(n_psi, m)``.  The data come from a
-behaviour input ``u`` (PAPER.md, erratum E5): at iteration ``n`` the exploration
+behaviour input ``u`` (docs/decisions.md E5): at iteration ``n`` the exploration
 term of (16)/(24) is ``u - u^n(X)``, recomputed from the same data for each new
 target policy ``u^n``.  For every interval ``[t, t + dt]`` the identity
 
@@ -221,7 +221,7 @@ def integrate_intervals(X: Any, U: Any, sample_time: float, alpha: float, state_
     Trapezoid rule on the state-dependent integrands, discount weight included:
     ``int f ~ h (f_0/2 + f_1 + ... + f_{S-1} + f_S/2)``.  For ``I_pu`` the held input
     multiplies the average of ``e^{-alpha(tau-t)} psi`` at the two ends of its step.
-    The quadrature error is ``O(h^2)`` (PAPER.md section 6): integrate at the
+    The quadrature error is ``O(h^2)`` (docs/paper-notes.md §6): integrate at the
     physics rate.
     """
     X = np.asarray(X, dtype=float)
@@ -363,7 +363,7 @@ def _validate_problem(data: IntervalData, R: np.ndarray, W_actor: np.ndarray) ->
 
 def solve_off_policy_irl(data: IntervalData, R: Any, initial_actor: Any, tol: float = 1e-8,
                          max_iter: int = 30, max_condition: float = 1e10) -> IRLResult:
-    """Off-policy policy iteration, equations (16)/(24) with erratum E5 of PAPER.md.
+    """Off-policy policy iteration, equations (16)/(24) with decision E5 of docs/decisions.md.
 
     At iteration ``n`` the critic ``W_c`` of ``V^n`` and the improved actor
     ``W_a^{n+1}`` are solved together by least squares over all intervals from the

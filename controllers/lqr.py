@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import solve_continuous_are
 
-from controllers.tracking import tracking_state_weight
+from .tracking import tracking_state_weight
 
 
 def discounted_lqr(A, B, Q, R, alpha: float) -> tuple[np.ndarray, np.ndarray]:

@@ -6,7 +6,7 @@ offset ``δ̄_i``) from its neighbours' estimates and, if pinned, the leader's s
     dς_i/dt = A_p0 ς_i + γ_i [ Σ_j w_ij (ς_j − ς_i + δ̄_ij) + ρ_i (x_p0 + δ̄_i − ς_i) ]
 
 With ``δ̄_ij = δ̄_i − δ̄_j`` the error ``x̃_i = ς_i − δ̄_i − x_p0`` obeys
-``dx̃/dt = (I_N ⊗ A_p0 − Γ(L + P) ⊗ I_6) x̃`` (PAPER.md §5).
+``dx̃/dt = (I_N ⊗ A_p0 − Γ(L + P) ⊗ I_6) x̃`` (docs/paper-notes.md §5).
 """
 
 from __future__ import annotations

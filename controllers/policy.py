@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers.bases import PolynomialBasis
+from .bases import PolynomialBasis
 
 
 class PolynomialPolicy:

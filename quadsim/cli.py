@@ -1,4 +1,4 @@
-"""Command line: ``quadsim run | learn | compare | envelope | render``.
+"""Command line: ``quadsim run | learn | compare | envelope | render | scenarios``.
 
 Exit codes: 0 success, 1 unexpected error, 2 bad input (nothing written),
 3 the run diverged (log and metrics written, marked as diverged), 4 no usable
@@ -13,8 +13,6 @@ import sys
 import zipfile
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-
 EXIT_OK, EXIT_ERROR, EXIT_BAD_INPUT, EXIT_DIVERGED, EXIT_RENDER = 0, 1, 2, 3, 4
 
 
@@ -28,6 +26,12 @@ def _load(args):
     return load_scenario(args.scenario, args.set)
 
 
+def _cache(args):
+    from quadsim.learning.cache import CacheSettings
+
+    return CacheSettings(args.cache_dir, use=not args.no_cache)
+
+
 def _out_dir(args, scenario, default_leaf: str | None = None) -> Path:
     if args.out:
         return Path(args.out)
@@ -35,11 +39,14 @@ def _out_dir(args, scenario, default_leaf: str | None = None) -> Path:
 
 
 def cmd_run(args) -> int:
-    from quadsim.run import execute, summary_table, write_outputs
+    from quadsim.sim.feasibility import fault_feasibility, feasibility_lines
+    from quadsim.sim.run import execute, summary_table, write_outputs
 
     scenario = _load(args)
     out = _out_dir(args, scenario)
-    result = execute(scenario, progress=not args.quiet)
+    for line in feasibility_lines(fault_feasibility(scenario)):
+        print(line)
+    result = execute(scenario, progress=not args.quiet, cache=_cache(args))
     metrics = write_outputs(scenario, result, out)
     print(summary_table(metrics))
     print(f"outputs in {out}/")
@@ -51,12 +58,12 @@ def cmd_run(args) -> int:
 
 
 def cmd_learn(args) -> int:
-    from quadsim.learning import learn_and_write
+    from quadsim.learning.cache import learn_and_write
 
     scenario = _load(args)
     out = _out_dir(args, scenario, "policy")
-    report = learn_and_write(scenario, out, progress=not args.quiet)
-    from quadsim.learning import report_table
+    report = learn_and_write(scenario, out, progress=not args.quiet, cache=_cache(args))
+    from quadsim.learning.report import report_table
 
     print(report_table(report))
     print(f"policy in {out}/policy.npz, report in {out}/learning_report.json")
@@ -68,11 +75,11 @@ def _csv(text: str) -> list[str]:
 
 
 def cmd_compare(args) -> int:
-    from quadsim.compare import compare, comparison_table
+    from quadsim.experiments.compare import compare, comparison_table
 
     scenario = _load(args)
     out = _out_dir(args, scenario, "compare")
-    report = compare(scenario, _csv(args.controllers), _csv(args.plants), out, progress=not args.quiet)
+    report = compare(scenario, _csv(args.controllers), _csv(args.plants), out, progress=not args.quiet, cache=_cache(args))
     print(comparison_table(report))
     print(f"outputs in {out}/")
     return EXIT_OK
@@ -88,7 +95,7 @@ def _levels(text: str, source: str) -> list[float]:
 
 
 def cmd_envelope(args) -> int:
-    from quadsim.envelope import envelope, envelope_table
+    from quadsim.experiments.envelope import envelope, envelope_table
 
     scenario = _load(args)
     out = _out_dir(args, scenario, "envelope")
@@ -102,6 +109,7 @@ def cmd_envelope(args) -> int:
         threshold=args.threshold,
         out_dir=out,
         progress=not args.quiet,
+        cache=_cache(args),
     )
     print(envelope_table(report))
     print(f"outputs in {out}/")
@@ -109,7 +117,7 @@ def cmd_envelope(args) -> int:
 
 
 def _render(run_dir: Path, out, camera, width, height, fps, progress: bool, quality: str = "fast") -> int:
-    from quadsim.render import RenderBackendError, render_run
+    from quadsim.output.render import RenderBackendError, render_run
 
     try:
         path = render_run(
@@ -137,54 +145,122 @@ def cmd_render(args) -> int:
         return EXIT_BAD_INPUT
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="quadsim", description="Fault-tolerant formation flight of quadrotor teams.")
-    sub = p.add_subparsers(dest="command", required=True)
+def cmd_scenarios(args) -> int:
+    from quadsim import resources
 
-    def scenario_args(sp):
-        sp.add_argument("scenario", help="scenario YAML file")
-        sp.add_argument("--out", help="output folder (default runs/<scenario name>[_<command>])")
+    for name in resources.shipped_scenario_names():
+        path = resources.scenarios_dir() / f"{name}.yaml"
+        print(f"{name:<24} {_first_comment(path)}")
+    print(f"(in {resources.scenarios_dir()}; run one with: quadsim run NAME)")
+    return EXIT_OK
+
+
+def _first_comment(path: Path) -> str:
+    """The first comment line of a scenario file: its one-line description."""
+    for line in path.read_text().splitlines():
+        if line.startswith("#"):
+            return line.lstrip("# ").strip()
+    return ""
+
+
+class _Formatter(argparse.RawDescriptionHelpFormatter):
+    """Each option's default in ``--help`` (unless its help already says it, or it is a flag)."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        no_default = action.default in (None, False, [], argparse.SUPPRESS) or not action.option_strings
+        if "default" in text or no_default:
+            return text
+        return f"{text} (default: %(default)s)"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    import quadsim
+
+    p = argparse.ArgumentParser(
+        prog="quadsim",
+        description="Fault-tolerant formation flight of quadrotor teams: fly, learn, compare, sweep, render.",
+        epilog="Exit codes: 0 ok, 1 unexpected error, 2 bad input (nothing written), 3 a run diverged, 4 no off-screen GL.",
+        formatter_class=_Formatter,
+    )
+    p.add_argument("--version", action="version", version=f"quadsim {quadsim.__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def add(name, help_text, func):
+        sp = sub.add_parser(name, help=help_text, description=help_text, formatter_class=_Formatter)
+        sp.set_defaults(func=func)
+        return sp
+
+    def scenario_args(sp, learns: bool = True):
+        sp.add_argument("scenario", help="scenario YAML file, or the name of a shipped scenario (see `quadsim scenarios`)")
+        sp.add_argument("--out", help="output folder (default: runs/<scenario name>[_<command>] in the working folder)")
         sp.add_argument(
-            "--set", action="append", default=[], metavar="KEY.PATH=VALUE", help="override a field (value is YAML)"
+            "--set", action="append", default=[], metavar="KEY.PATH=VALUE",
+            help="override a field (the value is YAML; sibling defaults are kept); repeatable",
         )
         sp.add_argument("--quiet", action="store_true", help="no progress bars")
+        if learns:
+            sp.add_argument("--no-cache", action="store_true", help="learn afresh: neither read nor write the policy cache")
+            sp.add_argument(
+                "--cache-dir", default=None,
+                help="policy cache folder (default: $QUADSIM_CACHE_DIR, else ~/.cache/quadsim/policies)",
+            )
 
-    sp = sub.add_parser("run", help="fly a scenario headless: log, metrics, figures")
+    sp = add("run", "fly a scenario headless: log, metrics, figures (and a video with --video)", cmd_run)
     scenario_args(sp)
-    sp.add_argument("--video", action="store_true", help="render video.mp4 after the run")
-    sp.set_defaults(func=cmd_run)
+    sp.add_argument("--video", action="store_true", help="render video.mp4 (follow camera, 640x480) after the run")
 
-    sp = sub.add_parser("learn", help="learn the position and attitude policies by off-policy IRL")
+    sp = add("learn", "learn the position and attitude policies from flight data (off-policy IRL)", cmd_learn)
     scenario_args(sp)
-    sp.set_defaults(func=cmd_learn)
 
-    sp = sub.add_parser("compare", help="run several controllers on several plants under the same faults")
+    sp = add("compare", "fly several controllers on several plants under the scenario's faults", cmd_compare)
     scenario_args(sp)
-    sp.add_argument("--controllers", default="ftc,ftc_practical,nominal,model_based")
-    sp.add_argument("--plants", default="mujoco,paper")
-    sp.set_defaults(func=cmd_compare)
+    sp.add_argument(
+        "--controllers", default="ftc,ftc_practical,nominal,model_based,realloc,ftc_realloc", help="comma-separated controller names"
+    )
+    sp.add_argument("--plants", default="mujoco,paper", help="comma-separated plant names")
 
-    sp = sub.add_parser("envelope", help="sweep one rotor's effectiveness: where does each controller hold?")
+    sp = add("envelope", "sweep one rotor's effectiveness: down to which level does each controller hold?", cmd_envelope)
     scenario_args(sp)
-    sp.add_argument("--controllers", default="ftc,ftc_practical,nominal")
-    sp.add_argument("--plants", default=None, help="default: the scenario's plant")
+    sp.add_argument("--controllers", default="ftc,ftc_practical,nominal,realloc", help="comma-separated controller names")
+    sp.add_argument("--plants", default=None, help="comma-separated plant names (default: the scenario's plant)")
     sp.add_argument("--quad", type=int, default=1, help="faulty quadrotor (1-based)")
     sp.add_argument("--rotor", type=int, default=1, help="faulty rotor (1-4)")
-    sp.add_argument("--levels", default=None, help="comma-separated effectiveness values (default 1.0 … 0.05)")
-    sp.add_argument("--threshold", type=float, default=0.2, help="post-fault RMS error bound [m]")
-    sp.set_defaults(func=cmd_envelope)
+    sp.add_argument("--levels", default=None, help="comma-separated effectiveness values (default: 1.0, 0.9, ..., 0.1, 0.05)")
+    sp.add_argument("--threshold", type=float, default=0.2, help="a level passes below this worst post-fault RMS error [m]")
 
-    sp = sub.add_parser("render", help="render a finished run directory to MP4 (off-screen)")
-    sp.add_argument("run_dir")
-    sp.add_argument("--out", default=None, help="video file (default RUN_DIR/video.mp4)")
-    sp.add_argument("--camera", default="follow", help="follow | wide | quad{i} (0-based: quad0 chases q1)")
-    sp.add_argument("--width", type=int, default=640)
-    sp.add_argument("--height", type=int, default=480)
-    sp.add_argument("--fps", type=int, default=30)
+    sp = add("render", "render a finished run directory to MP4 (off-screen, either plant)", cmd_render)
+    sp.add_argument("run_dir", help="a run directory (holds log.npz and team.xml)")
+    sp.add_argument("--out", default=None, help="video file (default: RUN_DIR/video.mp4)")
+    sp.add_argument("--camera", default="follow", help="follow | wide | quad{i} (0-based: quad0 chases quadrotor 1)")
+    sp.add_argument("--width", type=int, default=640, help="frame width [px]")
+    sp.add_argument("--height", type=int, default=480, help="frame height [px]")
+    sp.add_argument("--fps", type=int, default=30, help="frames per second of simulated time")
     sp.add_argument("--quality", choices=("fast", "high"), default="fast", help="high: shadows, reflections, 4x MSAA (slower)")
-    sp.add_argument("--quiet", action="store_true")
-    sp.set_defaults(func=cmd_render)
+    sp.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    add("scenarios", "list the shipped scenarios (run one by name: quadsim run NAME)", cmd_scenarios)
     return p
+
+
+def _renders(args) -> bool:
+    """Whether this command draws frames (only those choose a GL backend)."""
+    return args.command == "render" or bool(getattr(args, "video", False))
+
+
+def _choose_gl(args) -> None:
+    """Pick MuJoCo's GL backend for this process, before MuJoCo is imported.
+
+    A command that renders gets EGL on Linux (off-screen, no display needed; MuJoCo's own
+    choice elsewhere); every other command gets none at all (``disable``), so it works on a
+    machine without any GL.  A ``MUJOCO_GL`` already set by the user is kept.
+    """
+    if "MUJOCO_GL" in os.environ:
+        return
+    if not _renders(args):
+        os.environ["MUJOCO_GL"] = "disable"
+    elif sys.platform.startswith("linux"):
+        os.environ["MUJOCO_GL"] = "egl"
 
 
 def _mujoco_importable() -> bool:
@@ -205,6 +281,7 @@ def main(argv: list[str] | None = None) -> int:
     from quadsim.scenario import ScenarioError
 
     args = build_parser().parse_args(argv)
+    _choose_gl(args)
     if not _mujoco_importable():
         return EXIT_RENDER
     try:

@@ -1,6 +1,6 @@
 # Section 4 of Zhao, Liu, Lewis: three quadrotors form a triangle around a virtual leader
 # moving at constant velocity; one rotor of each loses effectiveness at t_s = 4 s.
-# Every number of PAPER.md section 4 is here; every choice the paper leaves open (E7)
+# Every number of docs/paper-notes.md §4 is here; every choice the paper leaves open (E7)
 # is marked "choice" with the reason.  Indices of quadrotors and rotors are 1-based.
 name: paper_triangle
 seed: 0
@@ -52,7 +52,7 @@ controller:
   position:
     Q: [10.0, 10.0, 10.0]           # choice (E7): ~1.8 rad/s closed loop, error < 5 cm by 4 s from the paper's start
     R: [1.0, 1.0, 1.0]              # R_p = I3 (Section 4)
-    alpha: 0.1                      # 1/s, choice (E7): small, so the discount costs little margin (PAPER.md 6)
+    alpha: 0.1                      # 1/s, choice (E7): small, so the discount costs little margin (docs/paper-notes.md §6)
   attitude:
     Q: [100.0, 100.0, 100.0]        # choice (E7): ~20 rad/s roll/pitch, ~33 rad/s yaw, well above the position loop
     R: [1.0, 1.0, 1.0]              # R_Theta = I3 (Section 4)

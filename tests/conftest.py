@@ -9,6 +9,8 @@ import os
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports dm_control / the renderer
+# learned policies of the test session stay in the checkout (`make clean` removes them), never in $HOME
+os.environ.setdefault("QUADSIM_CACHE_DIR", str(Path(__file__).resolve().parent.parent / ".cache" / "policies"))
 
 import pytest  # noqa: E402
 import yaml  # noqa: E402

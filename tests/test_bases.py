@@ -8,8 +8,7 @@ from math import comb
 
 import numpy as np
 import pytest
-
-from controllers.bases import PolynomialBasis
+from quadsim.controllers.bases import PolynomialBasis
 
 
 def direct_monomials(X: np.ndarray, exponents: np.ndarray) -> np.ndarray:

@@ -2,7 +2,7 @@
 
 Exit codes (cli.py): 0 success, 2 bad input with nothing written, 3 diverged (outputs
 written and marked).  Metrics are recomputed here from ``log.npz`` against the true
-reference ``p_0(0) + dp_0 t + δ_i`` (δ_i of PAPER.md E6).
+reference ``p_0(0) + dp_0 t + δ_i`` (δ_i of docs/decisions.md E6).
 """
 
 import json
@@ -17,8 +17,9 @@ import pytest
 import yaml
 
 from quadsim.cli import main
-from quadsim.loop import LOG_FIELDS
+from quadsim.output.log import LOG_FIELDS
 from quadsim.scenario import load_scenario
+from quadsim.sim.controller import OPTIONAL_SIGNALS
 
 REPO = Path(__file__).resolve().parent.parent
 PAPER = str(REPO / "scenarios" / "paper_triangle.yaml")
@@ -133,7 +134,10 @@ def test_log_has_every_documented_field_and_shape(good_run):
     for key, (shape, _, _) in LOG_FIELDS.items():
         expected = tuple(sizes[d] if d in sizes else int(d) for d in shape.strip("()").replace(" ", "").split(",") if d)
         assert log[key].shape == expected, (key, log[key].shape, shape)
-        assert np.isfinite(log[key]).all(), key
+        if key in OPTIONAL_SIGNALS:  # NaN by definition for a controller without an estimator
+            assert np.isnan(log[key]).all(), key
+        else:
+            assert np.isfinite(log[key]).all(), key
 
 
 def test_metrics_are_against_the_true_reference(good_run):
@@ -178,7 +182,7 @@ def test_diverging_run(tmp_path, capsys):
     # the log ends at the last trustworthy sample, one attitude period before the failing check
     assert t[-1] < m["diverged_at_s"] <= t[-1] + 0.005 + 1e-9
     assert {log[k].shape[0] for k in log.files} == {t.size}
-    for key in log.files:
+    for key in set(log.files) - set(OPTIONAL_SIGNALS):
         assert np.isfinite(log[key]).all(), key
     assert m["simulated_s"] == pytest.approx(t[-1])
 

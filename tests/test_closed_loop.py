@@ -2,7 +2,7 @@
 determinism, and every scenario file stepped without a MuJoCo warning.
 
 Formation errors are recomputed here from the logged positions against the true reference
-``p_0(0) + dp_0 t + δ_i`` (constant-velocity leader, δ_i of PAPER.md E6), not taken from the
+``p_0(0) + dp_0 t + δ_i`` (constant-velocity leader, δ_i of docs/decisions.md E6), not taken from the
 run's own metrics.
 """
 
@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 import yaml
 
-from quadsim import build
-from quadsim.loop import simulate
-from quadsim.metrics import compute_metrics
-from quadsim.run import execute, resolve_policies
+from quadsim.output.metrics import compute_metrics
 from quadsim.scenario import load_scenario
+from quadsim.sim import build
+from quadsim.sim.loop import simulate
+from quadsim.sim.run import execute, resolve_policies
 
 REPO = Path(__file__).resolve().parent.parent
 E6 = np.array([[1.5, 1.0, 0.0], [-1.5, 1.75, 0.0], [0.0, -2.75, 0.0]])
@@ -49,7 +49,7 @@ def test_model_based_formation_accuracy(load_paper, plant):
     log = result.log
     assert log["t"][-1] == pytest.approx(20.0)
     err = true_formation_error(s, log)
-    assert err[0].min() > 0.5  # it starts far from the formation (PAPER.md section 4)
+    assert err[0].min() > 0.5  # it starts far from the formation (docs/paper-notes.md §4)
     assert (err[at(log, 4.0)] < 0.05).all(), err[at(log, 4.0)]
     assert (err[-1] < 0.01).all(), err[-1]
     # the logged reference is the true one

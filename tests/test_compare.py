@@ -8,10 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from quadsim.airframe import Airframe
-from quadsim.compare import compare, comparison_table, improvement, json_ready
-from quadsim.envelope import envelope, envelope_level, envelope_table, sweep_fault_time
+from quadsim.experiments.common import json_ready
+from quadsim.experiments.compare import compare, comparison_table, improvement
+from quadsim.experiments.envelope import envelope, envelope_level, envelope_table, sweep_fault_time
 from quadsim.scenario import ScenarioError, load_scenario
+from quadsim.sim.airframe import Airframe
 
 SCENARIO = "scenarios/paper_triangle.yaml"
 SHORT = ["duration=5", "controller.policy=model"]

@@ -1,4 +1,4 @@
-"""J(Θ) and C(Θ, dΘ) of eq. (1) / PAPER.md section 7 against Lagrangian and rigid-body mechanics.
+"""J(Θ) and C(Θ, dΘ) of eq. (1) / docs/paper-notes.md §7 against Lagrangian and rigid-body mechanics.
 
 The oracles are not the formulas under test: ``J̇`` and ``∂(dΘᵀ J dΘ)/∂Θ`` come from
 central finite differences of ``J(Θ) = Wᵀ I W``, and the Euler-angle dynamics are checked
@@ -14,8 +14,8 @@ product of sines and cosines of angles (derivatives bounded by small integers) t
 import numpy as np
 import pytest
 
-from quadsim.plants.coriolis import coriolis_force, coriolis_matrix, euler_inertia
-from quadsim.rotations import body_rate_matrix
+from quadsim.sim.plants.coriolis import coriolis_force, coriolis_matrix, euler_inertia
+from quadsim.sim.rotations import body_rate_matrix
 
 INERTIA = np.array([3.1e-3, 4.7e-3, 8.3e-3])  # asymmetric: Ixx ≠ Iyy ≠ Izz
 H = 1e-5

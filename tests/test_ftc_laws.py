@@ -13,16 +13,16 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from quadsim.controllers.allocation import G_M, allocate, virtual_inputs
+from quadsim.controllers.attitude_reference import exact_attitude_reference, paper_attitude_reference
+from quadsim.controllers.formation import FormationConfig, FormationController
+from quadsim.controllers.ftc import Compensator, CompensatorConfig, compensated_input, estimator_rate
+from quadsim.controllers.observer import DistributedObserver
+from quadsim.controllers.policy import PolynomialPolicy
 from scipy.linalg import solve_continuous_are
 from scipy.optimize import brentq
 
-from controllers.allocation import G_M, allocate, virtual_inputs
-from controllers.attitude_reference import exact_attitude_reference, paper_attitude_reference
-from controllers.formation import FormationConfig, FormationController
-from controllers.ftc import Compensator, CompensatorConfig, compensated_input, estimator_rate
-from controllers.observer import DistributedObserver
-from controllers.policy import PolynomialPolicy
-from quadsim.rotations import thrust_direction
+from quadsim.sim.rotations import thrust_direction
 
 # Double precision, a handful of operations: hand values agree to a few ulp of O(1) numbers.
 HAND_TOL = 1e-12
@@ -484,7 +484,7 @@ def test_attitude_law_22_inside_the_controller():
 
 def test_yaw_error_is_wrapped():
     """ψ = −3.1 rad against ψ_r = 3.1 rad is 0.083 rad away, not 6.2: the policy sees the short way."""
-    from controllers.tracking import angles_near
+    from quadsim.controllers.tracking import angles_near
 
     got = angles_near(np.array([[0.0, 0.0, -3.1]]), np.array([[0.0, 0.0, 3.1]]))
     np.testing.assert_allclose(got[0, 2] - 3.1, 2 * np.pi - 6.2, atol=1e-12)

@@ -1,4 +1,7 @@
-"""The learner's boundary (PAPER.md section 1): ``controllers/`` sees data arrays, never the simulator.
+"""The learner's boundary (docs/paper-notes.md §1): ``controllers/`` sees data arrays, never the simulator.
+
+``controllers/`` installs as ``quadsim.controllers``: its modules import each other relatively
+and nothing of the rest of ``quadsim`` (whose package ``__init__`` imports nothing).
 
 ``tests/test_irl_oracle.py::test_learner_sees_only_data`` already rejects ``import``s of
 ``quadsim``/``mujoco``/``dm_control`` and bare ``open(...)`` calls.  This file adds what that
@@ -9,7 +12,8 @@ check cannot see:
     climb out of the package, dynamic imports (``__import__``, ``importlib.import_module``,
     ``exec``/``eval``), and file I/O through attributes (``np.load``, ``Path.read_text``,
     ``io.open``, ``np.save`` …), with a self-test that the scanner does flag such code;
-(b) a subprocess in which importing ``quadsim``, ``mujoco`` or ``dm_control`` raises and
+(b) a subprocess in which importing any ``quadsim`` module outside ``quadsim.controllers``,
+    ``mujoco`` or ``dm_control`` raises and
     every file-reading entry point raises, which imports every ``controllers`` module and
     runs ``solve_off_policy_irl`` (and the closed-loop pieces) on synthetic data — catching
     lazy imports inside functions and imports reached indirectly, which a scan of import
@@ -78,7 +82,7 @@ def test_scanner_flags_what_it_should():
     """The scan can fail: each of these lines is one violation, the clean ones none."""
     bad = {
         "import mujoco": 1,
-        "from quadsim.airframe import Airframe": 1,
+        "from quadsim.sim.airframe import Airframe": 1,
         "from .. import quadsim": 1,
         "import pickle": 1,
         "from pathlib import Path": 1,
@@ -112,9 +116,15 @@ CHILD = textwrap.dedent(
     FORBIDDEN = ("quadsim", "mujoco", "dm_control")
     attempts, reads = [], []
 
+    def forbidden(name):
+        """The simulator side: mujoco, dm_control, and quadsim.* except the bare package and quadsim.controllers."""
+        if name.split(".")[0] in ("mujoco", "dm_control"):
+            return True
+        return name.startswith("quadsim.") and not (name == "quadsim.controllers" or name.startswith("quadsim.controllers."))
+
     class Poison(importlib.abc.MetaPathFinder):
         def find_spec(self, name, path=None, target=None):
-            if name.split(".")[0] in FORBIDDEN:
+            if forbidden(name):
                 attempts.append(name)
                 raise ImportError(f"boundary test: import of {name} is forbidden")
             return None
@@ -143,15 +153,15 @@ CHILD = textwrap.dedent(
     for m in modules:
         importlib.import_module(m)
 
-    from controllers.allocation import allocate
-    from controllers.bases import PolynomialBasis
-    from controllers.exploration import SumOfSinusoids
-    from controllers.formation import FormationConfig, FormationController
-    from controllers.ftc import CompensatorConfig
-    from controllers.irl import actor_gain, integrate_intervals, solve_off_policy_irl
-    from controllers.lqr import tracking_gain
-    from controllers.observer import DistributedObserver
-    from controllers.policy import PolynomialPolicy
+    from quadsim.controllers.allocation import allocate
+    from quadsim.controllers.bases import PolynomialBasis
+    from quadsim.controllers.exploration import SumOfSinusoids
+    from quadsim.controllers.formation import FormationConfig, FormationController
+    from quadsim.controllers.ftc import CompensatorConfig
+    from quadsim.controllers.irl import actor_gain, integrate_intervals, solve_off_policy_irl
+    from quadsim.controllers.lqr import tracking_gain
+    from quadsim.controllers.observer import DistributedObserver
+    from quadsim.controllers.policy import PolynomialPolicy
 
     # synthetic data: dx1 = x2, dx2 = u, sampled at h, input held (exact ZOH), behaviour
     # u = -K0 x + sum of sinusoids; the learner gets only the arrays.
@@ -198,7 +208,7 @@ CHILD = textwrap.dedent(
     # negative controls: the poison itself works
     checks = {}
     try:
-        import quadsim  # noqa: F401
+        import quadsim.sim.airframe  # noqa: F401
         checks["import"] = False
     except ImportError:
         checks["import"] = True
@@ -212,8 +222,8 @@ CHILD = textwrap.dedent(
 
     print(json.dumps({
         "attempts": attempts, "reads": reads, "checks": checks, "controls": controls,
-        "loaded": sorted(m for m in sys.modules if m == "controllers" or m.startswith("controllers.")),
-        "forbidden_loaded": sorted(m for m in sys.modules if m.split(".")[0] in FORBIDDEN and sys.modules[m] is not None),
+        "loaded": sorted(m for m in sys.modules if m == "quadsim.controllers" or m.startswith("quadsim.controllers.")),
+        "forbidden_loaded": sorted(m for m in sys.modules if forbidden(m) and sys.modules[m] is not None),
         "relative_error": rel, "converged": res.converged, "rank": res.report["rank"],
         "n_unknowns": res.report["n_unknowns"], "finite": finite,
     }))
@@ -223,7 +233,7 @@ CHILD = textwrap.dedent(
 
 @pytest.fixture(scope="module")
 def child_report():
-    modules = ["controllers"] + [f"controllers.{p.stem}" for p in MODULE_FILES if p.stem != "__init__"]
+    modules = ["quadsim.controllers"] + [f"quadsim.controllers.{p.stem}" for p in MODULE_FILES if p.stem != "__init__"]
     proc = subprocess.run(
         [sys.executable, "-c", CHILD, *modules], cwd=REPO, capture_output=True, text=True, timeout=120
     )
@@ -236,7 +246,7 @@ def test_controllers_import_and_learn_without_simulator_or_files(child_report):
     learner runs; nothing even *tried* to import the simulator or touch a file."""
     modules, rep = child_report
     assert rep["checks"] == {"import": True, "open": True}, "the poison must bite (negative control)"
-    assert rep["controls"] == {"attempts": ["quadsim"], "reads": ["open"]}
+    assert rep["controls"] == {"attempts": ["quadsim.sim"], "reads": ["open"]}
     assert rep["attempts"] == [], rep["attempts"]
     assert rep["reads"] == [], rep["reads"]
     assert rep["forbidden_loaded"] == []
@@ -247,7 +257,7 @@ def test_controllers_import_and_learn_without_simulator_or_files(child_report):
 def test_learner_in_isolation_still_learns(child_report):
     """The isolated learner is the real one: on the synthetic double integrator it reaches the
     Riccati gain.  Exact-ZOH data at h = 1 ms with trapezoid integrals: the quadrature bias is
-    O(h²), ~1e−4 relative on a double integrator (PAPER.md section 6); 1e−3 is ten times that."""
+    O(h²), ~1e−4 relative on a double integrator (docs/paper-notes.md §6); 1e−3 is ten times that."""
     _, rep = child_report
     assert rep["rank"] == rep["n_unknowns"] == 3 + 2
     assert rep["converged"]

@@ -2,7 +2,7 @@
 
 For ``dx/dt = A x + B u`` and the cost ``int e^{-alpha t} (x^T Q x + u^T R u) dt`` the
 optimal policy is ``u = -K x`` with ``K = R^{-1} B^T P`` and ``P`` the stabilising
-solution of the Riccati equation of ``A - alpha/2 I`` (PAPER.md section 5).  The
+solution of the Riccati equation of ``A - alpha/2 I`` (docs/paper-notes.md §5).  The
 model ``(A, B)`` is known only to these tests: they simulate the plant, hand the
 learner data arrays, and compare what it learned with the Riccati gain.
 """
@@ -16,13 +16,11 @@ from typing import Callable
 
 import numpy as np
 import pytest
+from quadsim.controllers.bases import PolynomialBasis
+from quadsim.controllers.irl import ExcitationError, IntervalData, actor_gain, actor_offset, integrate_intervals, solve_off_policy_irl
 from scipy.linalg import expm, solve_continuous_are
 
-from controllers.bases import PolynomialBasis
-from controllers.irl import (ExcitationError, IntervalData, actor_gain, actor_offset,
-                             integrate_intervals, solve_off_policy_irl)
-
-ALPHA = 0.1          # small discount (PAPER.md section 6: large alpha erodes margins)
+ALPHA = 0.1          # small discount (docs/paper-notes.md §6: large alpha erodes margins)
 INTERVAL = 0.05      # IRL interval dt of the paper's section 4
 RK4_STEP = 1e-3      # step of the "exact integrals" augmented ODE
 N_SINES = 10         # sinusoids per input in the exploration signal
@@ -308,7 +306,7 @@ def test_sampled_data_error_is_second_order(n, m, seed):
 
 
 def test_double_integrator_sampled_errors():
-    """PAPER.md section 6 quotes 1.5e-2 at 100 Hz ... 1e-4 at 1 kHz on a double integrator.
+    """docs/paper-notes.md §6 quotes 1.5e-2 at 100 Hz ... 1e-4 at 1 kHz on a double integrator.
 
     The level depends on the exploration and the weights; the h^2 law does not: 10x the
     rate gives 100x less error, up to O(h Omega') = 20 % at 100 Hz (range [60, 140]).
@@ -491,7 +489,7 @@ def test_actor_gain_sign_and_offset():
 
 
 def test_learner_sees_only_data():
-    """controllers/ imports no simulator and reads no file (PAPER.md section 1)."""
+    """controllers/ imports no simulator and reads no file (docs/paper-notes.md §1)."""
     forbidden = {"quadsim", "mujoco", "dm_control"}
     for path in (pathlib.Path(__file__).parents[1] / "controllers").glob("*.py"):
         tree = ast.parse(path.read_text())

@@ -4,7 +4,7 @@ The grade of what was learned comes from an oracle this file computes itself: th
 gain of the augmented double integrator (12 states ``X = [x; dx; x_r; dx_r]``, cost on
 ``e = x − x_r``, discount α) from ``scipy.linalg.solve_continuous_are`` on ``A − α/2·I``,
 with ``b_p = k_w/m`` and ``b_τ`` read from the MuJoCo model (mass, inertia, actuator gain
-and gear, rotor sites) — not from ``quadsim.oracle`` or ``quadsim.airframe``.
+and gear, rotor sites) — not from ``quadsim.learning.oracle`` or ``quadsim.sim.airframe``.
 
 Learning the paper scenario takes ~10–25 s per plant, so each plant is learned once per
 module (not through the cache, so old cache files cannot matter).
@@ -22,21 +22,28 @@ import numpy as np
 import pytest
 from scipy.linalg import solve_continuous_are
 
-import quadsim.learning as learning
-from quadsim.learning import LearningError, learn, learn_and_write, load_policy
-from quadsim.metrics import compute_metrics
-from quadsim.run import execute
+import quadsim.learning.cache as learning_cache
+from quadsim.learning.cache import CacheSettings, learn_and_write
+from quadsim.learning.flights import LearningError
+from quadsim.learning.learn import learn
+from quadsim.learning.policy_file import load_policy
+from quadsim.output.metrics import compute_metrics
 from quadsim.scenario import load_scenario
+from quadsim.sim.run import execute
 
 REPO = Path(__file__).resolve().parents[1]
 PAPER = REPO / "scenarios" / "paper_triangle.yaml"
 AIRFRAME_XML = REPO / "models" / "paper_quad" / "paper_quad.xml"
 PLANTS = ("paper", "mujoco")
 
-#: Acceptance criteria of the issue: largest relative gain error ‖K − K*‖_F/‖K*‖_F per quadrotor.
-#: MuJoCo is the full rigid body (Euler-angle dynamics only near hover are a double
-#: integrator), hence the looser bounds there.
-MAX_ERROR = {"paper": {"position": 0.05, "attitude": 0.10}, "mujoco": {"position": 0.10, "attitude": 0.15}}
+#: Largest relative gain error ‖K − K*‖_F/‖K*‖_F per quadrotor: what the method gives here, with
+#: a margin of 2 on the worst quadrotor measured (seed 0; docs/learning.md).  Measured:
+#: - paper plant, position 0.46–0.82 %: the first-order error of holding R(Θ)e3 over an RK4 step;
+#: - paper plant, attitude 0.09–0.24 %: the O(h²) trapezoid quadrature of (24);
+#: - MuJoCo, position 0.04 %: quadrature only;
+#: - MuJoCo, attitude 1.2–3.4 %: the rigid body's tan θ yaw-to-roll coupling that a linear actor
+#:   cannot represent (decision D8) — the Euler-angle dynamics are a double integrator only at hover.
+MAX_ERROR = {"paper": {"position": 0.016, "attitude": 0.005}, "mujoco": {"position": 0.001, "attitude": 0.068}}
 
 #: A short learning configuration: 80 attitude / 120 position intervals of 0.05 s, more than
 #: the 39 / 49 unknowns (checked in the tests that use it).
@@ -273,16 +280,15 @@ def written(tmp_path_factory):
     scenario = load_scenario(PAPER, ["plant=mujoco"] + SHORT)
     out = tmp_path_factory.mktemp("learned")
     captured = {}
-    real_learn = learning.learn
+    real_learn = learning_cache.learn
 
     def spy(sc, progress=False):
         captured["result"] = real_learn(sc, progress=progress)
         return captured["result"]
 
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(learning, "CACHE_DIR", out / "cache")
-        mp.setattr(learning, "learn", spy)
-        report = learn_and_write(scenario, out / "run")
+        mp.setattr(learning_cache, "learn", spy)
+        report = learn_and_write(scenario, out / "run", cache=CacheSettings(out / "cache"))
     return scenario, out, report, captured["result"]
 
 
@@ -320,7 +326,7 @@ def test_another_seed_gives_other_data(written):
 
 def test_learn_and_write_outputs(written):
     """policy.npz + learning_report.json, the report's fields per quadrotor and subsystem, and the
-    cache written where CACHE_DIR points (here a temp folder, never the repository's)."""
+    cache written where CacheSettings points (here a temp folder, never the repository's)."""
     scenario, out, report, _ = written
     run = out / "run"
     assert (run / "policy.npz").is_file()

@@ -1,8 +1,8 @@
-"""The MuJoCo plant against MuJoCo itself, statics and the spec's conventions.
+"""The MuJoCo plant against MuJoCo itself, statics and the conventions of docs/paper-notes.md §3.
 
 Numbers on the left of each assertion are read from MuJoCo (``qacc``, ``qfrc_actuator``,
-``xmat``, ``mj_objectVelocity``, warnings); the numbers on the right come from the spec
-(PAPER.md sections 3-4, allocation (4)) or from the model's own mass, gravity and gains.
+``xmat``, ``mj_objectVelocity``, warnings); the numbers on the right come from the paper's numbers
+(docs/paper-notes.md §3–4, allocation (4)) or from the model's own mass, gravity and gains.
 """
 
 from pathlib import Path
@@ -11,15 +11,15 @@ import mujoco
 import numpy as np
 import pytest
 
-from quadsim.airframe import G_M
-from quadsim.faults import Fault, FaultSchedule
-from quadsim.plants.base import TeamState
-from quadsim.plants.mujoco_plant import MujocoPlant
-from quadsim.team import build_team, load_team_xml
+from quadsim.sim.airframe import G_M
+from quadsim.sim.faults import Fault, FaultSchedule
+from quadsim.sim.plants.base import TeamState
+from quadsim.sim.plants.mujoco_plant import MujocoPlant
+from quadsim.sim.team import build_team, load_team_xml
 
 REPO = Path(__file__).resolve().parent.parent
 AIRFRAME = REPO / "models" / "paper_quad" / "paper_quad.xml"
-B_TAU = np.array([41.0, 41.0, 113.0])  # PAPER.md section 4 (E9)
+B_TAU = np.array([41.0, 41.0, 113.0])  # docs/paper-notes.md §4 (E9)
 # Allocation (4) of the paper: u_φ = ω2² − ω4², u_θ = ω1² − ω3², u_ψ = ω1² − ω2² + ω3² − ω4², u_z = Σ ω²
 EQ4 = np.array([[0, 1, 0, -1], [1, 0, -1, 0], [1, -1, 1, -1], [1, 1, 1, 1]], float)
 
@@ -108,7 +108,7 @@ def test_actuator_layout_gives_b_tau_u(team3, euler):
     np.testing.assert_allclose(qacc[:, 3:], B_TAU * u_tau, rtol=1e-9, atol=1e-12)
     nz = u_tau != 0
     assert np.all(np.sign(qacc[:, 3:][nz]) == np.sign(u_tau[nz]))  # b_τ > 0 (E1)
-    # thrust along body z, R e3 of PAPER.md section 3: p̈ = R e3 u_z k_w/m − g e3
+    # thrust along body z, R e3 of docs/paper-notes.md §3: p̈ = R e3 u_z k_w/m − g e3
     f, t, s = euler
     cf, sf, ct, st, cs, ss = np.cos(f), np.sin(f), np.cos(t), np.sin(t), np.cos(s), np.sin(s)
     Re3 = np.array([cs * st * cf + ss * sf, ss * st * cf - cs * sf, ct * cf])
@@ -116,7 +116,7 @@ def test_actuator_layout_gives_b_tau_u(team3, euler):
 
 
 def test_positive_yaw_command_gives_positive_yaw_acceleration(team3):
-    """The sign trap of MUJOCO.md: u_ψ > 0 must yaw the vehicle positively (about +z)."""
+    """The sign trap of docs/mujoco-notes.md: u_ψ > 0 must yaw the vehicle positively (about +z)."""
     plant = MujocoPlant(team3)
     plant.reset(rest(3))
     cmd = np.linalg.solve(EQ4, [0.0, 0.0, 0.1, 9.81])
@@ -197,7 +197,7 @@ def test_measure_round_trip_and_mujoco_kinematics(team3):
     for name in ("p", "v", "euler", "euler_rate"):
         np.testing.assert_allclose(getattr(got, name), getattr(state, name), rtol=0, atol=1e-12, err_msg=name)
     # MuJoCo's own kinematics: orientation R = Rz(ψ) Ry(θ) Rx(φ), world angular velocity
-    # ω = ψ̇ e_z + θ̇ Rz(ψ) e_y + φ̇ Rz(ψ) Ry(θ) e_x (ZYX, PAPER.md section 3)
+    # ω = ψ̇ e_z + θ̇ Rz(ψ) e_y + φ̇ Rz(ψ) Ry(θ) e_x (ZYX, docs/paper-notes.md §3)
     res = np.zeros(6)
     for i in range(3):
         f, t, s = state.euler[i]
@@ -227,7 +227,7 @@ def test_team_names(team3):
             if "/" in n:
                 head = n.split("/")[0]
                 assert head in {f"quad{i}" for i in range(3)}, n
-                assert not n.startswith(f"{head}/{head}/"), n  # the doubled-prefix trap of MUJOCO.md
+                assert not n.startswith(f"{head}/{head}/"), n  # the doubled-prefix trap of docs/mujoco-notes.md
     for i in range(3):
         for k in range(4):
             assert mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, team3.actuator_ids[i, k]) == f"quad{i}/thrust{k + 1}"
@@ -312,7 +312,7 @@ def test_model_file_compiles_and_hovers_without_warnings(path):
 
 
 def test_team_xml_of_a_run_loads_on_its_own(tmp_path, load_paper):
-    from quadsim.run import execute, write_outputs
+    from quadsim.sim.run import execute, write_outputs
 
     s = load_paper("duration=0.05", "controller.name=model_based", "faults=[]")
     write_outputs(s, execute(s), tmp_path, figures=False)

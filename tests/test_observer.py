@@ -1,4 +1,4 @@
-"""The distributed observer (9) against its error dynamics (PAPER.md section 5).
+"""The distributed observer (9) against its error dynamics (docs/paper-notes.md §5).
 
 The error ``x̃ = ς − δ̄ − x_p0`` obeys ``dx̃/dt = (I_N ⊗ A_p0 − γ(L + P) ⊗ I_6) x̃``.  With
 the constant-velocity leader ``A_p0`` is nilpotent, so every mode of ``L + P`` (eigenvalue
@@ -8,11 +8,11 @@ polynomial of degree one.  Hence the log-slope bounds used below.
 
 import numpy as np
 import pytest
+from quadsim.controllers.observer import DistributedObserver, ObserverIntegrator
 from scipy.linalg import expm
 
-from controllers.observer import DistributedObserver, ObserverIntegrator
-from quadsim.build import build_observer
-from quadsim.graph import CommunicationGraph
+from quadsim.sim.build import build_observer
+from quadsim.sim.graph import CommunicationGraph
 
 PERIOD = 0.005  # the paper scenario's attitude period, at which the controller steps the observer
 
@@ -52,7 +52,7 @@ def test_paper_graph_eigenvalues():
     W, pins = paper_graph()
     L = np.diag(W.sum(axis=1)) - W
     lam = np.linalg.eigvals(L + np.diag(pins))
-    # PAPER.md section 5 gives 3 decimals: half a unit of the last digit
+    # docs/paper-notes.md §5 gives 3 decimals: half a unit of the last digit
     lam = lam[np.argsort(lam.imag)]
     np.testing.assert_allclose(lam, [1.877 - 0.745j, 0.245, 1.877 + 0.745j], atol=5e-4)
 
@@ -101,7 +101,7 @@ def test_decay_rate_without_velocity_error(paper_runs):
     # exact integrator adds round-off ~1e-16 per step on a state of size ~1, i.e. 1e-16/‖x̃‖ ≤ 1e-9
     # relative at the window's end; the slope is then exact to ~1e-6 1/s.  Allow 1e-4.
     assert abs(log_slope(errors, 0.2, 0.8) - sigma) < 1e-4
-    assert abs(sigma - (-80.0 * 0.245)) < 80 * 5e-4  # against the spec's eigenvalue
+    assert abs(sigma - (-80.0 * 0.245)) < 80 * 5e-4  # against the eigenvalue in docs/paper-notes.md §5
 
 
 def test_exact_and_rk4_agree(paper_runs):
@@ -133,7 +133,7 @@ def test_converges_to_leader_plus_offset(load_paper):
     x = x0.copy()
     for _ in range(400):  # 2 s: slow mode down by e^{−39}
         zeta, x = integ.step(zeta, x), step @ x
-    # leader at t = 2 s from its own closed form, δ_i from PAPER.md E6
+    # leader at t = 2 s from its own closed form, δ_i from docs/decisions.md E6
     leader = np.concatenate([x0[:3] + 2.0 * x0[3:], x0[3:]])
     e6 = np.array([[1.5, 1.0, 0.0], [-1.5, 1.75, 0.0], [0.0, -2.75, 0.0]])
     # initial error ~10 (m, m/s), × e^{−39}·(1 + 2 s) ≈ 4e-16, plus round-off on |ς| ~ 5: 1e-12

@@ -16,11 +16,11 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from quadsim.airframe import G_M, Airframe
-from quadsim.faults import Fault, FaultSchedule
-from quadsim.plants.base import TeamState
-from quadsim.plants.paper_plant import PaperPlant
-from quadsim.rotations import body_rate_matrix, euler_to_matrix, thrust_direction
+from quadsim.sim.airframe import G_M, Airframe
+from quadsim.sim.faults import Fault, FaultSchedule
+from quadsim.sim.plants.base import TeamState
+from quadsim.sim.plants.paper_plant import PaperPlant
+from quadsim.sim.rotations import body_rate_matrix, euler_to_matrix, thrust_direction
 
 AIRFRAME = Airframe.from_mjcf("models/paper_quad/paper_quad.xml")
 MODELS = ("constant", "exact")
@@ -74,7 +74,7 @@ def test_unknown_attitude_model_is_refused():
 
 @pytest.mark.parametrize("model", MODELS)
 def test_hover_holds(model):
-    """Σω² = m g / k_w shared by G_m⁻¹, zero angles and rates: at rest for 1 s (PAPER.md §5).
+    """Σω² = m g / k_w shared by G_m⁻¹, zero angles and rates: at rest for 1 s (docs/paper-notes.md §5).
 
     Round-off: the commands carry ~1e-16 relative error, i.e. accelerations ≲ 1e-14;
     over 1 s that moves nothing by more than 1e-13, so 1e-12 is the bound.

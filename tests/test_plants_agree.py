@@ -20,11 +20,11 @@ frequencies and phases), held for 5 ms control periods, for T = 0.5 s.  Two thin
 import numpy as np
 import pytest
 
-from quadsim.airframe import Airframe
-from quadsim.plants.base import TeamState
-from quadsim.plants.mujoco_plant import MujocoPlant
-from quadsim.plants.paper_plant import PaperPlant
-from quadsim.team import build_team
+from quadsim.sim.airframe import Airframe
+from quadsim.sim.plants.base import TeamState
+from quadsim.sim.plants.mujoco_plant import MujocoPlant
+from quadsim.sim.plants.paper_plant import PaperPlant
+from quadsim.sim.team import build_team
 
 AF = Airframe.from_mjcf("models/paper_quad/paper_quad.xml")
 PERIOD, T, G = 0.005, 0.5, 9.81

@@ -18,9 +18,9 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from quadsim import render, video  # noqa: E402
-from quadsim.render import RenderBackendError, RunLog, RunRenderer, render_run  # noqa: E402
-from quadsim.team import build_team, load_team_xml  # noqa: E402
+from quadsim.output import render, video  # noqa: E402
+from quadsim.output.render import RenderBackendError, RunLog, RunRenderer, render_run  # noqa: E402
+from quadsim.sim.team import build_team, load_team_xml  # noqa: E402
 
 AIRFRAME = Path(__file__).resolve().parent.parent / "models" / "paper_quad" / "paper_quad.xml"
 RATE = 100.0  # log samples per second
@@ -207,5 +207,5 @@ def test_child_reports_a_gl_failure_with_its_own_exit_status(monkeypatch, capsys
         raise RenderBackendError("simulated: no GL in the child")
 
     monkeypatch.setattr(render, "render_run", no_gl)
-    assert render._child_main(["quadsim.render", "{}"]) == render.CHILD_BACKEND_ERROR
+    assert render._child_main(["quadsim.output.render", "{}"]) == render.CHILD_BACKEND_ERROR
     assert "simulated: no GL in the child" in capsys.readouterr().err

@@ -89,7 +89,12 @@ def test_effectiveness_one_is_allowed(write_scenario, paper_raw):
 
 @pytest.mark.parametrize(
     "k, key, value, field",
-    [(0, "rotor", 5, "faults.0.rotor"), (2, "rotor", 0, "faults.2.rotor"), (1, "quad", 4, "faults.1.quad"), (1, "quad", 0, "faults.1.quad")],
+    [
+        (0, "rotor", 5, "faults.0.rotor"),
+        (2, "rotor", 0, "faults.2.rotor"),
+        (1, "quad", 4, "faults.1.quad"),
+        (1, "quad", 0, "faults.1.quad"),
+    ],
 )
 def test_fault_index_out_of_range(write_scenario, paper_raw, k, key, value, field):
     paper_raw["faults"][k][key] = value
@@ -266,12 +271,12 @@ def test_bad_override(override, field):
     assert info.value.field.startswith(field) and str(PAPER_YAML) in str(info.value)
 
 
-# --- offsets (PAPER.md E6) --------------------------------------------------------------
+# --- offsets (docs/decisions.md E6) --------------------------------------------------------------
 
 
 def test_paper_offsets_are_E6(load_paper):
     delta = load_paper().offsets()
-    # E6 of PAPER.md, typed in from the spec; lstsq on a 4×3 system: round-off ~1e-15 m
+    # E6 of docs/decisions.md, typed in from the paper's numbers; lstsq on a 4×3 system: round-off ~1e-15 m
     e6 = np.array([[1.5, 1.0, 0.0], [-1.5, 1.75, 0.0], [0.0, -2.75, 0.0]])
     np.testing.assert_allclose(delta, e6, rtol=0, atol=1e-12)
     np.testing.assert_allclose(delta.sum(axis=0), 0.0, atol=1e-12)

@@ -1,6 +1,6 @@
 <!-- The "paper airframe": the quadrotor of Zhao, Liu, Lewis, Section 4 (see README.md here
      for the source of every number).  Body frame: x forward, y left, z up.
-     Rotor layout (PAPER.md E1, allocation (4)): rotor 1 on -x, rotor 2 on +y,
+     Rotor layout (docs/decisions.md E1, allocation (4)): rotor 1 on -x, rotor 2 on +y,
      rotor 3 on +x, rotor 4 on -y.  ctrl = squared rotor speed w^2; the actuator gain is
      the thrust coefficient k_w [N per unit w^2]; the gear's yaw entry c = l_tau/k_w gives the
      rotor drag torque [N m per N of thrust], +z for rotors 1 and 3, -z for rotors 2 and 4. -->
@@ -16,7 +16,7 @@
       </default>
       <default class="rotor">
         <!-- A rotor cannot push: w^2 >= 0.  No practical upper saturation (the paper has none,
-             PAPER.md section 4): 1000 is ~400x the hover command of one rotor. -->
+             docs/paper-notes.md §4): 1000 is ~400x the hover command of one rotor. -->
         <motor ctrllimited="true" ctrlrange="0 1000" gear="0 0 1 0 0 0"/>
       </default>
     </default>

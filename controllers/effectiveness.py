@@ -1,0 +1,508 @@
+"""Rotor effectiveness from flight data: the input map, a recursive estimator of ρ, a detector.
+
+A loss-of-effectiveness fault scales rotor *j*'s thrust and drag torque by ``ρ_j ∈ (0, 1]``.
+Near hover the quadrotor's measurable outputs
+
+    y = [f, ω̇_x, ω̇_y, ω̇_z],   f = (v̇ + g e3)·R(Θ)e3   (specific force along the thrust axis),
+
+are affine in the squared rotor speeds ``ω²`` (the commands of eq. (4), ``[u_φ, u_θ, u_ψ,
+u_z] = G_m ω²``):
+
+    y = B diag(ρ) ω² + c,     B = [k/m · 1ᵀ ; J⁻¹ D G_m[:3]]  (healthy map, 4 × 4),
+
+with a small offset ``c`` (gyroscopic and drag terms, sensor biases).  Everything here is
+*model-free*: ``B`` and ``c`` are identified from data (:func:`identify_input_map`), then
+``ρ`` is tracked by recursive least squares (:class:`EffectivenessEstimator`) and thresholded
+(:class:`FaultDetector`).  Only numpy is needed; all arrays are batched over the team,
+``(N, …)``, and no per-step code loops over quadrotors.
+
+Sampling convention: a sample ``k`` is the pair of consecutive measurements ``(k−1, k)``
+(:func:`measured_outputs`) together with the command ``u_k`` that was *applied* (after the
+actuator's clip) and held over that interval.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "euler_rate_matrix",
+    "thrust_axis",
+    "measured_outputs",
+    "InputMapFit",
+    "identify_input_map",
+    "EffectivenessEstimator",
+    "FaultDetector",
+]
+
+
+# --------------------------------------------------------------------------- kinematics
+
+
+def euler_rate_matrix(euler: np.ndarray) -> np.ndarray:
+    """Kinematic matrix ``W(Θ)`` with ``ω_body = W(Θ) dΘ/dt`` for ZYX Euler angles.
+
+    Parameters
+    ----------
+    euler : (..., 3) array
+        ``Θ = [φ, θ, ψ]`` (roll, pitch, yaw) [rad], ``R = Rz(ψ) Ry(θ) Rx(φ)``.
+
+    Returns
+    -------
+    (..., 3, 3) array
+        ``W = [[1, 0, −sθ], [0, cφ, sφ cθ], [0, −sφ, cφ cθ]]`` (it does not depend on ψ).
+    """
+    euler = np.asarray(euler, dtype=float)
+    sphi, cphi = np.sin(euler[..., 0]), np.cos(euler[..., 0])
+    sth, cth = np.sin(euler[..., 1]), np.cos(euler[..., 1])
+    W = np.zeros(euler.shape[:-1] + (3, 3))
+    W[..., 0, 0] = 1.0
+    W[..., 0, 2] = -sth
+    W[..., 1, 1] = cphi
+    W[..., 1, 2] = sphi * cth
+    W[..., 2, 1] = -sphi
+    W[..., 2, 2] = cphi * cth
+    return W
+
+
+def thrust_axis(euler: np.ndarray) -> np.ndarray:
+    """Body thrust axis in the world frame, ``R(Θ) e3``, for ZYX Euler angles.
+
+    Parameters
+    ----------
+    euler : (..., 3) array
+        ``[φ, θ, ψ]`` [rad].
+
+    Returns
+    -------
+    (..., 3) array
+        ``[cφ sθ cψ + sφ sψ, cφ sθ sψ − sφ cψ, cφ cθ]``.
+    """
+    euler = np.asarray(euler, dtype=float)
+    sphi, cphi = np.sin(euler[..., 0]), np.cos(euler[..., 0])
+    sth, cth = np.sin(euler[..., 1]), np.cos(euler[..., 1])
+    spsi, cpsi = np.sin(euler[..., 2]), np.cos(euler[..., 2])
+    return np.stack([cphi * sth * cpsi + sphi * spsi, cphi * sth * spsi - sphi * cpsi, cphi * cth], axis=-1)
+
+
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    """Angles wrapped to ``[−π, π)``."""
+    return np.mod(angle + np.pi, 2.0 * np.pi) - np.pi
+
+
+def measured_outputs(v_prev, v, euler_prev, euler, rate_prev, rate, dt: float, gravity: float) -> np.ndarray:
+    """Outputs ``y = [f, ω̇_x, ω̇_y, ω̇_z]`` from two consecutive samples, ``(N, 4)``.
+
+    ``f = ((v − v_prev)/dt + g e3)·R(Θ_mid) e3`` is the specific force along the thrust axis
+    (what an accelerometer on that axis averages over the interval; ``Θ_mid`` is the midpoint
+    attitude, angle differences wrapped so a yaw crossing ±π does not flip the axis), and
+    ``ω̇ = (W(Θ) dΘ − W(Θ_prev) dΘ_prev)/dt`` the body angular acceleration.  Both are exact
+    for constant world acceleration at constant attitude and for constant ``ω̇`` about a fixed
+    axis; otherwise they are first-order (the midpoint makes ``f`` second-order in dt).
+
+    Parameters
+    ----------
+    v_prev, v : (N, 3) arrays
+        World-frame velocity at samples ``k−1`` and ``k`` [m/s].
+    euler_prev, euler : (N, 3) arrays
+        ``[φ, θ, ψ]`` at ``k−1`` and ``k`` [rad].
+    rate_prev, rate : (N, 3) arrays
+        Euler-angle rates ``dΘ/dt`` at ``k−1`` and ``k`` [rad/s].
+    dt : float
+        Sample interval [s], > 0.
+    gravity : float
+        ``g`` [m/s²] — the accelerometer's reference, a physical constant (not a plant parameter).
+
+    Returns
+    -------
+    (N, 4) array
+        ``[f, ω̇_x, ω̇_y, ω̇_z]`` for the interval ``(k−1, k]``.
+    """
+    if not dt > 0:
+        raise ValueError(f"dt must be positive, got {dt!r}")
+    v_prev, v = np.asarray(v_prev, dtype=float), np.asarray(v, dtype=float)
+    euler_prev, euler = np.asarray(euler_prev, dtype=float), np.asarray(euler, dtype=float)
+    rate_prev, rate = np.asarray(rate_prev, dtype=float), np.asarray(rate, dtype=float)
+    accel = (v - v_prev) / dt
+    accel[..., 2] += gravity
+    mid = euler_prev + 0.5 * _wrap(euler - euler_prev)
+    f = np.einsum("...i,...i->...", accel, thrust_axis(mid))
+    omega_prev = np.einsum("...ij,...j->...i", euler_rate_matrix(euler_prev), rate_prev)
+    omega = np.einsum("...ij,...j->...i", euler_rate_matrix(euler), rate)
+    return np.concatenate([f[..., None], (omega - omega_prev) / dt], axis=-1)
+
+
+# --------------------------------------------------------------------------- batch identification
+
+
+@dataclass(frozen=True)
+class InputMapFit:
+    """Least-squares fit of ``y = B ω² + c`` for every quadrotor.
+
+    Attributes
+    ----------
+    B : (N, 4, 4) array
+        Input map (rows: outputs ``[f, ω̇_x, ω̇_y, ω̇_z]``; columns: rotors).
+    offset : (N, 4) array
+        ``c`` (zeros when fitted without intercept).
+    residual_std : (N, 4) array
+        Residual standard deviation per output, ``sqrt(SSR / (T − p))``.
+    condition : (N,) array
+        2-norm condition number of the regressor ``[ω², 1]`` (``(T, p)``).
+    B_std : (N, 4, 4) array
+        Standard errors of ``B`` (white, homoscedastic residuals).
+    offset_std : (N, 4) array
+        Standard errors of ``offset`` (zeros without intercept).
+    """
+
+    B: np.ndarray
+    offset: np.ndarray
+    residual_std: np.ndarray
+    condition: np.ndarray
+    B_std: np.ndarray
+    offset_std: np.ndarray
+
+
+def identify_input_map(Y, U, intercept: bool = True) -> InputMapFit:
+    """Fit ``y_t = B u_t + c`` by least squares, separately for each quadrotor.
+
+    Solved through the SVD of each regressor ``X = [U, 1]`` (batched, no normal equations),
+    so the condition number comes for free.  Constant commands (pure hover) do *not* identify
+    ``B``: with an intercept the ones column is then a combination of the command columns.
+    Excite the rotors independently (e.g. small independent dithers about hover).
+
+    Parameters
+    ----------
+    Y : (N, T, 4) array
+        Measured outputs (see :func:`measured_outputs`).
+    U : (N, T, 4) array
+        Applied (clipped) rotor commands ω², held over each sample interval.
+    intercept : bool
+        Fit the offset ``c`` as well (default) or force it to zero.
+
+    Returns
+    -------
+    InputMapFit
+
+    Raises
+    ------
+    ValueError
+        On shape mismatch, too few samples (``T ≤ p``, no residual left), or a rank-deficient
+        regressor (smallest singular value ``≤ max(T, p)·eps·σ_max``, numpy's rank rule): the
+        data do not excite the map.
+    """
+    Y, U = np.asarray(Y, dtype=float), np.asarray(U, dtype=float)
+    if Y.ndim != 3 or U.ndim != 3 or Y.shape[-1] != 4 or U.shape[-1] != 4 or Y.shape[:2] != U.shape[:2]:
+        raise ValueError(f"Y and U must both be (N, T, 4), got {Y.shape} and {U.shape}")
+    n, T, _ = U.shape
+    X = np.concatenate([U, np.ones((n, T, 1))], axis=-1) if intercept else U
+    p = X.shape[-1]
+    if T <= p:
+        raise ValueError(f"need more samples than unknowns per output: T = {T}, unknowns = {p}")
+    Ux, S, Vt = np.linalg.svd(X, full_matrices=False)  # (N,T,p), (N,p), (N,p,p)
+    tol = S[:, :1] * max(T, p) * np.finfo(float).eps
+    deficient = np.flatnonzero(S[:, -1] <= tol[:, 0])
+    if deficient.size:
+        raise ValueError(
+            f"the regressor [commands{', 1' if intercept else ''}] is rank deficient for quadrotor(s) "
+            f"{deficient.tolist()}: the data do not excite the input map (vary the rotors independently)"
+        )
+    # Θ = V S⁻¹ Uxᵀ Y, (N, p, 4); y = Θᵀ x
+    theta = np.einsum("nkp,nk,ntk,nto->npo", Vt, 1.0 / S, Ux, Y)
+    resid = Y - X @ theta
+    residual_std = np.sqrt((resid**2).sum(axis=1) / (T - p))  # (N, 4)
+    xtx_inv_diag = np.einsum("nkp,nk->np", Vt**2, 1.0 / S**2)  # diag (XᵀX)⁻¹, (N, p)
+    theta_std = np.sqrt(xtx_inv_diag)[:, :, None] * residual_std[:, None, :]  # (N, p, 4)
+    B = np.transpose(theta[:, :4, :], (0, 2, 1)).copy()
+    B_std = np.transpose(theta_std[:, :4, :], (0, 2, 1)).copy()
+    if intercept:
+        offset, offset_std = theta[:, 4, :].copy(), theta_std[:, 4, :].copy()
+    else:
+        offset, offset_std = np.zeros((n, 4)), np.zeros((n, 4))
+    return InputMapFit(B, offset, residual_std, S[:, 0] / S[:, -1], B_std, offset_std)
+
+
+# --------------------------------------------------------------------------- recursive estimation
+
+
+def _batch_cov(P, n: int, name: str) -> np.ndarray:
+    """A scalar, ``(4,)`` diagonal, ``(4, 4)`` or ``(N, 4, 4)`` covariance as ``(N, 4, 4)``."""
+    P = np.asarray(P, dtype=float)
+    if P.ndim == 0:
+        P = P * np.eye(4)
+    elif P.shape == (4,):
+        P = np.diag(P)
+    if P.shape not in ((4, 4), (n, 4, 4)):
+        raise ValueError(f"{name} must be a scalar, (4,), (4, 4) or ({n}, 4, 4), got {P.shape}")
+    P = np.broadcast_to(P, (n, 4, 4)).copy()
+    if not np.allclose(P, np.swapaxes(P, -1, -2)) or np.any(np.linalg.eigvalsh(P)[:, 0] <= 0):
+        raise ValueError(f"{name} must be symmetric positive definite")
+    return P
+
+
+class EffectivenessEstimator:
+    """Recursive least squares with exponential forgetting on the rotor effectiveness ρ, ``(N, 4)``.
+
+    Model per quadrotor and sample: ``y_k − c = M_k ρ + e_k`` with ``M_k = B diag(u_k)``, ``u_k``
+    the applied (clipped) commands held over the sample interval.  Outputs are whitened by
+    ``residual_std`` (``σ``, per output) so that ``f`` [m/s²] and ``ω̇`` [rad/s²] are weighted by
+    their noise.  One update (``M̃ = diag(σ)⁻¹ M``, ``ỹ = diag(σ)⁻¹ (y − c)``, ``e = ỹ − M̃ ρ̂``)::
+
+        S = λ I + M̃ P M̃ᵀ,   ρ̂ ← ρ̂ + P M̃ᵀ S⁻¹ e,   P ← (P − P M̃ᵀ S⁻¹ M̃ P) / λ,   λ = exp(−dt / T_f)
+
+    i.e. ρ̂_k minimises ``λᵏ (ρ − 1)ᵀ P0⁻¹ (ρ − 1) + Σ_i λ^(k−i) |ỹ_i − M̃_i ρ|²``; the memory is
+    ``T_f`` (``forgetting_time``) seconds.  ρ̂ is then projected (clipped) onto ``[rho_min, rho_max]``.
+
+    **Hover identifies ρ every sample.**  Four outputs, four unknowns: ``M_k = B diag(u_k)`` is
+    invertible whenever ``B`` is and every ``u_kj > 0``, so constant hover commands excite ρ
+    completely (unlike ``B`` itself, see :func:`identify_input_map`).  At constant ``u`` the
+    covariance settles at ``P∞ = (1 − λ)(M̃ᵀM̃)⁻¹`` and, after a step of ρ, the error decays as
+    ``λⁿ`` — 95 % of a step is tracked within ``n = ⌈ln 20 · T_f / dt⌉`` samples.
+
+    **Without excitation P winds up.**  A rotor commanded to 0 (a column of ``M`` is zero), or all
+    rotors off, brings no information on its ρ_j while forgetting keeps dividing P by λ: that
+    direction of P grows as ``λ⁻ᵏ`` (``e^600`` after 60 s at ``T_f = 0.1 s``, ``dt = 5 ms``) and
+    the first informative sample then makes a huge, noise-driven jump.  Guard chosen here: an
+    **eigenvalue ceiling** — after each update, the eigenvalues of P are clipped to
+    ``[p_min, p_max]`` (``p_max`` defaults to the largest eigenvalue of ``P0``, i.e. "never less
+    certain than before any data"; ``p_min`` defaults to 0).  Compared with a trace cap it only
+    touches the unexcited directions (a trace cap rescales the well-excited ones too and slows
+    their tracking); compared with directional forgetting it is a few lines, exact for vector
+    measurements, and costs one batched 4 × 4 ``eigh`` only for quadrotors whose trace exceeds
+    ``p_max``.  At hover ``P∞ ≪ p_max`` so the ceiling is inactive and the estimator is plain
+    forgetting RLS.  With the ceiling active the estimate of an unexcited rotor simply holds,
+    and :attr:`confidence` reports the prior-level uncertainty there.  A floor ``p_min > 0``
+    keeps the estimator alert for ``forgetting_time = inf`` (no forgetting).
+
+    Parameters
+    ----------
+    B : (N, 4, 4) array
+        Healthy input map (:attr:`InputMapFit.B`).
+    offset : (N, 4) or (4,) array or None
+        Output offset ``c`` (:attr:`InputMapFit.offset`); None for zero.
+    forgetting_time : float
+        ``T_f`` [s] > 0 (``inf`` for none).  Shorter: faster tracking, noisier estimate
+        (steady-state variance ∝ ``(1 − λ)/(1 + λ) ≈ dt / (2 T_f)``).
+    dt : float
+        Sample interval [s].
+    P0 : float or (4,), (4, 4), (N, 4, 4) array
+        Initial covariance of ρ̂ in whitened units (ρ² per unit noise variance); default 1.
+    residual_std : (N, 4) or (4,) array, optional
+        Output noise level σ used for whitening (:attr:`InputMapFit.residual_std`); default 1.
+    rho_min, rho_max : float
+        Projection interval (defaults 0.01 and 1.05: slightly above 1 so that a healthy
+        rotor's estimate is not biased low by clipping its noise).
+    p_max, p_min : float, optional
+        Eigenvalue ceiling and floor of P (see above).
+    """
+
+    def __init__(
+        self,
+        B,
+        offset,
+        forgetting_time: float,
+        dt: float,
+        *,
+        P0=1.0,
+        residual_std=None,
+        rho_min: float = 0.01,
+        rho_max: float = 1.05,
+        p_max: float | None = None,
+        p_min: float = 0.0,
+    ):
+        B = np.asarray(B, dtype=float)
+        if B.ndim != 3 or B.shape[1:] != (4, 4):
+            raise ValueError(f"B must be (N, 4, 4), got {B.shape}")
+        n = B.shape[0]
+        if not dt > 0 or not forgetting_time > 0:
+            raise ValueError(f"dt and forgetting_time must be positive, got {dt!r}, {forgetting_time!r}")
+        if not 0 < rho_min < rho_max:
+            raise ValueError(f"need 0 < rho_min < rho_max, got {rho_min}, {rho_max}")
+        sigma = np.ones((n, 4)) if residual_std is None else np.broadcast_to(np.asarray(residual_std, float), (n, 4))
+        if np.any(~(sigma > 0)):
+            raise ValueError("residual_std must be positive")
+        offset = np.zeros((n, 4)) if offset is None else np.broadcast_to(np.asarray(offset, float), (n, 4))
+        self.n, self.dt, self.forgetting_time = n, float(dt), float(forgetting_time)
+        self.lam = 1.0 if math.isinf(forgetting_time) else math.exp(-dt / forgetting_time)
+        self.rho_min, self.rho_max = float(rho_min), float(rho_max)
+        self.B, self.offset, self.sigma = B.copy(), offset.copy(), sigma.copy()
+        self.P0 = _batch_cov(P0, n, "P0")
+        self.p_max = float(np.linalg.eigvalsh(self.P0)[:, -1].max()) if p_max is None else float(p_max)
+        self.p_min = float(p_min)
+        if not 0 <= self.p_min < self.p_max:
+            raise ValueError(f"need 0 <= p_min < p_max, got {self.p_min}, {self.p_max}")
+        self._Bw = B / sigma[:, :, None]  # whitened map, rows scaled by 1/σ
+        self._cw = offset / sigma
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to ρ̂ = 1, P = P0, residual variance 1 (i.e. σ as given)."""
+        self.rho = np.ones((self.n, 4))
+        self.P = self.P0.copy()
+        self.resid_var = np.ones(self.n)  # whitened residual variance σ̂² (1 if residual_std is right)
+        self.samples = 0
+
+    def update(self, y, u, weight=None) -> np.ndarray:
+        """Process one sample for the whole team.
+
+        Parameters
+        ----------
+        y : (N, 4) array
+            Measured outputs of the interval (:func:`measured_outputs`).
+        u : (N, 4) array
+            Rotor commands ω² applied (after clipping) over that interval.
+        weight : (N,) array in (0, 1], optional
+            Trust in this sample per quadrotor (default 1): the sample's whitened residual and
+            regressor are scaled by it, i.e. its noise is taken as ``σ / weight``.  A caller
+            down-weights samples the map ``B`` does not describe well (fast rotation, where
+            the unmodelled gyroscopic term ``ω × I ω`` grows as ``|ω|²``).
+
+        Returns
+        -------
+        (N, 4) array
+            The updated estimate ρ̂ (a copy).
+        """
+        y = np.asarray(y, dtype=float)
+        u = np.asarray(u, dtype=float)
+        lam, eye = self.lam, np.eye(4)
+        Mw = self._Bw * u[:, None, :]  # B diag(u), whitened, (N, 4, 4)
+        e = y / self.sigma - self._cw - np.einsum("nij,nj->ni", Mw, self.rho)  # a-priori residual
+        if weight is not None:
+            w = np.asarray(weight, dtype=float)[:, None]
+            Mw, e = Mw * w[..., None], e * w
+        MP = Mw @ self.P
+        MPMt = MP @ np.swapaxes(Mw, -1, -2)
+        sol = np.linalg.solve(lam * eye + MPMt, np.concatenate([MP, e[:, :, None]], axis=-1))
+        self.rho = self.rho + np.einsum("nij,ni->nj", MP, sol[:, :, 4])
+        P = (self.P - np.swapaxes(MP, -1, -2) @ sol[:, :, :4]) / lam
+        self.P = self._guard(0.5 * (P + np.swapaxes(P, -1, -2)))
+        # residual variance from the normalised innovation: Cov(e) = I + M̃ Cov(ρ̂) M̃ᵀ, with
+        # Cov(ρ̂) ≈ σ̂² P / (1 + λ) (steady state of forgetting RLS, see `confidence`)
+        nis = np.einsum("ni,ni->n", e, np.linalg.solve(eye + MPMt / (1.0 + lam), e[:, :, None])[:, :, 0]) / 4.0
+        self.samples += 1
+        weight = max(1.0 - lam, 1.0 / (self.samples + 1))  # running mean at first (prior = one sample), then EW
+        self.resid_var = (1.0 - weight) * self.resid_var + weight * nis
+        self.rho = np.clip(self.rho, self.rho_min, self.rho_max)
+        return self.rho.copy()
+
+    def _guard(self, P: np.ndarray) -> np.ndarray:
+        """Clip the eigenvalues of P to ``[p_min, p_max]`` where they leave that range."""
+        trace = np.einsum("nii->n", P)
+        if self.p_min > 0:
+            idx = np.arange(self.n)
+        else:  # λ_max ≤ trace: nothing can exceed p_max where the trace does not
+            idx = np.flatnonzero(trace > self.p_max)
+        if idx.size:
+            w, V = np.linalg.eigh(P[idx])
+            w = np.clip(w, self.p_min, self.p_max)
+            P[idx] = (V * w[:, None, :]) @ np.swapaxes(V, -1, -2)
+        return P
+
+    @property
+    def estimate(self) -> np.ndarray:
+        """Current ρ̂, ``(N, 4)`` (a copy)."""
+        return self.rho.copy()
+
+    @property
+    def confidence(self) -> np.ndarray:
+        """Standard error of each ρ̂_j, ``(N, 4)``: ``sqrt(max(σ̂², 1) P_jj / (1 + λ))``.
+
+        For exponentially weighted LS at steady excitation the estimate's covariance is
+        ``σ² (1 − λ)/(1 + λ) (M̃ᵀM̃)⁻¹ = σ² P / (1 + λ)``.  σ̂² is the running (then exponentially
+        weighted) mean of the normalised innovations, in whitened units: ≈ 1 when
+        ``residual_std`` is right, larger during transients such as a fault onset or when the
+        map is wrong.  It is floored at 1 — the noise level the map was identified with — so a
+        fit that is better than that (noiseless simulation) is not read as certainty about
+        directions the data never excited.  Large means "not trustworthy": an unexcited rotor
+        shows ``≈ sqrt(p_max/(1 + λ))``.  Shortly after :meth:`reset` (fewer than ~T_f/dt
+        samples) it underestimates by up to √2.
+        """
+        scale = np.maximum(self.resid_var, 1.0)[:, None]
+        return np.sqrt(np.einsum("nii->ni", self.P) * scale / (1.0 + self.lam))
+
+
+# --------------------------------------------------------------------------- detection
+
+
+class FaultDetector:
+    """Per-rotor fault flags from ρ̂ with a dwell time and hysteresis, ``(N, 4)`` bool.
+
+    A flag is raised when ρ̂_j < ``1 − threshold`` at every sample of a stretch lasting at least
+    ``dwell`` seconds (first sample below at ``t_b``: raised at the first ``t ≥ t_b + dwell``),
+    and cleared only when ρ̂_j > ``1 − threshold·release_ratio``.  Between the two levels the
+    flag keeps its state, so an estimate hovering around ``1 − threshold`` does not chatter.
+    The first raise time per rotor is kept (NaN if never).
+
+    Defaults and why:
+
+    * ``threshold = 0.15``: a healthy ρ̂ scatters with the estimator's standard error
+      (:attr:`EffectivenessEstimator.confidence`, a few 0.01 for reasonable sensor noise and
+      ``T_f ≈ 0.1 s``) and is biased by input-map errors of a few percent; 0.15 is ≥ 5 such
+      standard deviations above that bias, so false alarms are negligible (< 1e-6 per
+      sample for Gaussian scatter).  A loss below ~15 % is also not worth naming: a rotor at
+      85 % needs only ~18 % more command, well inside the actuator range, and the baseline
+      controller's integral/compensator action absorbs it.  Check ``confidence < threshold/5``
+      for the sensors at hand.
+    * ``dwell = 0.05 s`` (10 samples at 200 Hz): rejects short excursions — the transients of
+      saturation, touchdown or an estimate re-converging after a long unexcited stretch —
+      while being short compared with how fast a quadrotor with a failed rotor diverges in
+      attitude (a few tenths of a second).  The detection delay of a step fault is the
+      estimator's lag to cross ``1 − threshold`` (``≈ T_f ln((1 − ρ)/(1 − threshold − ρ))``
+      for a step to ρ) plus ``dwell``.
+    * ``release_ratio = 0.5``: a flag clears only at ρ̂ > 0.925 — halfway back to healthy.
+
+    Parameters
+    ----------
+    n_quads : int
+        Team size N.
+    threshold : float
+        Relative loss that counts as a fault (0 < threshold < 1).
+    dwell : float
+        Seconds ρ̂ must stay below ``1 − threshold`` before the flag is raised (≥ 0).
+    release_ratio : float
+        Clear level as a fraction of the threshold, ``0 ≤ release_ratio < 1``.
+    """
+
+    def __init__(self, n_quads: int, threshold: float = 0.15, dwell: float = 0.05, release_ratio: float = 0.5):
+        if not 0 < threshold < 1:
+            raise ValueError(f"threshold must lie in (0, 1), got {threshold}")
+        if not dwell >= 0:
+            raise ValueError(f"dwell must be >= 0, got {dwell}")
+        if not 0 <= release_ratio < 1:
+            raise ValueError(f"release_ratio must lie in [0, 1), got {release_ratio}")
+        self.n = int(n_quads)
+        self.threshold, self.dwell, self.release_ratio = float(threshold), float(dwell), float(release_ratio)
+        self.raise_level = 1.0 - self.threshold
+        self.clear_level = 1.0 - self.threshold * self.release_ratio
+        self.reset()
+
+    def reset(self) -> None:
+        """All flags down, no detection recorded."""
+        self._flags = np.zeros((self.n, 4), dtype=bool)
+        self._below_since = np.full((self.n, 4), np.nan)
+        self._first = np.full((self.n, 4), np.nan)
+
+    def update(self, t: float, rho_hat) -> np.ndarray:
+        """Process the estimate at time ``t`` [s]; returns the flags ``(N, 4)`` (a copy)."""
+        rho_hat = np.asarray(rho_hat, dtype=float)
+        below = rho_hat < self.raise_level
+        self._below_since = np.where(below, np.where(np.isnan(self._below_since), t, self._below_since), np.nan)
+        # NaN comparisons are False: rotors not below never qualify (tolerance for t = k·dt round-off)
+        held = below & (t - np.where(below, self._below_since, t) >= self.dwell - 1e-9 * max(1.0, self.dwell))
+        raised = held & ~self._flags
+        self._first = np.where(raised & np.isnan(self._first), t, self._first)
+        self._flags = (self._flags | held) & ~(rho_hat > self.clear_level)
+        return self._flags.copy()
+
+    @property
+    def flags(self) -> np.ndarray:
+        """Current flags, ``(N, 4)`` bool (a copy)."""
+        return self._flags.copy()
+
+    @property
+    def first_detection_time(self) -> np.ndarray:
+        """Time of each rotor's first raise, ``(N, 4)``, NaN where never raised."""
+        return self._first.copy()

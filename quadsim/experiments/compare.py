@@ -1,0 +1,338 @@
+"""Several controllers on several plants under the same faults: one scenario, many runs.
+
+``compare`` flies every (plant, controller) pair of a scenario, writes each run's
+directory under ``DIR/runs/<plant>_<controller>/`` and a comparison of them all:
+``comparison.json``, ``comparison.md`` and ``figures/``.  The verdict asks the paper's
+question: does the compensated controller hold the formation after the fault, and how
+much better than the plain optimal policies (``nominal``) is it?
+
+JSON has no infinity.  In ``comparison.json`` (and ``envelope.json``) an infinite value
+is written as the string ``"inf"`` (a diverged run's worst RMS; the improvement over a
+diverged ``nominal``); ``null`` means undefined (no post-fault window, or both runs
+diverged).  Non-finite values inside a run's metrics follow ``metrics.json`` (``null``).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from quadsim.experiments.common import (
+    INF_NOTE,
+    check_names,
+    first_fault_time,
+    fmt,
+    json_ready,
+    largest,
+    plant_policies,
+    variant,
+    worst_rms,
+)
+from quadsim.learning.policies import PolicySet
+from quadsim.output.atomic import write_json, write_text
+from quadsim.output.figures import mark_faults, quad_colour, save  # also selects the Agg backend
+from quadsim.output.metrics import chattering, control_effort, formation_error
+from quadsim.scenario import Scenario
+from quadsim.sim.run import execute, write_outputs
+
+if TYPE_CHECKING:
+    from quadsim.learning.cache import CacheSettings
+
+#: fault-tolerant controllers: the ones a verdict is about
+COMPENSATED = ("ftc", "ftc_practical", "realloc", "ftc_realloc")
+#: controllers with the additive compensation of (15), (23): the ones with û estimates to plot
+WITH_BOUND_ESTIMATES = ("ftc", "ftc_practical", "ftc_realloc")
+CONTROLLER_COLOURS = {
+    "ftc": "tab:blue",
+    "ftc_practical": "tab:green",
+    "nominal": "tab:red",
+    "model_based": "0.35",
+    "realloc": "tab:purple",
+    "ftc_realloc": "tab:orange",
+}
+COMPENSATED_STYLES = {"ftc": "-", "ftc_practical": "--", "ftc_realloc": ":"}
+#: dashed, so that model_based stays visible where it equals nominal (controller.policy = model)
+CONTROLLER_STYLES = {"ftc": "-", "ftc_practical": "-", "nominal": "-", "model_based": "--", "realloc": "-", "ftc_realloc": "-."}
+#: a compensated controller holds the formation if every quadrotor's post-fault RMS is at most this
+THRESHOLD_M = 0.05
+
+
+# --- flying ------------------------------------------------------------------------------
+
+
+def _fly(variant_scenario: Scenario, policies: PolicySet | None, out_dir: Path, progress: bool):
+    """Fly one variant and write its run directory; return its report entry and its log."""
+    result = execute(variant_scenario, policies=policies, progress=progress)
+    run_dir = out_dir / "runs" / f"{variant_scenario.plant}_{variant_scenario.controller.name}"
+    metrics = write_outputs(variant_scenario, result, run_dir)
+    t_s = first_fault_time(variant_scenario)
+    entry = {
+        "controller": variant_scenario.controller.name,
+        "plant": variant_scenario.plant,
+        "run_dir": str(run_dir.relative_to(out_dir)),
+        "metrics": metrics,
+        "control_effort": control_effort(result.log),
+        "chattering": chattering(result.log, since=0.0 if t_s is None else t_s),
+    }
+    return entry, result.log
+
+
+# --- verdicts ------------------------------------------------------------------------------
+
+
+def improvement(nominal_worst: float | None, worst: float | None) -> float | None:
+    """``nominal_worst / worst`` with infinities (diverged runs) ordered; None where undefined."""
+    if nominal_worst is None or worst is None or (math.isinf(nominal_worst) and math.isinf(worst)):
+        return None
+    if worst == 0.0:
+        return None if nominal_worst == 0.0 else math.inf
+    return nominal_worst / worst
+
+
+def verdicts(runs: list[dict[str, Any]], threshold: float) -> list[dict[str, Any]]:
+    """One verdict per compensated run; ``improvement_over_nominal`` only where ``nominal`` flew that plant.
+
+    ``holds_formation`` is None (undecided) when there is no post-fault window.
+    """
+    nominal = {r["plant"]: worst_rms(r["metrics"]) for r in runs if r["controller"] == "nominal"}
+    out = []
+    for r in runs:
+        if r["controller"] not in COMPENSATED:
+            continue
+        worst = worst_rms(r["metrics"])
+        v = {
+            "plant": r["plant"],
+            "controller": r["controller"],
+            "holds_formation": None if worst is None else worst <= threshold,
+            "worst_rms_m": worst,
+        }
+        if r["plant"] in nominal:
+            v["improvement_over_nominal"] = improvement(nominal[r["plant"]], worst)
+        out.append(v)
+    return out
+
+
+def verdict_line(v: dict[str, Any], threshold: float) -> str:
+    """One sentence per verdict."""
+    head = f"{v['plant']}: {v['controller']}"
+    worst = v["worst_rms_m"]
+    if worst is None:
+        text = f"{head}: no post-fault window (no fault, or the fault is less than 2 s before the end)"
+    elif math.isinf(worst):
+        text = f"{head} does NOT hold the formation: it diverged"
+    else:
+        rel = "≤" if v["holds_formation"] else ">"
+        word = "holds" if v["holds_formation"] else "does NOT hold"
+        text = f"{head} {word} the formation: worst post-fault RMS {worst:.4g} m {rel} {threshold:g} m"
+    if "improvement_over_nominal" in v:
+        ratio = v["improvement_over_nominal"]
+        text += f"; nominal's worst RMS / this one's = {fmt(ratio, '.3g')} (> 1: better than nominal)"
+    return text
+
+
+def verdict_lines(report: dict[str, Any]) -> list[str]:
+    """The report's verdict sentences (one saying why there is none, if so)."""
+    if not report["verdicts"]:
+        return [f"no verdict: none of {', '.join(COMPENSATED)} was flown"]
+    return [verdict_line(v, report["threshold_m"]) for v in report["verdicts"]]
+
+
+# --- outputs ------------------------------------------------------------------------------
+
+
+def _per_quad(values: list[float] | None) -> str:
+    return "-" if values is None else " / ".join(fmt(v) for v in values)
+
+
+def _diverged_cell(m: dict[str, Any]) -> str:
+    if not m["diverged"]:
+        return "no"
+    who = f"quad {m['diverged_quad']}" if m["diverged_quad"] else "the team"
+    return f"t = {m['diverged_at_s']:.3f} s, {who}"
+
+
+def comparison_markdown(report: dict[str, Any]) -> str:
+    """``comparison.md``: one table row per run, then the verdict lines."""
+    t_s = report["fault_time_s"]
+    lines = [
+        f"# Comparison: {report['scenario']}",
+        "",
+        f"Faults from t_s = {t_s} s." if t_s is not None else "No faults: post-fault columns are empty.",
+        "Per-quadrotor values are listed quadrotor 1 first.  RMS over [t_s + 2 s, end], max over [t_s, end], "
+        "error at the last sample before t_s; control effort ∫‖ω̄²‖dt; chattering: total variation of the "
+        "rotor commands per second after t_s (after 0 without faults).",
+        "",
+        "| plant | controller | diverged | post-fault RMS [m] | max post-fault error [m] | error at fault [m] "
+        "| control effort | chattering [1/s] |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in report["runs"]:
+        m = r["metrics"]
+        cells = [
+            r["plant"],
+            r["controller"],
+            _diverged_cell(m),
+            _per_quad(m["rms_error_post_fault_m"]),
+            _per_quad(m["max_error_post_fault_m"]),
+            _per_quad(m["formation_error_at_fault_m"]),
+            _per_quad(r["control_effort"]),
+            _per_quad(r["chattering"]),
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", f"## Verdicts (threshold {report['threshold_m']:g} m)", ""]
+    lines += [f"- {line}" for line in verdict_lines(report)]
+    return "\n".join(lines) + "\n"
+
+
+def comparison_table(report: dict[str, Any]) -> str:
+    """A compact terminal table: worst quadrotor per run, team effort, then the verdicts."""
+    header = (
+        f"{'plant':<7} {'controller':<14} {'diverged':<20} {'worst RMS':>10} {'worst max':>10} "
+        f"{'team effort':>12} {'max chatter':>12}"
+    )
+    lines = [f"{report['scenario']}  (faults from t = {report['fault_time_s']} s)", header, "-" * len(header)]
+    for r in report["runs"]:
+        m = r["metrics"]
+        lines.append(
+            f"{r['plant']:<7} {r['controller']:<14} {_diverged_cell(m):<20} "
+            f"{fmt(largest(m['rms_error_post_fault_m'])):>10} {fmt(largest(m['max_error_post_fault_m'])):>10} "
+            f"{fmt(sum(r['control_effort'])):>12} {fmt(largest(r['chattering'])):>12}"
+        )
+    lines += verdict_lines(report)
+    return "\n".join(lines)
+
+
+def errors_figure(
+    plant: str, logs: dict[str, dict], diverged: set[str], t_s: float | None, threshold: float, path: Path
+) -> Path:
+    """Formation error norm per quadrotor (one subplot each), every controller overlaid, log y; × = diverged."""
+    n = next(iter(logs.values()))["p"].shape[1]
+    fig, axes = plt.subplots(n, 1, figsize=(7, 1.9 * n + 0.8), sharex=True, squeeze=False)
+    for i, ax in enumerate(axes[:, 0]):
+        # the threshold first: a positive value for the log axis even when every error is exactly 0
+        ax.axhline(threshold, color="0.5", ls=":", lw=0.9, label=f"{threshold:g} m")
+        for controller, log in logs.items():
+            err = formation_error(log)[:, i]
+            style = {"color": CONTROLLER_COLOURS[controller], "ls": CONTROLLER_STYLES[controller], "lw": 1.1}
+            # dashed model_based on top: with controller.policy = model it coincides with nominal
+            ax.plot(log["t"], err, label=controller, zorder=3 if controller == "model_based" else 2, **style)
+            if controller in diverged:
+                ax.plot(log["t"][-1], err[-1], "x", color=style["color"], ms=8, mew=2)
+        ax.set_yscale("log")
+        mark_faults(ax, [] if t_s is None else [t_s])
+        ax.set_ylabel(f"quad {i + 1}\n$\\|p_i - p_0 - \\delta_i\\|$ [m]", color=quad_colour(i))
+        ax.grid(alpha=0.3, which="both")
+    axes[0, 0].legend(loc="upper right", fontsize=7, ncol=3)
+    axes[0, 0].set_title(f"Formation errors on the {plant} plant (×: the run diverged there)")
+    axes[-1, 0].set_xlabel("t [s]")
+    return save(fig, path)
+
+
+ESTIMATORS = (
+    ("u_hat_position", "\\hat u_{\\Delta p}", ("x", "y", "z")),
+    ("u_hat_attitude", "\\hat u_{\\Delta\\Theta}", ("\\phi", "\\theta", "\\psi")),
+)
+
+
+def estimators_figure(plant: str, logs: dict[str, dict], t_s: float | None, path: Path) -> Path:
+    """Bound estimates û_Δp (15) and û_ΔΘ (23) of the compensated controllers per quadrotor.
+
+    One column per input channel: logs hold ``(T, N, 3)`` (the paper's single û repeated).
+    """
+    n_channels = next(iter(logs.values()))["u_hat_position"].shape[2]
+    fig, axes = plt.subplots(2, n_channels, figsize=(4 + 3 * n_channels, 5), sharex=True, squeeze=False)
+    for row, (key, symbol, channels) in zip(axes, ESTIMATORS):
+        for controller, log in logs.items():
+            u_hat = log[key]
+            for i in range(u_hat.shape[1]):
+                style = {"color": quad_colour(i), "ls": COMPENSATED_STYLES[controller], "lw": 1.1}
+                for ax, u in zip(row, np.moveaxis(u_hat[:, i], 1, 0)):
+                    ax.plot(log["t"], u, label=f"quad {i + 1}, {controller}", **style)
+        for ax, channel in zip(row, channels):
+            mark_faults(ax, [] if t_s is None else [t_s])
+            ax.set_ylabel(f"${symbol}$" + (f" (${channel}$)" if n_channels > 1 else ""))
+            ax.grid(alpha=0.3)
+    axes[0, 0].legend(loc="upper left", fontsize=7, ncol=2)
+    fig.suptitle(f"Fault-bound estimators on the {plant} plant")
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    return save(fig, path)
+
+
+def _plant_figures(
+    plant: str, logs: dict[str, dict], diverged: set[str], t_s: float | None, out_dir: Path
+) -> list[Path]:
+    paths = [errors_figure(plant, logs, diverged, t_s, THRESHOLD_M, out_dir / "figures" / f"errors_{plant}.png")]
+    compensated = {c: log for c, log in logs.items() if c in WITH_BOUND_ESTIMATES}
+    if compensated:
+        paths.append(estimators_figure(plant, compensated, t_s, out_dir / "figures" / f"estimators_{plant}.png"))
+    return paths
+
+
+# --- the command -------------------------------------------------------------------------------
+
+
+def compare(
+    scenario: Scenario,
+    controllers: list[str],
+    plants: list[str],
+    out_dir: Path,
+    progress: bool = False,
+    cache: CacheSettings | None = None,
+) -> dict[str, Any]:
+    """Fly every controller on every plant; write run directories, ``comparison.json/.md`` and figures.
+
+    Parameters
+    ----------
+    scenario : the experiment; its ``plant`` and ``controller.name`` are replaced per run
+    controllers : names among ftc, ftc_practical, nominal, model_based (repeats ignored)
+    plants : names among mujoco, paper (repeats ignored)
+    out_dir : DIR; runs go to ``DIR/runs/<plant>_<controller>/``
+    progress : show progress bars
+    cache : where learned policies are cached (default: :class:`~quadsim.learning.cache.CacheSettings`)
+
+    Returns
+    -------
+    dict
+        The report written to ``DIR/comparison.json``: ``scenario``, ``fault_time_s``,
+        ``threshold_m``, ``runs`` (per run: ``controller``, ``plant``, ``run_dir``,
+        ``metrics`` as in its ``metrics.json``, per-quadrotor ``control_effort`` and
+        ``chattering``), ``verdicts`` (per compensated run: ``holds_formation``,
+        ``worst_rms_m``, ``improvement_over_nominal`` where nominal flew the plant),
+        ``figures``.  In memory infinities are ``float('inf')``; in the JSON ``"inf"``.
+
+    Raises
+    ------
+    ScenarioError
+        For an unknown controller or plant, before anything is written.
+    """
+    controllers, plants = check_names(scenario, controllers, plants)
+    out_dir = Path(out_dir)
+    t_s = first_fault_time(scenario)
+    runs, figures = [], []
+    for plant in plants:
+        policies = plant_policies(scenario, plant, controllers, progress, cache)
+        logs, diverged = {}, set()
+        for controller in controllers:
+            run = variant(scenario, plant, controller)
+            entry, logs[controller] = _fly(run, policies[controller], out_dir, progress)
+            runs.append(entry)
+            if entry["metrics"]["diverged"]:
+                diverged.add(controller)
+        figures += [str(p.relative_to(out_dir)) for p in _plant_figures(plant, logs, diverged, t_s, out_dir)]
+    report = {
+        "scenario": scenario.name,
+        "fault_time_s": t_s,
+        "threshold_m": THRESHOLD_M,
+        "runs": runs,
+        "verdicts": verdicts(runs, THRESHOLD_M),
+        "figures": figures,
+        "note": INF_NOTE,
+    }
+    write_text(out_dir / "comparison.md", comparison_markdown(report))
+    write_json(out_dir / "comparison.json", dict(report, verdicts=json_ready(report["verdicts"])))
+    return report

@@ -1,0 +1,269 @@
+"""Fault envelope: sweep one rotor's effectiveness and find where each controller still holds.
+
+For every plant, controller and effectiveness level the scenario is flown with that
+single fault (every other fault removed) from the scenario's first fault time.  A
+level *passes* when the run stays bounded with worst post-fault RMS error below the
+threshold; the *envelope* of a (plant, controller) is the smallest level L such that
+every level ≥ L passes (None when even the healthiest level fails).  Outputs:
+``envelope.json`` (infinities as the string ``"inf"``, see :mod:`quadsim.experiments.compare`)
+and ``envelope.png``.  No run directories are written.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from quadsim.experiments.common import (
+    INF_NOTE,
+    check_names,
+    first_fault_time,
+    fmt,
+    json_ready,
+    largest,
+    plant_policies,
+    variant,
+    worst_rms,
+)
+from quadsim.experiments.compare import CONTROLLER_COLOURS, CONTROLLER_STYLES
+from quadsim.output.atomic import write_json
+from quadsim.output.figures import save  # also selects the Agg backend
+from quadsim.output.metrics import compute_metrics
+from quadsim.progress import Progress
+from quadsim.scenario import Scenario, ScenarioError
+from quadsim.sim.airframe import Airframe
+from quadsim.sim.feasibility import lowest_attainable_effectiveness
+from quadsim.sim.run import execute
+
+if TYPE_CHECKING:
+    from quadsim.learning.cache import CacheSettings
+
+DEFAULT_LEVELS = (1.0, 0.9, 0.8, 0.7, 0.6, 0.5, 0.4, 0.3, 0.2, 0.1, 0.05)
+#: the post-fault RMS window of quadsim.metrics starts this long after the fault [s]
+RMS_DELAY_S = 2.0
+#: fault time of a healthy scenario, when its duration leaves room for the RMS window [s]
+DEFAULT_FAULT_TIME_S = 4.0
+
+
+def sweep_fault_time(scenario: Scenario) -> float:
+    """The scenario's first fault time; without faults 4 s if it fits, else half the duration (whole steps).
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``duration`` when the post-fault RMS window [t_s + 2 s, end] would be empty.
+    """
+    t_s = first_fault_time(scenario)
+    if t_s is None:
+        dt = scenario.physics.timestep
+        fits = DEFAULT_FAULT_TIME_S + RMS_DELAY_S < scenario.duration
+        t_s = DEFAULT_FAULT_TIME_S if fits else round(scenario.duration / 2 / dt) * dt
+    if t_s + RMS_DELAY_S >= scenario.duration:
+        why = f"the fault at {t_s:g} s is not {RMS_DELAY_S:g} s before the end ({scenario.duration:g} s)"
+        raise ScenarioError(scenario.name, "duration", f"no post-fault RMS window: {why}")
+    return t_s
+
+
+def check_sweep(scenario: Scenario, quad: int, rotor: int, levels: list[float], threshold: float) -> list[float]:
+    """Validate the faulty rotor, the levels and the threshold; return the levels, healthiest first.
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``--quad``, ``--rotor``, ``--levels`` or ``--threshold``.
+    """
+    if not 1 <= quad <= scenario.n_quads:
+        raise ScenarioError(scenario.name, "--quad", f"quadrotor {quad} does not exist (1..{scenario.n_quads})")
+    if not 1 <= rotor <= 4:
+        raise ScenarioError(scenario.name, "--rotor", f"rotor {rotor} does not exist (1..4)")
+    if not levels:
+        raise ScenarioError(scenario.name, "--levels", "give at least one effectiveness level")
+    bad = [x for x in levels if not 0.0 < x <= 1.0]
+    if bad:
+        raise ScenarioError(scenario.name, "--levels", f"effectiveness must be in (0, 1], got {bad}")
+    if not threshold > 0.0:
+        raise ScenarioError(scenario.name, "--threshold", f"must be > 0 m, got {threshold}")
+    return sorted(set(levels), reverse=True)
+
+
+def _record(scenario: Scenario, policies, level: float, threshold: float) -> dict[str, Any]:
+    """Fly one level (no outputs written) and summarise it."""
+    result = execute(scenario, policies=policies)
+    m = compute_metrics(scenario, result)
+    worst = worst_rms(m)
+    return {
+        "plant": scenario.plant,
+        "controller": scenario.controller.name,
+        "effectiveness": level,
+        "diverged": m["diverged"],
+        "diverged_at_s": m["diverged_at_s"],
+        "worst_rms_m": worst,
+        "worst_max_error_m": largest(m["max_error_post_fault_m"]),
+        "passed": worst is not None and worst < threshold,
+    }
+
+
+def _records_of(runs: list[dict[str, Any]], plant: str, controller: str) -> list[dict[str, Any]]:
+    return [r for r in runs if r["plant"] == plant and r["controller"] == controller]
+
+
+def envelope_level(records: list[dict[str, Any]]) -> float | None:
+    """Smallest level of the contiguous passing run of levels from the healthiest down (None if it fails)."""
+    level = None
+    for r in sorted(records, key=lambda r: r["effectiveness"], reverse=True):
+        if not r["passed"]:
+            break
+        level = r["effectiveness"]
+    return level
+
+
+def _feasibility_boundary(ax, report: dict[str, Any]) -> None:
+    """Shade the levels where hover with attitude control is not attainable at all (the plant's limit)."""
+    bound = report.get("feasibility", {}).get("lowest_attainable_effectiveness")
+    if bound is None:
+        return
+    levels = report["levels"]
+    left = min(min(levels), bound) * 0.8
+    ax.axvspan(left, bound, color="0.85", zorder=0, label=f"hover unattainable (ρ < {bound:.3g})")
+    ax.axvline(bound, color="0.3", lw=1.0, ls="--", zorder=1)
+    if bound < min(levels):
+        ax.annotate(
+            f"feasibility boundary ρ = {bound:.2g}\n(below every level swept)",
+            xy=(min(levels), 0.5), xycoords=("data", "axes fraction"), fontsize=7, ha="left", color="0.3",
+        )
+
+
+def envelope_figure(report: dict[str, Any], path: Path) -> Path:
+    """Worst post-fault RMS against effectiveness per controller, one panel per plant; × = diverged."""
+    plants = report["plants"]
+    fig, axes = plt.subplots(1, len(plants), figsize=(6.5 * len(plants), 4.5), squeeze=False, sharey=True)
+    for ax, plant in zip(axes[0], plants):
+        for controller in report["controllers"]:
+            recs = _records_of(report["runs"], plant, controller)
+            colour = CONTROLLER_COLOURS[controller]
+            ok = [r for r in recs if not math.isinf(r["worst_rms_m"])]
+            xy = ([r["effectiveness"] for r in ok], [r["worst_rms_m"] for r in ok])
+            ax.plot(*xy, marker="o", ls=CONTROLLER_STYLES[controller], color=colour, ms=4, lw=1.2, label=controller)
+            lost = [r["effectiveness"] for r in recs if math.isinf(r["worst_rms_m"])]
+            # diverged runs have no RMS: a × on the top edge (x in data, y in axes units)
+            top = ax.get_xaxis_transform()
+            ax.plot(lost, np.full(len(lost), 0.96), "x", color=colour, ms=8, mew=2, transform=top)
+        ax.axhline(report["threshold_m"], color="0.4", ls=":", lw=1.0, label=f"threshold {report['threshold_m']:g} m")
+        _feasibility_boundary(ax, report)
+        ax.set_yscale("log")
+        ax.invert_xaxis()
+        ax.set_xlabel(f"effectiveness of quad {report['quad']}, rotor {report['rotor']} (fault worse →)")
+        ax.set_title(f"{plant} plant (× on top: diverged)")
+        ax.grid(alpha=0.3, which="both")
+    axes[0, 0].set_ylabel("worst post-fault RMS error [m]")
+    axes[0, 0].legend(loc="upper left", fontsize=8)
+    return save(fig, path)
+
+
+def envelope(
+    scenario: Scenario,
+    controllers: list[str],
+    plants: list[str],
+    quad: int = 1,
+    rotor: int = 1,
+    levels: list[float] | None = None,
+    threshold: float = 0.2,
+    out_dir: Path | None = None,
+    progress: bool = False,
+    cache: CacheSettings | None = None,
+) -> dict[str, Any]:
+    """Sweep the effectiveness of one rotor for every plant and controller; write envelope.json/.png.
+
+    Parameters
+    ----------
+    scenario : the experiment; its faults are replaced by the one swept fault
+    controllers, plants : names as for :func:`quadsim.experiments.compare.compare`
+    quad, rotor : the faulty rotor, 1-based
+    levels : effectiveness values in (0, 1]; default 1.0, 0.9, …, 0.1, 0.05
+    threshold : a level passes with worst post-fault RMS below this [m]
+    out_dir : DIR (default ``runs/<scenario name>_envelope``)
+    progress : show a progress bar over the sweep
+
+    Returns
+    -------
+    dict
+        ``scenario``, ``quad``, ``rotor``, ``fault_time_s``, ``threshold_m``, ``levels``
+        (healthiest first), ``controllers``, ``plants``, ``runs`` (per plant, controller,
+        level: ``diverged``, ``diverged_at_s``, ``worst_rms_m`` (inf when diverged),
+        ``worst_max_error_m`` (over [t_s, end of log]), ``passed``) and ``envelopes``
+        (per plant and controller: ``envelope``, a level or None).
+
+    Raises
+    ------
+    ScenarioError
+        For bad names, rotor, levels or threshold, before anything is flown or written.
+    """
+    controllers, plants = check_names(scenario, controllers, plants)
+    levels = check_sweep(scenario, quad, rotor, list(DEFAULT_LEVELS if levels is None else levels), threshold)
+    t_s = sweep_fault_time(scenario)
+    out_dir = Path("runs") / f"{scenario.name}_envelope" if out_dir is None else Path(out_dir)
+
+    def faulted(plant: str, controller: str, level: float) -> Scenario:
+        fault = {"quad": quad, "rotor": rotor, "effectiveness": level, "time": t_s}
+        return variant(scenario, plant, controller, [fault])
+
+    runs = []
+    total = len(plants) * len(controllers) * len(levels)
+    with Progress(total, "envelope", "run", enabled=progress, leave=True) as bar:
+        for plant in plants:
+            policies = plant_policies(scenario, plant, controllers, progress, cache)
+            for controller in controllers:
+                for level in levels:
+                    runs.append(_record(faulted(plant, controller, level), policies[controller], level, threshold))
+                    bar.update()
+    report = {
+        "scenario": scenario.name,
+        "quad": quad,
+        "rotor": rotor,
+        "fault_time_s": t_s,
+        "threshold_m": threshold,
+        "levels": levels,
+        "controllers": controllers,
+        "plants": plants,
+        "runs": runs,
+        "feasibility": {
+            "lowest_attainable_effectiveness": lowest_attainable_effectiveness(Airframe.from_mjcf(scenario.airframe_path), rotor),
+            "note": "below this, hover with full attitude control is outside the rotors' command range (no controller can)",
+        },
+        "envelopes": [
+            {"plant": p, "controller": c, "envelope": envelope_level(_records_of(runs, p, c))}
+            for p in plants
+            for c in controllers
+        ],
+        "note": INF_NOTE,
+    }
+    envelope_figure(report, out_dir / "envelope.png")
+    write_json(out_dir / "envelope.json", json_ready(report))
+    return report
+
+
+def envelope_table(report: dict[str, Any]) -> str:
+    """Worst post-fault RMS per level (``div`` = diverged, ``*`` = failed) and the envelope per row."""
+    levels = report["levels"]
+    head = f"{'plant':<7} {'controller':<14} " + " ".join(f"{x:>8g}" for x in levels) + f" {'envelope':>9}"
+    lines = [
+        f"{report['scenario']}: quad {report['quad']}, rotor {report['rotor']} from t = {report['fault_time_s']:g} s; "
+        f"pass: bounded with worst post-fault RMS < {report['threshold_m']:g} m",
+        head,
+        "-" * len(head),
+    ]
+    for env in report["envelopes"]:
+        recs = {r["effectiveness"]: r for r in _records_of(report["runs"], env["plant"], env["controller"])}
+        cells = " ".join(f"{_cell(recs[x]):>8}" for x in levels)
+        lines.append(f"{env['plant']:<7} {env['controller']:<14} {cells} {fmt(env['envelope'], 'g'):>9}")
+    return "\n".join(lines)
+
+
+def _cell(record: dict[str, Any]) -> str:
+    if record["diverged"]:
+        return "div"
+    return fmt(record["worst_rms_m"], ".3g") + ("" if record["passed"] else "*")

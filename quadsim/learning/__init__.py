@@ -1,0 +1,1 @@
+"""Learning the policies from flight data: flights, references, the learner, report, cache, oracle."""

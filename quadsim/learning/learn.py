@@ -1,0 +1,162 @@
+"""Learning both policies from flight data (Algorithms 3.2 and 3.3): IRL per quadrotor and subsystem.
+
+:mod:`.flights` collects the data; ``quadsim.controllers.irl`` (model-free: data
+arrays in, weights out) solves (16)/(24) on the physics-rate samples (docs/learning.md).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from quadsim.controllers.bases import PolynomialBasis
+from quadsim.controllers.effectiveness import identify_input_map, measured_outputs
+from quadsim.controllers.irl import ExcitationError, actor_gain, integrate_intervals, solve_off_policy_irl
+from quadsim.controllers.policy import PolynomialPolicy
+from quadsim.controllers.tracking import error_state_weight, pd_gain, tracking_state_weight
+from quadsim.learning.flights import WARMUP_S, ControlSamples, FlightData, LearningError, attitude_flight, position_flight
+from quadsim.learning.key import learning_key
+from quadsim.learning.policies import STANDARD_GRAVITY, InputMap, PolicySet
+from quadsim.learning.policy_file import coordinate_map
+from quadsim.learning.report import learning_report
+from quadsim.progress import Progress
+from quadsim.scenario import LearnPhase, Scenario
+
+
+@dataclass
+class SubsystemResult:
+    """One subsystem's learned policy for the whole team."""
+
+    actor_basis: PolynomialBasis
+    critic_basis: PolynomialBasis
+    actor_weights: np.ndarray  # (N, nψ, 3)
+    critic_weights: np.ndarray  # (N, nφ)
+    input_map: np.ndarray | None  # learning coordinates z = T X (None: z = X)
+    reports: list[dict]
+
+    def policy(self) -> PolynomialPolicy:
+        return PolynomialPolicy(self.actor_basis, self.actor_weights, self.input_map)
+
+
+def learn_subsystem(scenario: Scenario, name: str, data: FlightData) -> SubsystemResult:
+    """Off-policy IRL (16)/(24) for every quadrotor of one subsystem."""
+    phase: LearnPhase = getattr(scenario.learning, name)
+    sub = getattr(scenario.controller, name)
+    T = coordinate_map(phase.coordinates)
+    behaviour = pd_gain(*phase.behaviour_gains)
+    if T is None:
+        X_all, Q_X, K0 = data.X, tracking_state_weight(np.diag(sub.Q)), behaviour
+    else:
+        X_all, Q_X, K0 = data.X @ T.T, error_state_weight(np.diag(sub.Q)), behaviour[:, :6]
+    n_states = X_all.shape[-1]
+    critic = PolynomialBasis(n_states, phase.critic_degrees)
+    actor = PolynomialBasis(n_states, phase.actor_degrees)
+    R = np.diag(sub.R)
+    W0 = np.zeros((actor.n_features, 3))
+    W0[actor.linear_indices()] = -K0.T
+    actors, critics, reports = [], [], []
+    for i in range(data.X.shape[0]):
+        intervals = integrate_intervals(X_all[i], data.U[i], data.sample_time, sub.alpha, Q_X, critic, actor)
+        lr = scenario.learning
+        try:
+            res = solve_off_policy_irl(intervals, R, W0, lr.tolerance, lr.max_iterations, lr.max_condition)
+        except ExcitationError as exc:
+            raise LearningError(scenario.name, f"learning.{name} (quadrotor {i + 1}, {name} subsystem)", str(exc)) from None
+        actors.append(res.actor_weights[-1])
+        critics.append(res.critic_weights[-1])
+        gain = actor_gain(actor, res.actor_weights[-1])
+        reports.append(dict(res.report, gain=gain if T is None else gain @ T))
+    return SubsystemResult(actor, critic, np.array(actors), np.array(critics), T, reports)
+
+
+def learn_input_map(scenario: Scenario, flights: list[ControlSamples]) -> InputMap:
+    """The healthy input map ``y = B ω² + c`` of every quadrotor, identified from the learning flights.
+
+    ``y = [f, ω̇_x, ω̇_y, ω̇_z]`` (specific force along the thrust axis, body angular
+    accelerations) from finite differences of the control-rate measurements, against the
+    rotor commands the rotors received; least squares per quadrotor over both flights
+    (``quadsim.controllers.effectiveness.identify_input_map``, model-free).
+    """
+    Y, U = [], []
+    for s in flights:
+        Y.append(
+            measured_outputs(
+                s.v[:, :-1], s.v[:, 1:], s.euler[:, :-1], s.euler[:, 1:], s.euler_rate[:, :-1], s.euler_rate[:, 1:],
+                s.sample_time, STANDARD_GRAVITY,
+            )
+        )
+        U.append(s.commands)
+    try:
+        fit = identify_input_map(np.concatenate(Y, axis=1), np.concatenate(U, axis=1))
+    except ValueError as exc:
+        raise LearningError(scenario.name, "learning (input map)", f"{exc}; raise the exploration amplitudes") from None
+    return InputMap(fit.B, fit.offset, fit.residual_std, fit.condition)
+
+
+def learn(scenario: Scenario, progress: bool = False) -> tuple[PolicySet, dict[str, Any], dict[str, np.ndarray]]:
+    """Learn both policies on the scenario's plant: (policies, report, arrays for policy.npz)."""
+    rng = np.random.default_rng(scenario.seed)
+    lr = scenario.learning
+    t_att = 1.0 / scenario.rates.attitude
+    total = sum(int(round((WARMUP_S + ph.duration) / t_att)) for ph in (lr.attitude, lr.position))
+    started = time.perf_counter()
+    with Progress(total, f"learning [{scenario.plant}]", "step", enabled=progress) as bar:
+        att_data, hover, att_samples = attitude_flight(scenario, rng, bar)
+        t_fly_att = time.perf_counter() - started
+        attitude = learn_subsystem(scenario, "attitude", att_data)
+        attitude_policy = attitude.policy()
+        t_mid = time.perf_counter()
+        pos_data, pos_samples = position_flight(scenario, attitude_policy, hover, rng, bar)
+        t_fly_pos = time.perf_counter() - t_mid
+        position = learn_subsystem(scenario, "position", pos_data)
+        input_map = learn_input_map(scenario, [att_samples, pos_samples])
+    wall = time.perf_counter() - started
+    policies = PolicySet(
+        position=position.policy(),
+        attitude=attitude_policy,
+        hover_command=hover,
+        source="learned",
+        input_map=input_map,
+    )
+    report = learning_report(
+        scenario, {"position": position, "attitude": attitude}, {"position": pos_data, "attitude": att_data}, hover, input_map
+    )
+    # what the learned position loop really feeds forward at zero error: u_h + v*(0)_z
+    feedforward = hover + policies.position.at_zero()[:, 2]
+    for q, ff in zip(report["quads"], feedforward):
+        q["hover_feedforward"] = float(ff)
+    report["timing_s"] = {
+        "total": wall,
+        "attitude_flight": t_fly_att,
+        "position_flight": t_fly_pos,
+        "least_squares": wall - t_fly_att - t_fly_pos,
+    }
+    arrays = {
+        "position_actor_weights": position.actor_weights,
+        "position_critic_weights": position.critic_weights,
+        "attitude_actor_weights": attitude.actor_weights,
+        "attitude_critic_weights": attitude.critic_weights,
+        "hover_command": hover,
+        **input_map.arrays(),
+        "meta": np.array(
+            json.dumps(
+                {
+                    "scenario": scenario.name,
+                    "plant": scenario.plant,
+                    "key": learning_key(scenario),
+                    "position_actor_basis": position.actor_basis.describe(),
+                    "position_critic_basis": position.critic_basis.describe(),
+                    "attitude_actor_basis": attitude.actor_basis.describe(),
+                    "attitude_critic_basis": attitude.critic_basis.describe(),
+                    "position_coordinates": scenario.learning.position.coordinates,
+                    "attitude_coordinates": scenario.learning.attitude.coordinates,
+                    "learned_on": scenario.resolved(),
+                }
+            )
+        ),
+    }
+    return policies, report, arrays

@@ -1,0 +1,126 @@
+"""Figures of a run, from its log: the paper's Figs 1-4 and the rotor commands.
+
+Every figure is written atomically (temporary file, then rename).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from quadsim.output.atomic import atomic_path  # noqa: E402
+
+AXES = ("x", "y", "z")
+QUAD_COLOURS = ("tab:red", "black", "tab:blue", "tab:green", "tab:orange", "tab:purple", "tab:brown", "tab:pink")
+
+
+def quad_colour(i: int) -> str:
+    """Colour of quadrotor ``i`` (0-based); the paper's red, black, blue come first."""
+    return QUAD_COLOURS[i % len(QUAD_COLOURS)]
+
+
+def save(fig, path: Path) -> Path:
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=120, bbox_inches="tight", format="png")
+    plt.close(fig)
+    return path
+
+
+def mark_faults(ax, fault_times: list[float]) -> None:
+    for k, ts in enumerate(sorted(set(fault_times))):
+        ax.axvline(ts, color="tab:red", ls="--", lw=0.9, alpha=0.7, label="fault" if k == 0 else None)
+
+
+def observer_errors(log, path: Path) -> Path:
+    """Fig. 1: the observers' position estimation errors ``p̂_ri − p_ri`` per axis."""
+    t, err = log["t"], log["observer_error"][:, :, :3]
+    fig, axes = plt.subplots(3, 1, figsize=(7, 6), sharex=True)
+    for a, ax in enumerate(axes):
+        for i in range(err.shape[1]):
+            ax.plot(t, err[:, i, a], color=quad_colour(i), lw=1.2, label=f"quad {i + 1}")
+        ax.set_ylabel(f"$\\tilde p_{{{AXES[a]}}}$ [m]")
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[0].set_title("Observer estimation errors (Fig. 1)")
+    axes[-1].set_xlabel("t [s]")
+    t_zoom = min(1.0, float(t[-1]))
+    for ax in axes:
+        ax.set_xlim(0, max(t_zoom, 1e-3))
+    fig.text(0.99, 0.005, "first second shown: the observers converge in ~0.3 s", ha="right", fontsize=7, alpha=0.7)
+    return save(fig, path)
+
+
+def trajectories_3d(log, path: Path) -> Path:
+    """Fig. 2: 3-D trajectories of the team and the leader."""
+    fig = plt.figure(figsize=(7, 6))
+    ax = fig.add_subplot(projection="3d")
+    p, ref = log["p"], log["p_ref"]
+    ax.plot(*log["leader"][:, :3].T, color="0.5", ls=":", lw=1.5, label="leader")
+    for i in range(p.shape[1]):
+        ax.plot(*p[:, i].T, color=quad_colour(i), lw=1.3, label=f"quad {i + 1}")
+        ax.plot(*ref[:, i].T, color=quad_colour(i), lw=0.8, ls="--", alpha=0.6)
+        ax.scatter(*p[0, i], color=quad_colour(i), marker="o", s=18)
+    for k in np.linspace(0, len(log["t"]) - 1, 5).astype(int)[1:]:
+        tri = np.vstack([p[k], p[k][:1]])
+        ax.plot(*tri.T, color="0.3", lw=0.6, alpha=0.6)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.set_title("3-D trajectories (Fig. 2); dashed: desired slots")
+    ax.legend(loc="upper left", fontsize=8)
+    return save(fig, path)
+
+
+def position_errors(log, path: Path, fault_times: list[float], title: str) -> Path:
+    """Figs 3-4: position tracking errors ``p_i − p_0 − δ_i`` per axis, faults marked."""
+    t, e = log["t"], log["p"] - log["p_ref"]
+    fig, axes = plt.subplots(3, 1, figsize=(7, 6), sharex=True)
+    for a, ax in enumerate(axes):
+        for i in range(e.shape[1]):
+            ax.plot(t, e[:, i, a], color=quad_colour(i), lw=1.2, label=f"quad {i + 1}")
+        mark_faults(ax, fault_times)
+        ax.set_ylabel(f"$e_{{{AXES[a]}}}$ [m]")
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[0].set_title(title)
+    axes[-1].set_xlabel("t [s]")
+    return save(fig, path)
+
+
+def rotor_commands(log, path: Path, fault_times: list[float]) -> Path:
+    """Rotor commands ω² of every quadrotor, faults marked."""
+    t, cmd = log["t"], log["rotor_cmd"]
+    n = cmd.shape[1]
+    fig, axes = plt.subplots(n, 1, figsize=(7, 1.9 * n + 0.6), sharex=True, squeeze=False)
+    for i, ax in enumerate(axes[:, 0]):
+        for k in range(4):
+            ax.plot(t, cmd[:, i, k], lw=1.0, label=f"rotor {k + 1}")
+        mark_faults(ax, fault_times)
+        ax.set_ylabel(f"quad {i + 1}\n$\\omega^2$")
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(loc="upper right", fontsize=7, ncol=4)
+    axes[0, 0].set_title("Rotor commands")
+    axes[-1, 0].set_xlabel("t [s]")
+    return save(fig, path)
+
+
+def write_run_figures(log, out_dir: Path, fault_times: list[float], controller: str) -> list[Path]:
+    """All figures of one run into ``out_dir`` (created if needed)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    label = {
+        "ftc": "the proposed controller (14), (22) (Fig. 3)",
+        "ftc_practical": "the practical fault-tolerant variant",
+        "nominal": "the plain learned optimal policies (Fig. 4)",
+        "model_based": "the model-based optimal baseline",
+    }.get(controller, controller)
+    return [
+        observer_errors(log, out_dir / "fig1_observer_errors.png"),
+        trajectories_3d(log, out_dir / "fig2_trajectories_3d.png"),
+        position_errors(log, out_dir / "fig3_position_errors.png", fault_times, f"Position tracking errors: {label}"),
+        rotor_commands(log, out_dir / "rotor_commands.png", fault_times),
+    ]

@@ -1,0 +1,81 @@
+"""Checks that span several fields: sizes, indices, graph, rates, airframe, fault times."""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from quadsim.scenario.errors import ScenarioError
+from quadsim.scenario.formation import resolve_offsets
+
+if TYPE_CHECKING:
+    from quadsim.scenario.schema import Scenario
+
+
+def _matrix(value: Any, shape: tuple[int, ...], source: str, field: str) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ScenarioError(source, field, f"expected a numeric array of shape {shape}") from None
+    if arr.shape != shape:
+        raise ScenarioError(source, field, f"expected shape {shape}, got {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise ScenarioError(source, field, "must be finite")
+    return arr
+
+
+def check_scenario(s: Scenario, source: str) -> None:
+    """Checks that span several fields: sizes, indices, graph, rates, fault times."""
+    from quadsim.sim.airframe import Airframe
+    from quadsim.sim.graph import CommunicationGraph, GraphError
+    from quadsim.sim.plants.base import PITCH_LIMIT
+
+    n = s.n_quads
+    if n < 1:
+        raise ScenarioError(source, "team.initial_positions", "the team needs at least one quadrotor")
+    for field in ("initial_velocities", "initial_euler"):
+        val = getattr(s.team, field)
+        if val is not None:
+            _matrix(val, (n, 3), source, f"team.{field}")
+    if s.team.initial_euler is not None and (np.abs(np.asarray(s.team.initial_euler)[:, 1]) >= PITCH_LIMIT).any():
+        raise ScenarioError(source, "team.initial_euler", "|pitch| must be below 89° (the ZYX chart is singular at 90°)")
+    _matrix(s.team.initial_positions, (n, 3), source, "team.initial_positions")
+    if s.leader.dynamics is not None:
+        _matrix(s.leader.dynamics, (6, 6), source, "leader.dynamics")
+    _matrix(s.leader.initial_state, (6,), source, "leader.initial_state")
+    W = _matrix(s.graph.adjacency, (n, n), source, "graph.adjacency")
+    pins = _matrix(s.graph.pin_gains, (n,), source, "graph.pin_gains")
+    try:
+        CommunicationGraph(W, pins)
+    except GraphError as exc:
+        raise ScenarioError(source, exc.field, str(exc)) from None
+    resolve_offsets(s.formation, n, source)
+    if not s.airframe_path.is_file():
+        raise ScenarioError(source, "airframe", f"no such file: {s.airframe_path}")
+    try:
+        Airframe.from_mjcf(s.airframe_path)
+    except (ValueError, KeyError) as exc:
+        raise ScenarioError(source, "airframe", f"not a quadsim airframe ({exc})") from None
+    if abs(s.duration * s.rates.attitude - round(s.duration * s.rates.attitude)) > 1e-9:
+        raise ScenarioError(source, "duration", "must be a whole number of attitude periods (rates.attitude)")
+    try:
+        s.steps_per_attitude()
+    except ValueError as exc:
+        raise ScenarioError(source, "rates.attitude", f"{exc} (physics.timestep)") from None
+    try:
+        s.attitude_per_position()
+    except ValueError as exc:
+        raise ScenarioError(source, "rates.position", f"{exc} (the attitude period)") from None
+    if s.duration * s.rates.attitude < 2:
+        raise ScenarioError(source, "duration", "shorter than two attitude periods")
+    for k, f in enumerate(s.faults):
+        if f.quad > n:
+            raise ScenarioError(source, f"faults.{k}.quad", f"quadrotor {f.quad} does not exist (N = {n})")
+        if f.time >= s.duration:
+            raise ScenarioError(source, f"faults.{k}.time", f"fault at {f.time} s is not before the end ({s.duration} s)")
+        steps = f.time / s.physics.timestep
+        if not math.isclose(steps, round(steps), abs_tol=1e-6):
+            raise ScenarioError(source, f"faults.{k}.time", "must be a whole number of physics steps")
+

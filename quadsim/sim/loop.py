@@ -1,0 +1,109 @@
+"""The closed loop: measure → controller → rotor commands → plant, at explicit rates.
+
+The loop produces a log (a dict of arrays, documented in
+:data:`quadsim.output.log.LOG_FIELDS`) and nothing else: metrics, figures and videos read the log afterwards.  A run that
+diverges stops at the attitude step where the plant reports it; the log then ends
+there and the result says when and which quadrotor.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from quadsim.output.log import derive_references, new_log
+from quadsim.progress import Progress
+from quadsim.sim.controller import LOGGED_SIGNALS, OPTIONAL_SIGNALS, Controller
+from quadsim.sim.leader import Leader
+from quadsim.sim.plants.base import Divergence, Plant, TeamState
+
+
+@dataclass
+class RunResult:
+    """A finished (or stopped) run: its log, how it ended, and how long it took."""
+
+    log: dict[str, np.ndarray]
+    divergence: Divergence | None
+    wall_time: float
+
+    @property
+    def diverged(self) -> bool:
+        return self.divergence is not None
+
+
+def simulate(
+    plant: Plant,
+    controller: Controller,
+    leader: Leader,
+    initial_state: TeamState,
+    offsets: np.ndarray,
+    duration: float,
+    attitude_period: float,
+    steps_per_attitude: int,
+    progress: bool = False,
+    desc: str = "simulating",
+) -> RunResult:
+    """Fly ``duration`` seconds; one controller step and one log sample per attitude period.
+
+    Parameters
+    ----------
+    plant : a reset-able :class:`~quadsim.plants.base.Plant`
+    controller : any :class:`~quadsim.sim.controller.Controller`
+    leader : the virtual leader (the pinned quadrotors' information)
+    initial_state : state of the team at t = 0
+    offsets : (N, 3) δ_i, for the true reference in the log
+    """
+    n_steps = int(round(duration / attitude_period))
+    n = initial_state.n_quads
+    log = new_log(n_steps + 1, n)
+    times = np.arange(n_steps + 1) * attitude_period
+    leader_states = leader.states(times, attitude_period)
+    delta_bar = np.concatenate([offsets, np.zeros_like(offsets)], axis=1)
+    plant.reset(initial_state)
+    controller.reset()
+    divergence = None
+    bar = Progress(n_steps, desc, "step", enabled=progress)
+    start = time.perf_counter()
+    k = 0
+    commands = np.zeros((n, 4))
+    for k in range(n_steps + 1):
+        meas = plant.measure()
+        x0 = leader_states[k]
+        if k < n_steps:
+            commands = controller.step(times[k], meas, x0)
+        signals = controller.signals if k < n_steps else dict(controller.signals, zeta=controller.zeta)
+        _record(log, k, times[k], meas, commands, signals, x0, delta_bar, plant.effectiveness)
+        if k == n_steps:
+            break
+        plant.step(commands, steps_per_attitude)
+        divergence = plant.check()
+        if divergence is not None:
+            break
+        if (k + 1) % 200 == 0:
+            bar.update(200)
+    bar.update(k - bar.n)
+    bar.close()
+    wall = time.perf_counter() - start
+    if divergence is not None:
+        # the state after the failing step is not trustworthy: the log ends before it
+        log = {key: arr[: k + 1] for key, arr in log.items()}
+    derive_references(log, delta_bar)
+    return RunResult(log=log, divergence=divergence, wall_time=wall)
+
+
+def _record(log, k, t, meas, commands, signals, x0, delta_bar, effectiveness) -> None:
+    """One sample: only copies (what can be derived is derived after the loop)."""
+    log["t"][k] = t
+    log["p"][k], log["v"][k] = meas.p, meas.v
+    log["euler"][k], log["euler_rate"][k] = meas.euler, meas.euler_rate
+    log["rotor_cmd"][k] = commands
+    log["leader"][k] = x0
+    log["observer_error"][k] = signals["zeta"]  # ς for now; turned into x̃ by _derive_references
+    log["effectiveness"][k] = effectiveness
+    for key in LOGGED_SIGNALS[1:]:
+        log[key][k] = signals[key]
+    for key in OPTIONAL_SIGNALS:
+        if key in signals:
+            log[key][k] = signals[key]

@@ -1,0 +1,110 @@
+"""Rotations in the conventions of docs/paper-notes.md §3, vectorised over the team.
+
+Euler angles ``Θ = [φ, θ, ψ]`` are ZYX: ``R = Rz(ψ) Ry(θ) Rx(φ)`` maps body to world.
+Quaternions are MuJoCo's ``[w, x, y, z]``.  Every function takes arrays shaped
+``(..., 3)`` or ``(..., 4)`` and works on all leading axes at once.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def euler_to_matrix(euler: np.ndarray) -> np.ndarray:
+    """Rotation matrices ``R = Rz(ψ) Ry(θ) Rx(φ)`` (body to world), shape ``(..., 3, 3)``."""
+    euler = np.asarray(euler, dtype=float)
+    sf, cf = np.sin(euler[..., 0]), np.cos(euler[..., 0])
+    st, ct = np.sin(euler[..., 1]), np.cos(euler[..., 1])
+    ss, cs = np.sin(euler[..., 2]), np.cos(euler[..., 2])
+    R = np.empty(euler.shape[:-1] + (3, 3))
+    R[..., 0, 0] = cs * ct
+    R[..., 0, 1] = cs * st * sf - ss * cf
+    R[..., 0, 2] = cs * st * cf + ss * sf
+    R[..., 1, 0] = ss * ct
+    R[..., 1, 1] = ss * st * sf + cs * cf
+    R[..., 1, 2] = ss * st * cf - cs * sf
+    R[..., 2, 0] = -st
+    R[..., 2, 1] = ct * sf
+    R[..., 2, 2] = ct * cf
+    return R
+
+
+def thrust_direction(euler: np.ndarray) -> np.ndarray:
+    """Body z axis in the world, ``R(Θ) e3`` (the vector that (5) and (17) use), ``(..., 3)``."""
+    euler = np.asarray(euler, dtype=float)
+    sf, cf = np.sin(euler[..., 0]), np.cos(euler[..., 0])
+    st, ct = np.sin(euler[..., 1]), np.cos(euler[..., 1])
+    ss, cs = np.sin(euler[..., 2]), np.cos(euler[..., 2])
+    return np.stack([cs * st * cf + ss * sf, ss * st * cf - cs * sf, ct * cf], axis=-1)
+
+
+def quat_to_euler(quat: np.ndarray) -> np.ndarray:
+    """ZYX Euler angles ``[φ, θ, ψ]`` of unit quaternions ``[w, x, y, z]``, shape ``(..., 3)``.
+
+    The pitch is clipped to ``[-π/2, π/2]``; at ``|θ| = π/2`` the ZYX chart is singular.
+    """
+    q = np.asarray(quat, dtype=float)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    yy = y * y
+    out = np.empty(q.shape[:-1] + (3,))
+    out[..., 0] = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + yy))
+    s = 2.0 * (w * y - z * x)
+    out[..., 1] = np.arcsin(np.minimum(np.maximum(s, -1.0), 1.0))
+    out[..., 2] = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (yy + z * z))
+    return out
+
+
+def euler_to_quat(euler: np.ndarray) -> np.ndarray:
+    """Unit quaternions ``[w, x, y, z]`` of ZYX Euler angles, shape ``(..., 4)``."""
+    euler = np.asarray(euler, dtype=float)
+    hf, ht, hs = 0.5 * euler[..., 0], 0.5 * euler[..., 1], 0.5 * euler[..., 2]
+    cf, sf = np.cos(hf), np.sin(hf)
+    ct, st = np.cos(ht), np.sin(ht)
+    cs, ss = np.cos(hs), np.sin(hs)
+    return np.stack(
+        [
+            cs * ct * cf + ss * st * sf,
+            cs * ct * sf - ss * st * cf,
+            cs * st * cf + ss * ct * sf,
+            ss * ct * cf - cs * st * sf,
+        ],
+        axis=-1,
+    )
+
+
+def body_rate_matrix(euler: np.ndarray) -> np.ndarray:
+    """``W(Θ)`` with ``ω_body = W(Θ) dΘ`` (docs/paper-notes.md §3), shape ``(..., 3, 3)``."""
+    euler = np.asarray(euler, dtype=float)
+    sf, cf = np.sin(euler[..., 0]), np.cos(euler[..., 0])
+    st, ct = np.sin(euler[..., 1]), np.cos(euler[..., 1])
+    W = np.zeros(euler.shape[:-1] + (3, 3))
+    W[..., 0, 0] = 1.0
+    W[..., 0, 2] = -st
+    W[..., 1, 1] = cf
+    W[..., 1, 2] = sf * ct
+    W[..., 2, 1] = -sf
+    W[..., 2, 2] = cf * ct
+    return W
+
+
+def body_rates_to_euler_rates(euler: np.ndarray, omega_body: np.ndarray) -> np.ndarray:
+    """Euler-angle rates ``dΘ = W(Θ)⁻¹ ω_body``, shape ``(..., 3)``.
+
+    Written out in closed form (no matrix inverse), singular at ``cos θ = 0``.
+    """
+    euler = np.asarray(euler, dtype=float)
+    w = np.asarray(omega_body, dtype=float)
+    sf, cf = np.sin(euler[..., 0]), np.cos(euler[..., 0])
+    ct = np.cos(euler[..., 1])
+    q, r = w[..., 1], w[..., 2]
+    a = sf * q + cf * r  # ψ̇ cos θ
+    out = np.empty(w.shape)
+    out[..., 2] = a / ct
+    out[..., 0] = w[..., 0] + np.sin(euler[..., 1]) * out[..., 2]
+    out[..., 1] = cf * q - sf * r
+    return out
+
+
+def euler_rates_to_body_rates(euler: np.ndarray, euler_rate: np.ndarray) -> np.ndarray:
+    """Body rates ``ω_body = W(Θ) dΘ``, shape ``(..., 3)``."""
+    return np.einsum("...ij,...j->...i", body_rate_matrix(euler), euler_rate)

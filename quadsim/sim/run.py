@@ -1,0 +1,148 @@
+"""One run of a scenario, start to finish: policies → plant → closed loop → outputs.
+
+``execute`` simulates; ``write_outputs`` writes the run directory (every file whole
+or not at all): ``scenario.yaml``, ``team.xml``, ``log.npz``, ``metrics.json``,
+``figures/``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from quadsim.learning.policies import PolicySet
+from quadsim.output.atomic import write_json, write_npz, write_text, write_yaml
+from quadsim.output.figures import write_run_figures
+from quadsim.output.metrics import compute_metrics
+from quadsim.scenario import Scenario
+from quadsim.sim import build
+from quadsim.sim.loop import RunResult, simulate
+
+if TYPE_CHECKING:
+    from quadsim.learning.cache import CacheSettings
+
+
+def resolve_policies(scenario: Scenario, progress: bool = False, cache: CacheSettings | None = None) -> PolicySet:
+    """The policies the scenario's controller flies: the model's, a policy file's, or learned (cached)."""
+    from quadsim.learning.policies import model_policies
+    from quadsim.sim.airframe import Airframe
+
+    c = scenario.controller
+    if c.name == "model_based" or c.policy == "model":
+        return model_policies(scenario, Airframe.from_mjcf(scenario.airframe_path))
+    from quadsim.learning.cache import learned_policies
+
+    return learned_policies(scenario, progress=progress, cache=cache)
+
+
+def execute(
+    scenario: Scenario, policies: PolicySet | None = None, progress: bool = False, cache: CacheSettings | None = None
+) -> RunResult:
+    """Fly the scenario once on its plant with its controller (policies resolved if not given)."""
+    if policies is None:
+        policies = resolve_policies(scenario, progress=progress, cache=cache)
+    plant = build.build_plant(scenario)
+    controller = build.build_controller(scenario, policies)
+    return simulate(
+        plant,
+        controller,
+        build.build_leader(scenario),
+        build.initial_state(scenario),
+        scenario.offsets(),
+        scenario.duration,
+        1.0 / scenario.rates.attitude,
+        scenario.steps_per_attitude(),
+        progress=progress,
+        desc=f"{scenario.name} [{scenario.plant}, {scenario.controller.name}]",
+    )
+
+
+def team_xml(scenario: Scenario) -> str:
+    """The composed MJCF of the scenario's team (also for paper-plant runs, for rendering)."""
+    from quadsim.sim.team import build_team
+
+    ph = scenario.physics
+    return build_team(scenario.airframe_path, scenario.n_quads, ph.timestep, ph.contacts, ph.integrator).xml
+
+
+def write_outputs(scenario: Scenario, result: RunResult, out_dir: Path, figures: bool = True) -> dict[str, Any]:
+    """Write the run directory; return the metrics."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    _remove_stale_outputs(out_dir)
+    metrics = compute_metrics(scenario, result)
+    write_yaml(out_dir / "scenario.yaml", scenario.resolved())
+    write_text(out_dir / "team.xml", team_xml(scenario))
+    write_npz(out_dir / "log.npz", result.log)
+    write_json(out_dir / "metrics.json", metrics)
+    if figures and result.log["t"].size > 1:
+        write_run_figures(result.log, out_dir / "figures", [f.time for f in scenario.faults], scenario.controller.name)
+    return metrics
+
+
+def _remove_stale_outputs(out_dir: Path) -> None:
+    """A re-used run folder must not mix two runs: drop an earlier video and figures."""
+    (out_dir / "video.mp4").unlink(missing_ok=True)
+    for png in (out_dir / "figures").glob("*.png"):
+        png.unlink()
+
+
+def detection_lines(det: dict[str, Any] | None) -> list[str]:
+    """What the fault detector said: per fault its delay and the estimate's error, and false alarms."""
+    if det is None:
+        return []
+    lines = []
+    for f in det["faults"]:
+        if not f["detected"]:
+            lines.append(f"fault quad {f['quad']} rotor {f['rotor']} at {f['time_s']:g} s: NOT detected")
+            continue
+        err = f["estimate_error_2s"]
+        lines.append(
+            f"fault quad {f['quad']} rotor {f['rotor']} (ρ = {f['effectiveness']:g}) at {f['time_s']:g} s: detected after "
+            f"{f['detection_delay_s']:.3f} s" + ("" if err is None else f"; estimate off by {err:.4f} 2 s later")
+        )
+    n = det["n_false_detections"]
+    if n:
+        first = det["false_detections"][0]
+        lines.append(f"FALSE DETECTIONS: {n} (first: quad {first['quad']} rotor {first['rotor']} at {first['time_s']:.3f} s)")
+    else:
+        lines.append("no false detection")
+    return lines
+
+
+def summary_table(metrics: dict[str, Any]) -> str:
+    """A one-screen summary of a run's metrics."""
+    m = metrics
+    lines = [
+        f"{m['scenario']}  plant={m['plant']}  controller={m['controller']}  policy={m['policy']}",
+        f"simulated {m['simulated_s']:.2f} of {m['duration_s']:.2f} s in {m['wall_time_s']:.2f} s"
+        + (f" ({m['real_time_factor']:.0f}x real time)" if m["real_time_factor"] else ""),
+    ]
+    if m["diverged"]:
+        who = f"quadrotor {m['diverged_quad']}" if m["diverged_quad"] else "the team"
+        lines.append(f"DIVERGED at t = {m['diverged_at_s']:.3f} s ({who}): {m['divergence_reason']}")
+    cols = [
+        ("error @4s [m]", "formation_error_at_4s_m"),
+        ("@fault [m]", "formation_error_at_fault_m"),
+        ("RMS post [m]", "rms_error_post_fault_m"),
+        ("max post [m]", "max_error_post_fault_m"),
+        ("final [m]", "formation_error_final_m"),
+        ("observer", "observer_error_final"),
+    ]
+    header = f"{'quad':>4} " + " ".join(f"{name:>13}" for name, _ in cols)
+    lines += [header, "-" * len(header)]
+    for i in range(m["n_quads"]):
+        cells = []
+        for _, key in cols:
+            vals = m.get(key)
+            v = None if vals is None else vals[i]
+            cells.append(f"{'-':>13}" if v is None else f"{v:>13.4f}")
+        lines.append(f"{i + 1:>4} " + " ".join(cells))
+    clipped = m.get("rotor_command_clipped_fraction") or []
+    if any(c > 0 for c in clipped):
+        share = ", ".join(f"{100 * c:.1f} %" for c in clipped)
+        lines.append(f"ROTOR LIMITS HIT: commands outside the rotors' range in {share} of the samples (per quad); the plant clipped them")
+    if m["fault_time_s"] is not None:
+        lines.append(f"faults from t = {m['fault_time_s']:.2f} s; RMS over [t_s + 2 s, end], max over [t_s, end]")
+    lines += detection_lines(m.get("fault_detection"))
+    return "\n".join(line for line in lines if line)

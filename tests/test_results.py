@@ -1,0 +1,161 @@
+"""The headline results of docs/results.md, locked.
+
+Each claim of the results page is asserted here on a fresh run (seed 0, policies learned
+on each plant), so a change that moves a headline number fails a test rather than going
+unnoticed.  The tolerances are stated per test: divergence times within a few tenths of
+a second (the moment a vehicle passes the pitch singularity depends on the last
+milliseconds of the transient), RMS levels within the spread between the two plants
+plus a margin, envelope levels exactly (they are discrete and each boundary has a
+margin of at least 25 % of the threshold in the measured table).
+
+These tests fly about a hundred seconds of simulation on the paper plant, so they are
+marked ``slow``; they are part of ``make test``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from quadsim.experiments.compare import compare
+from quadsim.experiments.envelope import envelope
+from quadsim.scenario import load_scenario
+
+pytestmark = pytest.mark.slow
+
+PLANTS = ("mujoco", "paper")
+CONTROLLERS = ("ftc", "ftc_practical", "nominal", "model_based")
+
+
+@pytest.fixture(scope="module")
+def paper_faults(tmp_path_factory):
+    """metrics per (plant, controller) of the compare under the paper's faults (0.1, 0.3, 0.1 at 4 s)."""
+    scenario = load_scenario("paper_triangle")
+    out = tmp_path_factory.mktemp("compare")
+    report = compare(scenario, list(CONTROLLERS), list(PLANTS), out)
+    return {(r["plant"], r["controller"]): r["metrics"] for r in report["runs"]}
+
+
+def worst(values):
+    return max(values)
+
+
+# --- who diverges under the paper's faults, and when ---------------------------------------
+
+
+@pytest.mark.parametrize("plant", PLANTS)
+def test_the_papers_laws_diverge_first(paper_faults, plant):
+    """`ftc` (the laws as printed) loses quadrotor 1 about 0.3 s after the fault (measured 4.30 s on
+    MuJoCo, 4.28 s on the paper plant); the plain policies last longer."""
+    ftc = paper_faults[(plant, "ftc")]
+    assert ftc["diverged"] and ftc["diverged_quad"] == 1
+    assert 4.1 <= ftc["diverged_at_s"] <= 4.6, ftc["diverged_at_s"]
+    for plain in ("nominal", "model_based"):
+        m = paper_faults[(plant, plain)]
+        assert m["diverged"], plain
+        assert m["diverged_at_s"] > ftc["diverged_at_s"] + 0.2, (plain, m["diverged_at_s"])
+
+
+@pytest.mark.parametrize("plant", PLANTS)
+def test_plain_policies_diverge_within_a_second(paper_faults, plant):
+    """`nominal` and `model_based` diverge 0.8–1.0 s after the fault (measured 4.99 s MuJoCo, 4.77 s paper)."""
+    for plain in ("nominal", "model_based"):
+        m = paper_faults[(plant, plain)]
+        assert 4.5 <= m["diverged_at_s"] <= 5.3, (plain, m["diverged_at_s"])
+
+
+@pytest.mark.parametrize("plant", PLANTS)
+def test_practical_variant_stays_bounded_at_metres(paper_faults, plant):
+    """`ftc_practical` keeps every quadrotor flying for the whole 20 s, but at metres: worst post-fault
+    RMS 2.03 m (MuJoCo) / 2.07 m (paper), quadrotor 2 (ρ = 0.3) at 0.15 m.  Bounds: ±25 % and 0.3 m."""
+    m = paper_faults[(plant, "ftc_practical")]
+    assert not m["diverged"] and m["simulated_s"] == pytest.approx(m["duration_s"])
+    rms = m["rms_error_post_fault_m"]
+    assert 1.5 <= worst(rms) <= 2.6, rms
+    assert rms[1] <= 0.3, rms
+
+
+def test_both_plants_agree_on_the_practical_variant(paper_faults):
+    """The two plants agree within a few percent (measured 2 % on the worst quadrotor); bound 10 %."""
+    a = paper_faults[("mujoco", "ftc_practical")]["rms_error_post_fault_m"]
+    b = paper_faults[("paper", "ftc_practical")]["rms_error_post_fault_m"]
+    for x, y in zip(a, b):
+        assert abs(x - y) <= 0.10 * max(x, y) + 0.005, (a, b)
+
+
+def test_nobody_holds_the_formation_under_the_papers_faults(paper_faults):
+    """The paper's claim does not hold: no controller of the comparison gets below 1 m worst RMS."""
+    for (plant, controller), m in paper_faults.items():
+        rms = m["rms_error_post_fault_m"]
+        assert m["diverged"] or worst(rms) > 1.0, (plant, controller, rms)
+
+
+# --- the envelope of one rotor (quadrotor 1, rotor 1) --------------------------------------
+
+
+@pytest.fixture(scope="module")
+def mujoco_envelope(tmp_path_factory):
+    """The full sweep on MuJoCo (1.0 … 0.05), as `quadsim envelope` runs it."""
+    scenario = load_scenario("paper_triangle")
+    return envelope(scenario, ["nominal", "ftc", "ftc_practical"], ["mujoco"], out_dir=tmp_path_factory.mktemp("env"))
+
+
+def _levels(report, plant):
+    return {e["controller"]: e["envelope"] for e in report["envelopes"] if e["plant"] == plant}
+
+
+def _rms(report, plant, controller, level):
+    (r,) = [r for r in report["runs"] if (r["plant"], r["controller"], r["effectiveness"]) == (plant, controller, level)]
+    return r["worst_rms_m"]
+
+
+def test_envelope_levels_on_mujoco(mujoco_envelope):
+    """Below 0.2 m worst RMS down to: `nominal` 0.9, `ftc` 0.7, `ftc_practical` 0.3 (docs/results.md)."""
+    assert _levels(mujoco_envelope, "mujoco") == {"nominal": 0.9, "ftc": 0.7, "ftc_practical": 0.3}
+
+
+def test_practical_variant_is_far_better_than_nominal_at_half_effectiveness(mujoco_envelope):
+    """At ρ = 0.5: 4.7 cm against 1.20 m, 25× (bound: ≤ 5 cm and ≥ 15×)."""
+    practical = _rms(mujoco_envelope, "mujoco", "ftc_practical", 0.5)
+    nominal = _rms(mujoco_envelope, "mujoco", "nominal", 0.5)
+    assert practical <= 0.05 and nominal / practical >= 15.0, (practical, nominal)
+
+
+def test_every_controller_diverges_at_the_deepest_level(mujoco_envelope):
+    """At ρ = 0.05 every controller of the sweep diverges; at 0.1 only `ftc_practical` survives."""
+    assert all(math.isinf(_rms(mujoco_envelope, "mujoco", c, 0.05)) for c in ("nominal", "ftc", "ftc_practical"))
+    assert math.isinf(_rms(mujoco_envelope, "mujoco", "nominal", 0.1))
+    assert math.isinf(_rms(mujoco_envelope, "mujoco", "ftc", 0.1))
+    assert math.isfinite(_rms(mujoco_envelope, "mujoco", "ftc_practical", 0.1))
+
+
+#: the paper plant is ~10× slower: only the levels on each side of each boundary, and ρ = 0.5
+PAPER_LEVELS = {"nominal": [1.0, 0.9, 0.8, 0.5], "ftc": [1.0, 0.7, 0.6], "ftc_practical": [1.0, 0.5, 0.3, 0.2]}
+
+
+@pytest.fixture(scope="module")
+def paper_envelope(tmp_path_factory):
+    scenario = load_scenario("paper_triangle")
+    runs = []
+    for controller, levels in PAPER_LEVELS.items():
+        rep = envelope(scenario, [controller], ["paper"], levels=levels, out_dir=tmp_path_factory.mktemp(controller))
+        runs += rep["runs"]
+    return {"runs": runs}
+
+
+def test_envelope_boundaries_on_the_paper_plant(paper_envelope):
+    """The same boundaries on the paper plant: each passes at its envelope level and fails one below."""
+    for controller, levels in PAPER_LEVELS.items():
+        passed = {r["effectiveness"]: r["passed"] for r in paper_envelope["runs"] if r["controller"] == controller}
+        boundary = {"nominal": (0.9, 0.8), "ftc": (0.7, 0.6), "ftc_practical": (0.3, 0.2)}[controller]
+        assert passed[boundary[0]] and not passed[boundary[1]], (controller, passed)
+
+
+def test_plants_agree_on_the_envelope(mujoco_envelope, paper_envelope):
+    """Where both plants stay bounded, the worst RMS agrees within 10 % (+2 mm for the healthy levels:
+    measured 0.3 mm vs 2.5 mm for `nominal` at ρ = 1, the paper plant's first-order attitude term)."""
+    for r in paper_envelope["runs"]:
+        other = _rms(mujoco_envelope, "mujoco", r["controller"], r["effectiveness"])
+        if math.isfinite(other) and math.isfinite(r["worst_rms_m"]):
+            assert abs(other - r["worst_rms_m"]) <= 0.10 * max(other, r["worst_rms_m"]) + 0.003, (r, other)
