@@ -17,11 +17,13 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 # The paper's faults make some controllers diverge (exit 3): that is a result, not a failed demo.
+# The headline run is the best controller (realloc); the paper's laws stay in the comparison.
 demo: $(STAMP)
-	$(VENV)/bin/quadsim run paper_triangle --video || [ $$? -eq 3 ]
-	$(VENV)/bin/quadsim compare paper_triangle --controllers ftc,ftc_practical,nominal,model_based --plants mujoco,paper
-	$(VENV)/bin/quadsim render runs/paper_triangle_compare/runs/mujoco_ftc_practical
-	@echo "outputs: runs/paper_triangle/ (video.mp4, figures/, metrics.json) and runs/paper_triangle_compare/ (the practical variant's video in runs/mujoco_ftc_practical/)"
+	$(VENV)/bin/quadsim run paper_triangle --set controller.name=realloc --video
+	$(VENV)/bin/quadsim compare paper_triangle --plants mujoco,paper
+	$(VENV)/bin/quadsim render runs/paper_triangle_compare/runs/mujoco_ftc
+	@echo "outputs: runs/paper_triangle/ (realloc through the paper's faults: video.mp4, figures/, metrics.json)"
+	@echo "         runs/paper_triangle_compare/ (every controller on both plants; the paper's laws crashing in runs/mujoco_ftc/video.mp4)"
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -154,6 +154,16 @@ def _collective_then_yaw(a, n_s, n_c, c_star, s_star, lo, hi, fallback=None):
     return found, w0 + s[:, None] * n_s
 
 
+def _attainable_fast(v, rho, lo, hi, G) -> FaultAllocation | None:
+    """The common case in a few operations: scalar bounds, G_m, and every demand attainable (else None)."""
+    if G is not G_M or not (np.isscalar(lo) and np.isscalar(hi)) or not isinstance(rho, np.ndarray) or rho.shape != v.shape:
+        return None
+    w = (v @ G_M_INV.T) / rho
+    if rho.min() > 0 and w.min() >= lo and w.max() <= hi:  # NaN fails every comparison: the full path then
+        return FaultAllocation(w, np.zeros(v.shape[0], dtype=int), v.copy())
+    return None
+
+
 def allocate_with_effectiveness(v, rho, lo, hi, G=G_M) -> FaultAllocation:
     """Rotor commands ω² with ``G diag(ρ) ω² = v`` when attainable inside ``[lo, hi]``, ``(N, 4)``.
 
@@ -192,6 +202,9 @@ def allocate_with_effectiveness(v, rho, lo, hi, G=G_M) -> FaultAllocation:
     if v.ndim != 2 or v.shape[1] != 4:
         raise ValueError(f"v must be (N, 4), got {v.shape}")
     N = v.shape[0]
+    fast = _attainable_fast(v, rho, lo, hi, G)
+    if fast is not None:
+        return fast
     rho, lo, hi = _team(rho, N, "rho"), _team(lo, N, "lo"), _team(hi, N, "hi")
     if not np.all(rho > 0) or not np.all(np.isfinite(rho)):
         raise ValueError("rho must be finite and > 0 (project estimates onto [rho_min, 1] first)")

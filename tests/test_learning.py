@@ -384,3 +384,24 @@ def test_learning_on_an_airframe_without_limits(tmp_path):
     oracle = _oracle(scenario, "position")
     errors = [np.linalg.norm(np.asarray(q["position"]["gain"]) - oracle) / np.linalg.norm(oracle) for q in report["quads"]]
     assert max(errors) <= MAX_ERROR["mujoco"]["position"], errors
+
+
+#: Largest relative row error ‖B̂_row − B_row‖/‖B_row‖ of the learned input map (rows f, ω̇x, ω̇y, ω̇z)
+#: against the model's diag(b_p, b_τ) G_m, twice the worst measured (seed 0).  MuJoCo: f and ω̇z
+#: exact to round-off, ω̇x, ω̇y 1–4.5 % (the gyroscopic term ω × Iω of the rigid body, absent from
+#: B).  Paper plant: its Euler-coordinate model Θ̈ = b_τ u − J⁻¹C dΘ differs from the body rates'
+#: ω̇ = W Θ̈ + Ẇ Θ̇ by the Ẇ and Coriolis terms: 5–14 % on the torque rows.
+MAX_MAP_ERROR = {"mujoco": (1e-3, 0.09, 0.09, 1e-3), "paper": (1e-3, 0.29, 0.29, 0.12)}
+
+
+def test_learned_input_map_matches_the_model(learned):
+    """The map ``y = B ω²`` the re-allocating controller inverts, learned from the same flights."""
+    plant, scenario, policies, report = learned
+    m = AIRFRAME
+    G = np.array([[0, 1, 0, -1], [1, 0, -1, 0], [1, -1, 1, -1], [1, 1, 1, 1]], dtype=float)  # eq. (4)
+    oracle = np.diag([m["b_p"][0], *m["b_tau"]]) @ G[[3, 0, 1, 2]]  # outputs [f, ω̇x, ω̇y, ω̇z]
+    for i, q in enumerate(report["quads"]):
+        B = policies.input_map.B[i]
+        rows = np.linalg.norm(B - oracle, axis=1) / np.linalg.norm(oracle, axis=1)
+        np.testing.assert_allclose(q["input_map"]["relative_error"], rows, rtol=1e-9)
+        assert (rows <= np.array(MAX_MAP_ERROR[plant])).all(), (plant, i + 1, rows)

@@ -25,7 +25,7 @@ from quadsim.scenario import load_scenario
 pytestmark = pytest.mark.slow
 
 PLANTS = ("mujoco", "paper")
-CONTROLLERS = ("ftc", "ftc_practical", "nominal", "model_based")
+CONTROLLERS = ("ftc", "ftc_practical", "nominal", "model_based", "realloc", "ftc_realloc")
 
 
 @pytest.fixture(scope="module")
@@ -84,11 +84,49 @@ def test_both_plants_agree_on_the_practical_variant(paper_faults):
         assert abs(x - y) <= 0.10 * max(x, y) + 0.005, (a, b)
 
 
-def test_nobody_holds_the_formation_under_the_papers_faults(paper_faults):
-    """The paper's claim does not hold: no controller of the comparison gets below 1 m worst RMS."""
+def test_no_controller_without_reallocation_holds_the_papers_faults(paper_faults):
+    """The paper's claim does not hold for its own laws: nothing without re-allocation gets below 1 m worst RMS."""
     for (plant, controller), m in paper_faults.items():
+        if controller in ("realloc", "ftc_realloc"):
+            continue
         rms = m["rms_error_post_fault_m"]
         assert m["diverged"] or worst(rms) > 1.0, (plant, controller, rms)
+
+
+# --- re-allocation holds them ----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("plant", PLANTS)
+def test_realloc_holds_the_papers_faults(paper_faults, plant):
+    """`realloc` with learned policies and the learned input map: every quadrotor within 5 cm RMS
+    (measured 1.6–3.9 mm; the goal is 2 cm), every faulty rotor named within 0.5 s (measured 70–75 ms),
+    its estimate within 0.05 of the truth 2 s after the fault (measured < 1e-3), no false detection."""
+    m = paper_faults[(plant, "realloc")]
+    assert not m["diverged"]
+    assert max(m["rms_error_post_fault_m"]) <= 0.05, m["rms_error_post_fault_m"]
+    det = m["fault_detection"]
+    assert len(det["faults"]) == 3
+    for f in det["faults"]:
+        assert f["detected"] and f["detection_delay_s"] <= 0.5, f
+        assert f["estimate_error_2s"] <= 0.05, f
+    assert det["n_false_detections"] == 0, det["false_detections"]
+
+
+def test_realloc_is_a_hundred_times_better_than_the_practical_variant(paper_faults):
+    """2.0 m (ftc_practical) against ≈ 2 mm (realloc): the gap the additive estimate could not close."""
+    for plant in PLANTS:
+        practical = worst(paper_faults[(plant, "ftc_practical")]["rms_error_post_fault_m"])
+        realloc = worst(paper_faults[(plant, "realloc")]["rms_error_post_fault_m"])
+        assert practical / realloc >= 100.0, (plant, practical, realloc)
+
+
+def test_compensation_on_top_of_realloc_does_not_help(paper_faults):
+    """`ftc_realloc` is worse than `realloc` on MuJoCo (measured 6.6–8.7 mm against 1.6–2.0 mm) and
+    diverges on the paper plant before the fault (0.74 s: the compensators wind up in the start transient)."""
+    mujoco = paper_faults[("mujoco", "ftc_realloc")]
+    assert not mujoco["diverged"]
+    assert worst(mujoco["rms_error_post_fault_m"]) > worst(paper_faults[("mujoco", "realloc")]["rms_error_post_fault_m"])
+    assert paper_faults[("paper", "ftc_realloc")]["diverged"]
 
 
 # --- the envelope of one rotor (quadrotor 1, rotor 1) --------------------------------------
@@ -159,3 +197,29 @@ def test_plants_agree_on_the_envelope(mujoco_envelope, paper_envelope):
         other = _rms(mujoco_envelope, "mujoco", r["controller"], r["effectiveness"])
         if math.isfinite(other) and math.isfinite(r["worst_rms_m"]):
             assert abs(other - r["worst_rms_m"]) <= 0.10 * max(other, r["worst_rms_m"]) + 0.003, (r, other)
+
+
+#: `realloc` in the envelope: the deepest levels (the shallower ones are easier: measured monotone)
+REALLOC_LEVELS = {"mujoco": [1.0, 0.5, 0.2, 0.1], "paper": [0.3, 0.1]}
+
+
+@pytest.fixture(scope="module")
+def realloc_envelope(tmp_path_factory):
+    scenario = load_scenario("paper_triangle")
+    runs = []
+    for plant, levels in REALLOC_LEVELS.items():
+        runs += envelope(scenario, ["realloc"], [plant], levels=levels, out_dir=tmp_path_factory.mktemp(f"realloc_{plant}"))["runs"]
+    return runs
+
+
+def test_realloc_holds_within_five_centimetres_down_to_a_tenth(realloc_envelope):
+    """Quadrotor 1, rotor 1: within 5 cm down to ρ = 0.1 on both plants (measured ≈ 2 mm at every level)."""
+    for r in realloc_envelope:
+        assert not r["diverged"] and r["worst_rms_m"] <= 0.05, r
+
+
+def test_the_envelope_knows_where_hover_is_impossible(mujoco_envelope):
+    """On the paper airframe (ω² ≤ 1000) hover with attitude control stays attainable down to
+    ρ = 9.81/4 / 1000 = 0.00245 for one rotor: the feasibility boundary of the envelope figure."""
+    bound = mujoco_envelope["feasibility"]["lowest_attainable_effectiveness"]
+    assert bound == pytest.approx(9.81 / 4 / 1000, rel=1e-3)

@@ -109,6 +109,28 @@ def rotor_commands(log, path: Path, fault_times: list[float]) -> Path:
     return save(fig, path)
 
 
+def effectiveness(log, path: Path, fault_times: list[float]) -> Path:
+    """Estimated effectiveness ρ̂ (solid) against the truth (dotted) per rotor; detected intervals shaded."""
+    t, est, truth = log["t"], log["effectiveness_estimate"], log["effectiveness"]
+    flags = np.nan_to_num(log["fault_detected"]) > 0.5
+    n = est.shape[1]
+    fig, axes = plt.subplots(n, 1, figsize=(7, 1.9 * n + 0.6), sharex=True, squeeze=False)
+    for i, ax in enumerate(axes[:, 0]):
+        for k in range(4):
+            (line,) = ax.plot(t, est[:, i, k], lw=1.2, label=f"rotor {k + 1} estimate")
+            ax.plot(t, truth[:, i, k], lw=1.0, ls=":", color=line.get_color())
+            if flags[:, i, k].any():
+                ax.fill_between(t, 0, 1.1, where=flags[:, i, k], color=line.get_color(), alpha=0.12, step="post", lw=0)
+        mark_faults(ax, fault_times)
+        ax.set_ylim(0.0, 1.1)
+        ax.set_ylabel(f"quad {i + 1}\n$\\hat\\rho$")
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(loc="lower left", fontsize=7, ncol=4)
+    axes[0, 0].set_title("Rotor effectiveness: estimate (solid), truth (dotted), detected (shaded)")
+    axes[-1, 0].set_xlabel("t [s]")
+    return save(fig, path)
+
+
 def write_run_figures(log, out_dir: Path, fault_times: list[float], controller: str) -> list[Path]:
     """All figures of one run into ``out_dir`` (created if needed)."""
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -117,8 +139,13 @@ def write_run_figures(log, out_dir: Path, fault_times: list[float], controller: 
         "ftc_practical": "the practical fault-tolerant variant",
         "nominal": "the plain learned optimal policies (Fig. 4)",
         "model_based": "the model-based optimal baseline",
+        "realloc": "re-allocation on the estimated rotor effectiveness",
+        "ftc_realloc": "re-allocation with the practical compensation",
     }.get(controller, controller)
-    return [
+    extra = []
+    if "effectiveness_estimate" in log and np.isfinite(log["effectiveness_estimate"]).any():
+        extra.append(effectiveness(log, out_dir / "effectiveness.png", fault_times))
+    return extra + [
         observer_errors(log, out_dir / "fig1_observer_errors.png"),
         trajectories_3d(log, out_dir / "fig2_trajectories_3d.png"),
         position_errors(log, out_dir / "fig3_position_errors.png", fault_times, f"Position tracking errors: {label}"),
