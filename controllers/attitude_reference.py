@@ -32,3 +32,33 @@ def paper_attitude_reference(u_p: np.ndarray, euler: np.ndarray) -> tuple[np.nda
         np.clip((u_p[:, 0] / u_z - np.sin(phi) * np.sin(psi)) / np.cos(psi) / np.cos(phi), -1.0, 1.0)
     )
     return u_z, phi_r, theta_r
+
+
+def limit_thrust_vector(u_p: np.ndarray, max_tilt: float, u_min: float, u_max: float) -> tuple[np.ndarray, np.ndarray]:
+    """The position input a flight stack would pass on: tilt within ``max_tilt``, thrust within range.
+
+    Vertical priority, as flight stacks do it: the vertical component is kept in
+    ``[u_min cos(max_tilt), u_max]`` (so the thrust vector never points down and the vehicle
+    never flips), then the horizontal component is scaled down, direction kept, until the
+    tilt is at most ``max_tilt`` and the total at most ``u_max``.  Inside the limits ``u_p``
+    is returned unchanged.
+
+    Parameters
+    ----------
+    u_p : (N, 3) requested ``R(Θ) e3 u_z`` (eq. (5)), input units
+    max_tilt : largest angle of the thrust axis from the vertical [rad], in (0, π/2)
+    u_min, u_max : collective range (input units), ``0 ≤ u_min < u_max``
+
+    Returns
+    -------
+    (N, 3) the limited input, and (N,) bool: where a limit was active.
+    """
+    z = np.clip(u_p[:, 2], u_min * np.cos(max_tilt), u_max)
+    h = u_p[:, :2]
+    h_norm = np.sqrt(np.einsum("ni,ni->n", h, h))
+    h_max = np.minimum(z * np.tan(max_tilt), np.sqrt(np.maximum(u_max * u_max - z * z, 0.0)))
+    scale = np.where(h_norm > h_max, h_max / np.maximum(h_norm, 1e-300), 1.0)
+    limited = (scale < 1.0) | (z != u_p[:, 2])
+    if not limited.any():
+        return u_p, limited
+    return np.concatenate([h * scale[:, None], z[:, None]], axis=1), limited

@@ -21,7 +21,7 @@ from typing import Callable
 import numpy as np
 
 from .allocation import allocate
-from .attitude_reference import exact_attitude_reference, paper_attitude_reference
+from .attitude_reference import exact_attitude_reference, limit_thrust_vector, paper_attitude_reference
 from .effectiveness import EffectivenessEstimator, FaultDetector, euler_rate_matrix, measured_outputs
 from .fault_allocation import allocate_with_effectiveness
 from .ftc import Compensator, CompensatorConfig
@@ -86,6 +86,9 @@ class FormationConfig:
         (the behaviour input of Algorithm 3.2)
     effectiveness : rotor effectiveness estimation, fault detection and fault-aware allocation
         (None: allocation (4) with ``G_m``)
+    max_tilt : largest tilt of the thrust axis the position loop may ask for [rad] (None: no limit)
+    max_tilt_rate : largest rate of change of the roll and pitch references [rad/s] (None: no limit)
+    thrust_range : ``(low, high)`` collective the position loop may ask for (None: no limit)
     """
 
     attitude_period: float
@@ -104,6 +107,9 @@ class FormationConfig:
     reference_override: Callable[[float], np.ndarray] | None = None
     position_exploration: Callable[[float], np.ndarray] | None = None
     effectiveness: EffectivenessConfig | None = None
+    max_tilt: float | None = None
+    max_tilt_rate: float | None = None
+    thrust_range: tuple[float, float] | None = None
 
 
 class FormationController:
@@ -143,6 +149,7 @@ class FormationController:
         self._hover_ff = self._gravity_feedforward()
         self.signals: dict[str, np.ndarray] = {}
         self._no_estimate = np.zeros((n, 1))
+        self.limited = np.zeros(n, dtype=bool)
         self._reset_effectiveness()
 
     def _reset_effectiveness(self) -> None:
@@ -181,11 +188,23 @@ class FormationController:
             u_p = self.pos_comp.step(t, u_star, self.position_period)
         if c.position_exploration is not None:
             u_p = u_p + c.position_exploration(t)
+        if c.max_tilt is not None or c.thrust_range is not None:
+            low, high = c.thrust_range if c.thrust_range is not None else (0.0, np.inf)
+            u_p, self.limited = limit_thrust_vector(u_p, np.pi / 2 - 1e-9 if c.max_tilt is None else c.max_tilt, low, high)
+            if self.pos_comp is not None:
+                self.pos_comp.hold(self.limited)
         if c.attitude_reference == "exact":
             u_z, phi_r, theta_r = exact_attitude_reference(u_p, meas.euler[:, 2])
         else:
             u_z, phi_r, theta_r = paper_attitude_reference(u_p, meas.euler)
         new_ref = np.stack([phi_r, theta_r, np.full(self.n, c.yaw_reference)], axis=1)
+        if c.max_tilt_rate is not None:  # a flight stack slews its attitude reference, it does not jump it
+            # along the straight line in (φ_r, θ_r): the set of tilts within a limit is convex there
+            # (log cos φ + log cos θ is concave), so a slewed reference never leaves it
+            d = new_ref[:, :2] - self.euler_ref[:, :2]
+            length = np.sqrt(np.einsum("ni,ni->n", d, d))
+            step = c.max_tilt_rate * self.position_period
+            new_ref[:, :2] = self.euler_ref[:, :2] + d * np.minimum(1.0, step / np.maximum(length, 1e-300))[:, None]
         first = self.k == 0
         self.euler_ref_rate = np.zeros_like(new_ref) if first else (new_ref - self.euler_ref) / self.position_period
         self.euler_ref = new_ref

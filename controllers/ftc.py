@@ -99,6 +99,16 @@ class Compensator:
         s = float(np.exp(-self.config.sigma_rate * t))
         return max(s, self.config.sigma_floor) if self.config.mode == "practical" else s
 
+    def hold(self, mask: np.ndarray) -> None:
+        """Anti-windup: undo the last estimator update of the quadrotors in ``mask`` (N,) bool.
+
+        Called when the compensated input of those quadrotors was cut by a limit downstream
+        (tilt, thrust): integrating a demand the vehicle was not given would wind ``û`` up.
+        """
+        if mask.any():
+            self.u_hat = self.u_hat.copy()
+            self.u_hat[mask] = self.applied[mask]
+
     def step(self, t: float, u_star: np.ndarray, dt: float) -> np.ndarray:
         """Compensated input at ``t``, then advance ``û`` by ``dt`` (forward Euler)."""
         self.applied = self.u_hat

@@ -52,6 +52,8 @@ __all__ = [
     "actor_offset",
     "integrate_intervals",
     "solve_off_policy_irl",
+    "bellman_residual",
+    "critic_quadratic_form",
 ]
 
 
@@ -131,6 +133,13 @@ class IntervalData:
     def n_inputs(self) -> int:
         """Input dimension ``m``."""
         return self.psi_u.shape[2]
+
+    def select(self, index: Any) -> "IntervalData":
+        """The intervals ``index`` (an index array or a boolean mask) as their own data set."""
+        return IntervalData(
+            critic_start=self.critic_start[index], critic_end=self.critic_end[index], discount=self.discount[index],
+            state_cost=self.state_cost[index], psi_psi=self.psi_psi[index], psi_u=self.psi_u[index], alpha=self.alpha,
+        )
 
     @classmethod
     def concatenate(cls, *parts: "IntervalData") -> "IntervalData":
@@ -474,3 +483,41 @@ def actor_offset(actor_basis: PolynomialBasis, W_a: Any) -> np.ndarray:
     W_a = _check_actor(actor_basis, W_a)
     index = actor_basis.constant_index()
     return np.zeros(W_a.shape[1]) if index is None else W_a[index].copy()
+
+
+def bellman_residual(data: IntervalData, R: Any, W_critic: Any, W_actor: Any) -> float:
+    """Relative residual of the converged policy's Bellman identity on ``data``.
+
+    With ``u^n = u^{n+1}`` (the fixed point of policy iteration), every interval must satisfy
+    the identity of the module docstring; the residual ``A θ − b`` is taken on intervals the
+    weights were *not* fitted to (held back), relative to the size of the right-hand side:
+    ``rms(A θ − b) / rms(b)``.  Quadrature alone leaves ``O(h²)``; a policy fitted to data that
+    do not obey one fixed control-affine law (collisions, a corrupted flight) leaves much more.
+    """
+    R = np.asarray(R, dtype=float)
+    W_actor = np.asarray(W_actor, dtype=float)
+    A, b, _ = _policy_iteration_system(data, R, W_actor)
+    theta = np.concatenate([np.asarray(W_critic, dtype=float), W_actor.ravel()])
+    scale = float(np.sqrt(np.mean(b * b)))
+    return float(np.sqrt(np.mean((A @ theta - b) ** 2)) / scale) if scale > 0 else float("inf")
+
+
+def critic_quadratic_form(critic_basis: PolynomialBasis, W_critic: Any) -> np.ndarray:
+    """The symmetric ``P`` of the critic's degree-2 part, ``V(X) ∋ Xᵀ P X``, shape ``(n, n)``.
+
+    A learned value that is a Lyapunov function of the learned closed loop has ``P ≻ 0``:
+    it grows in every direction away from the reference and the policy drives it down.
+    """
+    W = np.asarray(W_critic, dtype=float)
+    n = critic_basis.n_states
+    P = np.zeros((n, n))
+    for w, exponent in zip(W, critic_basis.exponents):
+        if exponent.sum() != 2:
+            continue
+        idx = np.flatnonzero(exponent)
+        if idx.size == 1:
+            P[idx[0], idx[0]] += w
+        else:
+            P[idx[0], idx[1]] += 0.5 * w
+            P[idx[1], idx[0]] += 0.5 * w
+    return P

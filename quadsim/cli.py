@@ -116,6 +116,18 @@ def cmd_envelope(args) -> int:
     return EXIT_OK
 
 
+def cmd_sweep(args) -> int:
+    from quadsim.experiments.sweep import find_sweep, run_sweep
+
+    out = Path(args.out) if args.out else Path("runs") / f"{find_sweep(args.sweep).stem}_sweep"
+    summary = run_sweep(
+        args.sweep, out, workers=args.workers, scheduler=args.scheduler, progress=not args.quiet, cache=_cache(args)
+    )
+    print(summary["summary"])
+    print(f"outputs in {out}/ (sweep.md, results.parquet, results.csv, figures/; one row per point in points/)")
+    return EXIT_ERROR if summary["interrupted"] or summary["failed"] else EXIT_OK
+
+
 def _render(run_dir: Path, out, camera, width, height, fps, progress: bool, quality: str = "fast") -> int:
     from quadsim.output.render import RenderBackendError, render_run
 
@@ -228,6 +240,28 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--rotor", type=int, default=1, help="faulty rotor (1-4)")
     sp.add_argument("--levels", default=None, help="comma-separated effectiveness values (default: 1.0, 0.9, ..., 0.1, 0.05)")
     sp.add_argument("--threshold", type=float, default=0.2, help="a level passes below this worst post-fault RMS error [m]")
+
+    sp = add(
+        "sweep",
+        "fly every point of a sweep file (axes of --set overrides of a base scenario) in parallel on Dask; "
+        "resumable: points already on disk are skipped. Exit 1 if a point failed or the sweep was interrupted",
+        cmd_sweep,
+    )
+    sp.add_argument("sweep", metavar="SWEEP.yaml", help="sweep YAML file, or the name of a shipped sweep (scenarios/sweeps/)")
+    sp.add_argument("--out", help="output folder (default: runs/<sweep file stem>_sweep in the working folder)")
+    sp.add_argument(
+        "--workers", type=int, default=None, metavar="N",
+        help="worker processes of the embedded Dask cluster, one thread each (default: one per core; 0: in this process, no Dask)",
+    )
+    sp.add_argument(
+        "--scheduler", default=None, metavar="ADDRESS",
+        help="address of a running `dask scheduler` (tcp://host:8786) to use instead of an embedded cluster (--workers ignored)",
+    )
+    sp.add_argument("--quiet", action="store_true", help="no progress bars")
+    sp.add_argument("--no-cache", action="store_true", help="learn afresh: neither read nor write the policy cache")
+    sp.add_argument(
+        "--cache-dir", default=None, help="policy cache folder (default: $QUADSIM_CACHE_DIR, else ~/.cache/quadsim/policies)"
+    )
 
     sp = add("render", "render a finished run directory to MP4 (off-screen, either plant)", cmd_render)
     sp.add_argument("run_dir", help="a run directory (holds log.npz and team.xml)")

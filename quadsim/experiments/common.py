@@ -98,3 +98,11 @@ def json_ready(obj: Any) -> Any:
 def fmt(value: float | None, spec: str = ".4g") -> str:
     """A number for a table: ``-`` for None, ``inf`` for infinity, ``nan`` for NaN."""
     return "-" if value is None else format(value, spec)
+
+
+def passes(worst: float | None, threshold: float) -> bool | None:
+    """The one pass rule of compare and envelope: bounded, with worst post-fault RMS ≤ ``threshold``.
+
+    None where there is no post-fault window (nothing to judge).
+    """
+    return None if worst is None else bool(worst <= threshold)

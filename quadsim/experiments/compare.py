@@ -28,6 +28,7 @@ from quadsim.experiments.common import (
     fmt,
     json_ready,
     largest,
+    passes,
     plant_policies,
     variant,
     worst_rms,
@@ -107,7 +108,7 @@ def verdicts(runs: list[dict[str, Any]], threshold: float) -> list[dict[str, Any
         v = {
             "plant": r["plant"],
             "controller": r["controller"],
-            "holds_formation": None if worst is None else worst <= threshold,
+            "holds_formation": passes(worst, threshold),
             "worst_rms_m": worst,
         }
         if r["plant"] in nominal:

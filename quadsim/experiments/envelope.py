@@ -25,6 +25,7 @@ from quadsim.experiments.common import (
     fmt,
     json_ready,
     largest,
+    passes,
     plant_policies,
     variant,
     worst_rms,
@@ -103,7 +104,7 @@ def _record(scenario: Scenario, policies, level: float, threshold: float) -> dic
         "diverged_at_s": m["diverged_at_s"],
         "worst_rms_m": worst,
         "worst_max_error_m": largest(m["max_error_post_fault_m"]),
-        "passed": worst is not None and worst < threshold,
+        "passed": passes(worst, threshold) is True,
     }
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from quadsim.learning.key import learning_key
-from quadsim.learning.learn import learn
+from quadsim.learning.learn import LearningFailure, learn
 from quadsim.learning.policies import PolicySet
 from quadsim.learning.policy_file import load_policy, load_policy_file
 from quadsim.output.atomic import write_json, write_npz
@@ -55,8 +55,13 @@ def learn_and_write(
 ) -> dict[str, Any]:
     """``quadsim learn``: learn, write ``policy.npz`` and ``learning_report.json`` (and the cache entry)."""
     cache = cache or CacheSettings()
-    policies, report, arrays = learn(scenario, progress=progress)
     out_dir = Path(out_dir)
+    try:
+        policies, report, arrays = learn(scenario, progress=progress)
+    except LearningFailure as failure:  # the report says what failed; no policy, nothing cached
+        (out_dir / "policy.npz").unlink(missing_ok=True)
+        write_json(out_dir / "learning_report.json", failure.report)
+        raise
     write_npz(out_dir / "policy.npz", arrays)
     write_json(out_dir / "learning_report.json", report)
     if cache.use:

@@ -27,7 +27,7 @@ from quadsim.controllers.formation import FormationConfig, FormationController
 from quadsim.controllers.observer import DistributedObserver
 from quadsim.controllers.policy import PolynomialPolicy
 from quadsim.controllers.tracking import angles_near, pd_gain
-from quadsim.learning.references import PiecewiseLinearReference
+from quadsim.learning.references import REFERENCE_BOX_M, PiecewiseLinearReference
 from quadsim.scenario import LearnPhase, Scenario, ScenarioError
 from quadsim.sim import build
 from quadsim.sim.airframe import Airframe
@@ -117,11 +117,39 @@ def _phase_timing(scenario: Scenario, phase: LearnPhase, name: str) -> tuple[int
 
 
 def _start_state(scenario: Scenario) -> TeamState:
+    """Where the learning flights start: above each quadrotor's own start, at rest and level.
+
+    With contacts on, each quadrotor learns at a station of its own instead
+    (:func:`learning_stations`), so that no two learning flights can meet and none reaches
+    the floor.  Learning is in tracking-error coordinates by default, which are translation
+    invariant, so where a vehicle learns does not change what it learns.
+    """
     s0 = build.initial_state(scenario)
-    s0.p = s0.p + np.array([0.0, 0.0, scenario.learning.altitude])
+    if scenario.physics.contacts:
+        s0.p = learning_stations(scenario)
+    else:
+        s0.p = s0.p + np.array([0.0, 0.0, scenario.learning.altitude])
     s0.v[:] = 0.0
     s0.euler[:] = 0.0
     return s0
+
+
+#: clearance between two learning stations' reference boxes, and between a box and the floor [m]
+STATION_CLEARANCE_M = 2.0
+
+
+def learning_stations(scenario: Scenario) -> np.ndarray:
+    """(N, 3) start points of the learning flights when contacts are on.
+
+    In a row along x, ``2·box + clearance`` apart (the position flight's reference stays
+    within ``±box`` of its start and the vehicle follows it within centimetres), at a height
+    that keeps the whole box ``clearance`` above the floor.
+    """
+    n = scenario.n_quads
+    spacing = 2.0 * REFERENCE_BOX_M + STATION_CLEARANCE_M
+    x = (np.arange(n) - (n - 1) / 2.0) * spacing
+    z = max(scenario.learning.altitude, REFERENCE_BOX_M + STATION_CLEARANCE_M)
+    return np.stack([x, np.zeros(n), np.full(n, z)], axis=1)
 
 
 def _fly(plant: Plant, n_control: int, steps_per_control: int, record_from: int, control, probe, bar) -> list:

@@ -15,7 +15,14 @@ import numpy as np
 
 from quadsim.controllers.bases import PolynomialBasis
 from quadsim.controllers.effectiveness import identify_input_map, measured_outputs
-from quadsim.controllers.irl import ExcitationError, actor_gain, integrate_intervals, solve_off_policy_irl
+from quadsim.controllers.irl import (
+    ExcitationError,
+    actor_gain,
+    bellman_residual,
+    critic_quadratic_form,
+    integrate_intervals,
+    solve_off_policy_irl,
+)
 from quadsim.controllers.policy import PolynomialPolicy
 from quadsim.controllers.tracking import error_state_weight, pd_gain, tracking_state_weight
 from quadsim.learning.flights import WARMUP_S, ControlSamples, FlightData, LearningError, attitude_flight, position_flight
@@ -69,8 +76,102 @@ def learn_subsystem(scenario: Scenario, name: str, data: FlightData) -> Subsyste
         actors.append(res.actor_weights[-1])
         critics.append(res.critic_weights[-1])
         gain = actor_gain(actor, res.actor_weights[-1])
-        reports.append(dict(res.report, gain=gain if T is None else gain @ T))
+        checks = self_checks(intervals, R, W0, res, critic, lr)
+        reports.append(dict(res.report, gain=gain if T is None else gain @ T, checks=checks))
     return SubsystemResult(actor, critic, np.array(actors), np.array(critics), T, reports)
+
+
+class LearningFailure(LearningError):
+    """A learned policy failed the learner's own checks; ``report`` is the learning report, marked failed."""
+
+    def __init__(self, source: str, field: str, message: str, report: dict[str, Any]):
+        super().__init__(source, field, message)
+        self.report = report
+
+
+ADVICE = {
+    "converged": "policy iteration hit learning.max_iterations: lengthen the learning flight "
+    "(learning.{sub}.duration), or raise learning.max_iterations",
+    "holdout_residual": "the policy does not predict flight data it was not fitted to: the data do not follow one "
+    "control-affine law (collisions, contact with the floor or another vehicle, saturation); check physics.contacts, "
+    "lower learning.{sub}.exploration.amplitude or learning.{sub}.reference_amplitude",
+    "value": "the learned value is not positive definite, so it cannot certify the learned closed loop: "
+    "lengthen learning.{sub}.duration or raise the exploration",
+}
+
+
+def check_failures(results: dict[str, SubsystemResult]) -> list[dict[str, Any]]:
+    """Every failed self-check, as ``{quad, subsystem, check, value, limit, advice}`` (1-based quad)."""
+    out = []
+    for sub, res in results.items():
+        for i, rep in enumerate(res.reports):
+            c = rep["checks"]
+            failed = []
+            if not c["converged"]:
+                failed.append(("converged", rep["iterations"], rep["iterations"]))
+            if not c["holdout_residual"] <= c["max_holdout_residual"]:
+                failed.append(("holdout_residual", c["holdout_residual"], c["max_holdout_residual"]))
+            if not c["value_min_eigenvalue"] > 0:
+                failed.append(("value", c["value_min_eigenvalue"], "> 0"))
+            for check, value, limit in failed:
+                out.append(
+                    {"quad": i + 1, "subsystem": sub, "check": check, "value": value, "limit": limit,
+                     "advice": ADVICE[check].format(sub=sub)}
+                )
+    return out
+
+
+def raise_if_failed(scenario: Scenario, results: dict[str, SubsystemResult]) -> None:
+    """Stop learning with a :class:`LearningFailure` (a report marked failed) if any check failed."""
+    failures = check_failures(results)
+    if not failures:
+        return
+    report = {
+        "scenario": scenario.name,
+        "plant": scenario.plant,
+        "failed": True,
+        "failures": failures,
+        "checks": {sub: [rep["checks"] for rep in res.reports] for sub, res in results.items()},
+    }
+    first = failures[0]
+    what = {
+        "converged": f"did not converge in {first['value']} iterations",
+        "holdout_residual": f"fails on held-back data (Bellman residual {first['value']:.3g}, limit {first['limit']:g})",
+        "value": f"has a value that is not positive definite (smallest eigenvalue {first['value']:.3g})",
+    }[first["check"]]
+    message = (
+        f"the learned {first['subsystem']} policy of quadrotor {first['quad']} {what}; {first['advice']}"
+        + (f" ({len(failures) - 1} more failed check{'s' * (len(failures) > 2)} in the report)" if len(failures) > 1 else "")
+    )
+    raise LearningFailure(scenario.name, f"learning.{first['subsystem']} (quadrotor {first['quad']})", message, report)
+
+
+#: every this many intervals one is held back from the validation fit (20 %)
+HOLDOUT_EVERY = 5
+
+
+def self_checks(intervals, R, W0, res, critic: PolynomialBasis, lr) -> dict[str, Any]:
+    """Checks the learner makes on its own data, model-free: did it converge, does the policy
+    predict intervals it was not fitted to, is the learned value a Lyapunov function candidate.
+
+    The policy that flies is fitted on every interval (as always); the held-back check refits on
+    four fifths of them and measures the Bellman residual of that fit on the fifth it never saw.
+    """
+    held = np.arange(intervals.n_intervals) % HOLDOUT_EVERY == HOLDOUT_EVERY - 1
+    try:
+        fit = solve_off_policy_irl(intervals.select(~held), R, W0, lr.tolerance, lr.max_iterations, lr.max_condition)
+        holdout = bellman_residual(intervals.select(held), R, fit.critic_weights[-1], fit.actor_weights[-1])
+    except ExcitationError:
+        holdout = float("inf")
+    P = critic_quadratic_form(critic, res.critic_weights[-1])
+    eig = np.linalg.eigvalsh(P)
+    return {
+        "converged": bool(res.converged),
+        "holdout_residual": holdout,
+        "max_holdout_residual": lr.max_holdout_residual,
+        "value_min_eigenvalue": float(eig[0]),
+        "value_max_eigenvalue": float(eig[-1]),
+    }
 
 
 def learn_input_map(scenario: Scenario, flights: list[ControlSamples]) -> InputMap:
@@ -108,11 +209,13 @@ def learn(scenario: Scenario, progress: bool = False) -> tuple[PolicySet, dict[s
         att_data, hover, att_samples = attitude_flight(scenario, rng, bar)
         t_fly_att = time.perf_counter() - started
         attitude = learn_subsystem(scenario, "attitude", att_data)
+        raise_if_failed(scenario, {"attitude": attitude})
         attitude_policy = attitude.policy()
         t_mid = time.perf_counter()
         pos_data, pos_samples = position_flight(scenario, attitude_policy, hover, rng, bar)
         t_fly_pos = time.perf_counter() - t_mid
         position = learn_subsystem(scenario, "position", pos_data)
+        raise_if_failed(scenario, {"attitude": attitude, "position": position})
         input_map = learn_input_map(scenario, [att_samples, pos_samples])
     wall = time.perf_counter() - started
     policies = PolicySet(

@@ -9,6 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
+#: half-width of the box the position flight's reference stays in around its start [m]
+REFERENCE_BOX_M = 3.0
+
 
 class PiecewiseLinearReference:
     """A reference whose rate changes only every ``hold`` seconds (right-continuous).
@@ -18,7 +21,7 @@ class PiecewiseLinearReference:
     [m/s] on each axis and whose positions stay within ``±box`` of ``center``.
     """
 
-    def __init__(self, n, duration, hold, amplitude, rng, center, mode, box=3.0):
+    def __init__(self, n, duration, hold, amplitude, rng, center, mode, box=REFERENCE_BOX_M):
         m = int(np.ceil(duration / hold)) + 1
         center = np.broadcast_to(np.asarray(center, dtype=float), (n, 3))
         if mode == "angle":

@@ -49,6 +49,7 @@ def learning_report(
                 "gain": rep["gain"],
                 "oracle_gain": oracle,
                 "relative_error": relative_error(rep["gain"], oracle),
+                "checks": rep.get("checks"),
             }
         if input_map is not None:
             entry["input_map"] = input_map_entry(input_map, i, oracle_map)

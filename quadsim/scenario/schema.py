@@ -148,6 +148,21 @@ class Effectiveness(_Strict):
     )
 
 
+class Limits(_Strict):
+    """What a flight stack lets the position loop ask for (applied to u_p before the attitude reference)."""
+
+    max_tilt_deg: float | None = Field(
+        35.0, gt=0, lt=90, description="largest tilt of the thrust axis from the vertical [deg]; null for no limit"
+    )
+    max_tilt_rate_deg: float | None = Field(
+        180.0, gt=0, description="largest rate of change of the roll and pitch references [deg/s]; null for no limit"
+    )
+    thrust_range: tuple[NonNegative, Positive] | None = Field(
+        None,
+        description="(low, high) collective u_z [input units, Σω²]; default: what the rotors can give, 4× their command range",
+    )
+
+
 class Controller(_Strict):
     name: ControllerName = Field(
         "ftc",
@@ -166,6 +181,7 @@ class Controller(_Strict):
     attitude: Subsystem = Subsystem(Q=(100.0, 100.0, 100.0))
     compensation: Compensation = Compensation()
     effectiveness: Effectiveness = Effectiveness()
+    limits: Limits = Limits()
     gravity: Literal["feedforward", "literal"] = Field(
         "feedforward",
         description="E11: `feedforward` keeps the hover thrust outside the compensated term of (14); "
@@ -243,6 +259,12 @@ class Learning(_Strict):
     tolerance: float = Field(1e-6, gt=0, description="stop when the policy change is below this")
     max_iterations: int = Field(30, ge=1, description="policy-iteration limit")
     max_condition: float = Field(1e10, gt=1, description="largest accepted condition number of the LS matrix")
+    max_holdout_residual: float = Field(
+        0.05,
+        gt=0,
+        description="largest accepted Bellman residual (relative) of the learned policy on held-back intervals "
+        "(docs/learning.md, 'Learning that knows when it failed')",
+    )
     altitude: float = Field(2.0, description="height of the learning flights above the start [m]")
     altitude_gains: tuple[float, float, float] = Field(
         (6.0, 5.0, 4.0), description="(k_p, k_d, k_i) of the behaviour altitude hold of the attitude flight"

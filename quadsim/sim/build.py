@@ -118,8 +118,20 @@ def build_controller(scenario: Scenario, policies: PolicySet) -> FormationContro
         yaw_reference=c.yaw_reference,
         observer_initial=observer_initial(scenario),
         effectiveness=effectiveness_config(scenario, policies),
+        max_tilt=None if c.limits.max_tilt_deg is None else float(np.deg2rad(c.limits.max_tilt_deg)),
+        max_tilt_rate=None if c.limits.max_tilt_rate_deg is None else float(np.deg2rad(c.limits.max_tilt_rate_deg)),
+        thrust_range=thrust_range(scenario),
     )
     return FormationController(config, build_observer(scenario))
+
+
+def thrust_range(scenario: Scenario) -> tuple[float, float] | None:
+    """The collective range the position loop may ask for: the scenario's, else 4× the rotors' range."""
+    limits = scenario.controller.limits
+    if limits.thrust_range is not None:
+        return float(limits.thrust_range[0]), float(limits.thrust_range[1])
+    bounds = Airframe.from_mjcf(scenario.airframe_path).rotor_range
+    return None if bounds is None else (4.0 * float(bounds[0]), 4.0 * float(bounds[1]))
 
 
 #: controllers that estimate each rotor's effectiveness and re-allocate

@@ -34,14 +34,13 @@ class Controller(Protocol):
     :class:`Measurement` and the leader's state ``x_p0 = [p_0; dp_0]`` (6,), which only
     the pinned quadrotors may use (the controller's own observer (9) spreads it); it
     returns rotor commands ``ω²`` shaped ``(N, 4)``.  After each step ``signals`` maps
-    the names of :data:`LOGGED_SIGNALS` to arrays (``zeta`` (N, 6) the observer state;
-    the others (N, 3) or broadcastable to it); ``zeta`` is also read after the last step.
+    the names of :data:`LOGGED_SIGNALS` to arrays (``zeta`` (N, 6) the observer state
+    used at that step; the others (N, 3) or broadcastable to it), and optionally those of
+    :data:`OPTIONAL_SIGNALS`.  The loop also calls ``step`` at the final sample, whose
+    commands are logged but not applied.
     """
 
     signals: dict[str, np.ndarray]
-
-    @property
-    def zeta(self) -> np.ndarray: ...
 
     def reset(self) -> None: ...
 

@@ -67,14 +67,13 @@ def simulate(
     bar = Progress(n_steps, desc, "step", enabled=progress)
     start = time.perf_counter()
     k = 0
-    commands = np.zeros((n, 4))
     for k in range(n_steps + 1):
         meas = plant.measure()
         x0 = leader_states[k]
-        if k < n_steps:
-            commands = controller.step(times[k], meas, x0)
-        signals = controller.signals if k < n_steps else dict(controller.signals, zeta=controller.zeta)
-        _record(log, k, times[k], meas, commands, signals, x0, delta_bar, plant.effectiveness)
+        # the last sample too gets its own commands (what the controller would apply next), so
+        # no row of the log repeats another's controls
+        commands = controller.step(times[k], meas, x0)
+        _record(log, k, times[k], meas, commands, controller.signals, x0, delta_bar, plant.effectiveness)
         if k == n_steps:
             break
         plant.step(commands, steps_per_attitude)

@@ -139,6 +139,22 @@ SANE_BOUNDS = {"max_position": 1e4, "max_speed": 1e3, "max_rate": 1e3}
 PITCH_LIMIT = float(np.deg2rad(89.0))
 
 
+def surely_sane(state: TeamState, max_position: float, max_speed: float, max_rate: float) -> bool:
+    """A cheap *sufficient* condition for :func:`first_bad_quad` to find nothing.
+
+    Every component within ``bound/√3`` puts every norm within its bound, so this never
+    passes a state the norm rule (the one definition, D9 of docs/decisions.md) would stop;
+    when it fails, :func:`first_bad_quad` decides.
+    """
+    c = 1.0 / np.sqrt(3.0)
+    return bool(
+        np.abs(state.p).max() < c * max_position
+        and np.abs(state.v).max() < c * max_speed
+        and np.abs(state.euler_rate).max() < c * max_rate
+        and np.abs(state.euler[:, 1]).max() < PITCH_LIMIT
+    )
+
+
 def first_bad_quad(state: TeamState, max_position: float, max_speed: float, max_rate: float) -> tuple[int, str] | None:
     """Index and reason of the first quadrotor whose state is non-finite or beyond sane bounds.
 

@@ -13,7 +13,7 @@ import mujoco
 import numpy as np
 
 from quadsim.sim.faults import FaultSchedule
-from quadsim.sim.plants.base import PITCH_LIMIT, SANE_BOUNDS, Divergence, Plant, TeamState, first_bad_quad
+from quadsim.sim.plants.base import SANE_BOUNDS, Divergence, Plant, TeamState, first_bad_quad, surely_sane
 from quadsim.sim.rotations import body_rates_to_euler_rates, euler_rates_to_body_rates, euler_to_quat, quat_to_euler
 from quadsim.sim.team import Team
 
@@ -93,13 +93,7 @@ class MujocoPlant(Plant):
         if abs(self.data.time - self.time) > 0.5 * self.timestep:
             return Divergence(self.time, -1, f"MuJoCo time {self.data.time:.4f} s ≠ {self.time:.4f} s: the state was reset")
         m = self.measure()
-        # fast path: one reduction per array while all is well
-        if (
-            np.abs(self.data.qpos).max() < SANE_BOUNDS["max_position"]
-            and np.abs(self.data.qvel).max() < SANE_BOUNDS["max_speed"]
-            and np.abs(m.euler[:, 1]).max() < PITCH_LIMIT
-            and np.abs(m.euler_rate).max() < SANE_BOUNDS["max_rate"] / 2
-        ):
+        if surely_sane(m, **SANE_BOUNDS):  # one reduction per array while all is well
             return None
         bad = first_bad_quad(m, **SANE_BOUNDS)
         return None if bad is None else Divergence(self.time, bad[0], bad[1])

@@ -1,0 +1,75 @@
+<!-- An F450-class quadrotor (DJI Flame Wheel F450 frame, 2212/920 kV motors, 10x4.5 props):
+     the identified parameter set of Quan Quan, "Introduction to Multicopter Design and Control",
+     Springer 2017, the one RflySim ships for its F450.  README.md here gives the source of every
+     number.  Body frame: x forward, y left, z up.
+     Rotor layout: the "+" layout of docs/decisions.md E1 that Airframe.from_mjcf requires
+     (rotor 1 on -x, 2 on +y, 3 on +x, 4 on -y).  Physically this is the same X frame rotated
+     45 degrees in yaw: body x points along an arm instead of between two.
+     ctrl = squared rotor speed w^2 [(rad/s)^2]; the actuator gain is the thrust coefficient
+     c_T [N per (rad/s)^2]; the gear's yaw entry c_M/c_T = 0.0161 m gives the rotor drag torque
+     [N m per N of thrust]: +z for rotors 1 and 3 (clockwise seen from above), -z for 2 and 4. -->
+<mujoco model="f450">
+  <compiler angle="radian"/>
+  <default>
+    <default class="f450">
+      <default class="visual">
+        <geom contype="0" conaffinity="0" group="2" density="0" mass="0"/>
+      </default>
+      <default class="collision">
+        <geom contype="1" conaffinity="1" group="3" density="0" mass="0"/>
+      </default>
+      <default class="rotor">
+        <!-- thrust = c_T w^2, c_T = 1.105e-5 N/(rad/s)^2.  Range 0 .. w_max^2 with
+             4 c_T w_max^2 = 2 m g (thrust-to-weight 2): w_max = 788.3 rad/s (7528 rpm). -->
+        <general ctrllimited="true" ctrlrange="0 621447.9638" gaintype="fixed" biastype="none"
+                 gainprm="1.105e-5" gear="0 0 1 0 0 0"/>
+      </default>
+    </default>
+  </default>
+  <asset>
+    <material name="frame" rgba="0.92 0.92 0.9 1"/>
+    <material name="arm_front" rgba="0.85 0.15 0.12 1"/>
+    <material name="arm" rgba="0.92 0.92 0.9 1"/>
+    <material name="motor" rgba="0.2 0.2 0.22 1"/>
+    <material name="rotor" rgba="0.1 0.1 0.1 0.6"/>
+    <material name="battery" rgba="0.25 0.3 0.6 1"/>
+  </asset>
+  <worldbody>
+    <body name="quad" pos="0 0 0" childclass="f450">
+      <freejoint name="root"/>
+      <!-- m = 1.4 kg; J = diag(0.0215, 0.0215, 0.0366) kg m^2: the identified
+           J_xx = 0.0211, J_yy = 0.0219 averaged (README: the 45 degree rotation of the "+" layout).
+           Geoms carry no mass. -->
+      <inertial pos="0 0 0" mass="1.4" diaginertia="0.0215 0.0215 0.0366"/>
+      <geom name="hull" class="visual" type="box" size="0.07 0.07 0.012" material="frame"/>
+      <geom name="battery" class="visual" type="box" size="0.07 0.022 0.018" pos="0 0 -0.032" material="battery"/>
+      <!-- arms out to the motors at 0.225 m (450 mm motor-to-motor diagonal); the +x arm is red -->
+      <geom name="arm1" class="visual" type="box" size="0.0785 0.014 0.008" pos="-0.1465 0 0" material="arm"/>
+      <geom name="arm2" class="visual" type="box" size="0.014 0.0785 0.008" pos="0 0.1465 0" material="arm"/>
+      <geom name="arm3" class="visual" type="box" size="0.0785 0.014 0.008" pos="0.1465 0 0" material="arm_front"/>
+      <geom name="arm4" class="visual" type="box" size="0.014 0.0785 0.008" pos="0 -0.1465 0" material="arm"/>
+      <geom name="motor1" class="visual" type="cylinder" size="0.014 0.013" pos="-0.225 0 0.018" material="motor"/>
+      <geom name="motor2" class="visual" type="cylinder" size="0.014 0.013" pos="0 0.225 0.018" material="motor"/>
+      <geom name="motor3" class="visual" type="cylinder" size="0.014 0.013" pos="0.225 0 0.018" material="motor"/>
+      <geom name="motor4" class="visual" type="cylinder" size="0.014 0.013" pos="0 -0.225 0.018" material="motor"/>
+      <geom name="bumper" class="collision" type="box" size="0.35 0.35 0.045"/>
+      <!-- 10 inch propellers: disc radius 0.127 m, 0.03 m above the centre of mass -->
+      <geom name="rotor1_disc" class="visual" type="cylinder" size="0.127 0.002" pos="-0.225 0 0.03" material="rotor"/>
+      <geom name="rotor2_disc" class="visual" type="cylinder" size="0.127 0.002" pos="0 0.225 0.03" material="rotor"/>
+      <geom name="rotor3_disc" class="visual" type="cylinder" size="0.127 0.002" pos="0.225 0 0.03" material="rotor"/>
+      <geom name="rotor4_disc" class="visual" type="cylinder" size="0.127 0.002" pos="0 -0.225 0.03" material="rotor"/>
+      <site name="rotor1" pos="-0.225 0 0.03" size="0.01"/>
+      <site name="rotor2" pos="0 0.225 0.03" size="0.01"/>
+      <site name="rotor3" pos="0.225 0 0.03" size="0.01"/>
+      <site name="rotor4" pos="0 -0.225 0.03" size="0.01"/>
+      <site name="imu" pos="0 0 0" size="0.005"/>
+    </body>
+  </worldbody>
+  <actuator>
+    <!-- yaw entry c = c_M / c_T = 1.779e-7 / 1.105e-5 = 0.016099547511312 m -->
+    <general name="thrust1" class="rotor" site="rotor1" gear="0 0 1 0 0 0.016099547511312"/>
+    <general name="thrust2" class="rotor" site="rotor2" gear="0 0 1 0 0 -0.016099547511312"/>
+    <general name="thrust3" class="rotor" site="rotor3" gear="0 0 1 0 0 0.016099547511312"/>
+    <general name="thrust4" class="rotor" site="rotor4" gear="0 0 1 0 0 -0.016099547511312"/>
+  </actuator>
+</mujoco>

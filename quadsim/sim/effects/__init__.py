@@ -1,0 +1,33 @@
+"""Fidelity effects beyond rigid-body physics, as small pure-numpy models.
+
+Each model works on a whole team at once (arrays shaped ``(N, …)``, no loop over
+quadrotors per step) and draws any randomness from a ``numpy.random.Generator`` it is
+given, never from global state.  None of them is wired into a plant here: they are the
+pieces a plant composes.
+
+- :mod:`~quadsim.sim.effects.motor_lag`: first-order lag of the rotor commands ω².
+- :mod:`~quadsim.sim.effects.saturation`: clipping to a command range.
+- :mod:`~quadsim.sim.effects.drag`: rotor drag and parasitic body drag, as world-frame
+  force and torque about the centre of mass.
+- :mod:`~quadsim.sim.effects.wind`: constant wind plus Dryden gusts (MIL-F-8785C, low altitude).
+- :mod:`~quadsim.sim.effects.sensor_noise`: additive Gaussian measurement noise and a delay.
+"""
+
+from quadsim.sim.effects.drag import parasitic_drag, rotor_drag, rotor_speed_scale
+from quadsim.sim.effects.motor_lag import MotorLag
+from quadsim.sim.effects.saturation import Saturation, saturate
+from quadsim.sim.effects.sensor_noise import SensorNoise
+from quadsim.sim.effects.wind import DrydenWind, dryden_low_altitude, dryden_psd
+
+__all__ = [
+    "DrydenWind",
+    "MotorLag",
+    "Saturation",
+    "SensorNoise",
+    "dryden_low_altitude",
+    "dryden_psd",
+    "parasitic_drag",
+    "rotor_drag",
+    "rotor_speed_scale",
+    "saturate",
+]
