@@ -142,6 +142,18 @@ def _render(run_dir: Path, out, camera, width, height, fps, progress: bool, qual
     return EXIT_OK
 
 
+def cmd_validate(args) -> int:
+    from quadsim.experiments.validate import validate
+
+    scenario = _load(args)
+    out = _out_dir(args, scenario, "validation")
+    report = validate(scenario, out, progress=not args.quiet, cache=_cache(args))
+    for e in report["rungs"]:
+        print(f"{e['name']:<20} {e['policy_learned_on']:>22}: {e['verdict']}")
+    print(f"outputs in {out}/ (validation.md, validation.json, validation.png, rungs/)")
+    return EXIT_OK
+
+
 def cmd_render(args) -> int:
     run_dir = Path(args.run_dir)
     for needed in ("log.npz", "team.xml"):
@@ -262,6 +274,14 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument(
         "--cache-dir", default=None, help="policy cache folder (default: $QUADSIM_CACHE_DIR, else ~/.cache/quadsim/policies)"
     )
+
+    sp = add(
+        "validate",
+        "fly the scenario's controller up a ladder: paper plant, MuJoCo, MuJoCo with each effect alone, with all; "
+        "policies learned on the paper plant (transfer) and relearned on each rung",
+        cmd_validate,
+    )
+    scenario_args(sp)
 
     sp = add("render", "render a finished run directory to MP4 (off-screen, either plant)", cmd_render)
     sp.add_argument("run_dir", help="a run directory (holds log.npz and team.xml)")

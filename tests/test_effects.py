@@ -68,11 +68,11 @@ def test_motor_lag_per_rotor_time_constants_and_hover_reset():
 
 
 def test_saturation_clips_at_the_f450_range():
-    low, high = Airframe.from_mjcf(F450).rotor_range  # 0 .. 621447.9638 (T/W = 2)
+    low, high = Airframe.from_mjcf(F450).rotor_range  # 0 .. 6.867 N (T/W = 2)
     sat = Saturation.from_range((low, high))
-    cmd = np.array([[-5.0, 0.0, 3.1e5, 7e5], [high, high + 1e-6, -1e-9, 1.0]])
+    cmd = np.array([[-5.0, 0.0, 3.1, 7.0], [high, high + 1e-6, -1e-9, 1.0]])
     out = sat(cmd)
-    np.testing.assert_array_equal(out, [[0.0, 0.0, 3.1e5, high], [high, high, 0.0, 1.0]])
+    np.testing.assert_array_equal(out, [[0.0, 0.0, 3.1, high], [high, high, 0.0, 1.0]])
     np.testing.assert_array_equal(sat.saturated(cmd), [[True, False, False, True], [False, True, True, False]])
     assert out is not cmd and cmd[0, 0] == -5.0  # the input is not touched
     np.testing.assert_array_equal(Saturation.from_range(None)(cmd), cmd)  # unlimited actuator

@@ -24,11 +24,14 @@ SCENE = REPO / "models" / "f450" / "scene.xml"
 # models/f450/README.md
 MASS = 1.4  # kg
 J = np.array([0.0215, 0.0215, 0.0366])  # kg m², J_xx = J_yy = (0.0211 + 0.0219) / 2
-C_T = 1.105e-5  # N / (rad/s)²
-C_M = 1.779e-7  # N m / (rad/s)²
+#: ctrl = c_T ω², the rotor's thrust in newtons: per unit of ctrl the thrust coefficient is 1 N and
+#: the drag torque c_M / c_T of the motor (c_T = 1.105e-5 N/(rad/s)², c_M = 1.779e-7 N m/(rad/s)²)
+C_T_PHYSICAL = 1.105e-5  # N / (rad/s)²
+C_T = 1.0  # N per unit of ctrl
+C_M = 1.779e-7 / C_T_PHYSICAL  # N m per unit of ctrl
 ARM = 0.225  # m, 450 mm motor-to-motor diagonal
 G = 9.81
-HOVER = MASS * G / (4 * C_T)  # ω² per rotor, 310 724 (rad/s)² ≈ (557.4 rad/s)²
+HOVER = MASS * G / (4 * C_T)  # ctrl per rotor: 3.4335 N, i.e. ω² = 310 724 (rad/s)² ≈ (557.4 rad/s)²
 
 
 @pytest.fixture(scope="module")
@@ -53,9 +56,9 @@ def test_loads_with_airframe_from_mjcf_unchanged(airframe):
 def test_thrust_to_weight_from_ctrlrange(airframe):
     low, high = airframe.rotor_range
     assert low == 0.0
-    # ctrlrange top 621447.9638 = 2 m g / (4 c_T) to 10 digits: T/W = 2 to ~1e-10
+    # ctrlrange top 6.867 N = 2 m g / 4 to 4 digits: T/W = 2 to 1e-9
     assert 4 * C_T * high / (MASS * G) == pytest.approx(2.0, rel=1e-9)
-    assert np.sqrt(high) == pytest.approx(788.32, abs=0.01)  # rad/s, the top rotor speed
+    assert np.sqrt(high / C_T_PHYSICAL) == pytest.approx(788.32, abs=0.01)  # rad/s, the top rotor speed
 
 
 def forward(model, ctrl, quat=(1, 0, 0, 0)):
@@ -96,7 +99,7 @@ def test_angular_acceleration_per_unit_torque_command(quat):
     """
     model = mujoco.MjModel.from_xml_path(str(F450))
     quat = np.asarray(quat) / np.linalg.norm(quat)
-    u_tau = np.array([2.0e4, -1.5e4, 5.0e4])  # (rad/s)², well inside the range around hover
+    u_tau = np.array([0.2, -0.15, 0.5])  # N, well inside the range around hover
     cmd = HOVER + np.linalg.solve(G_M, np.append(u_tau, 0.0))
     assert (cmd > 0).all()
     data = forward(model, cmd, quat)
@@ -115,14 +118,14 @@ def test_scene_hover_keyframe_steps_one_second_without_warning():
     model = mujoco.MjModel.from_xml_path(str(SCENE))
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, model.key("hover").id)
-    np.testing.assert_allclose(data.ctrl, HOVER, rtol=1e-15)
+    np.testing.assert_allclose(data.ctrl, HOVER, rtol=1e-12)  # the keyframe's 3.4335 N is m g / 4 exactly
     q0 = data.qpos.copy()
     mujoco.mj_step(model, data, nstep=int(round(1.0 / model.opt.timestep)))
     assert [w.number for w in data.warning] == [0] * len(data.warning)
     # statics to round-off: after 1 s, drift ~1e-14 m
     np.testing.assert_allclose(data.qpos, q0, atol=1e-9)
     # a manoeuvre (roll command, then full thrust) also steps without a warning
-    data.ctrl[:] = HOVER + np.linalg.solve(G_M, [1e4, 0, 0, 0])
+    data.ctrl[:] = HOVER + np.linalg.solve(G_M, [0.1, 0, 0, 0])
     mujoco.mj_step(model, data, nstep=300)
     data.ctrl[:] = model.actuator_ctrlrange[:, 1]
     mujoco.mj_step(model, data, nstep=700)

@@ -52,6 +52,10 @@ def fake_metrics(scenario) -> dict:
     return {"scenario": scenario.name, "diverged": False, "rms_error_post_fault_m": [rho, rho / 2], "wall_time_s": 0.0}
 
 
+def fake_point(scenario, policies) -> dict:
+    return fake_metrics(scenario)
+
+
 def logged_point(scenario, policies, log: str, marker: str, kill_at: float):
     """A point function that logs each try and, the first time it meets ``kill_at``, kills its own worker."""
     rho = scenario.faults[0].effectiveness
@@ -116,7 +120,7 @@ def test_schema_errors_name_the_file_and_the_field(tmp_path, change, field, word
 def test_a_value_that_breaks_the_scenario_names_its_axis(tmp_path, capsys):
     sweep = {**SMALL, "axes": [{"path": "faults.0.effectiveness", "values": [0.5, 0.0]}]}
     with pytest.raises(ScenarioError) as info:
-        run_sweep(sweep, tmp_path / "out", workers=0, progress=False)
+        run_sweep(sweep, tmp_path / "out", workers=0, progress=False, figures=False)
     assert info.value.field == "axes.0" and "point 1" in info.value.message and "faults.0.effectiveness" in info.value.message
     path = tmp_path / "bad.yaml"
     path.write_text(yaml.safe_dump(sweep))
@@ -164,6 +168,24 @@ def test_a_whole_faults_list_is_an_axis_value():
 # --- in-process ------------------------------------------------------------------------------
 
 
+def test_learned_policies_are_resolved_once_in_the_driver_and_shared(tmp_path, monkeypatch):
+    import quadsim.sim.run
+
+    resolved, seen = [], []
+    monkeypatch.setattr(quadsim.sim.run, "resolve_policies", lambda s, progress=False, cache=None: resolved.append(s) or "learned")
+
+    def point(scenario, policies):
+        seen.append((scenario.controller.name, policies))
+        return fake_metrics(scenario)
+
+    sweep = fake_sweep([0.9, 0.5])
+    sweep["set"] = [x for x in sweep["set"] if x != "controller.policy=model"]
+    sweep["axes"].append({"path": "controller.name", "values": ["ftc", "nominal", "realloc", "model_based"]})
+    summary = run_sweep(sweep, tmp_path / "out", workers=0, progress=False, figures=False, point_fn=point)
+    assert summary["done"] == 8 and len(resolved) == 1  # one learning configuration: learned (or read from the cache) once
+    assert sorted(seen) == sorted([(c, "learned") for c in ("ftc", "nominal", "realloc")] * 2 + [("model_based", None)] * 2)
+
+
 def test_in_process_sweep_writes_rows_tables_and_figures(small):
     import pyarrow.parquet as pq
 
@@ -191,7 +213,7 @@ def test_a_rerun_flies_nothing(small, tmp_path):
     out = copy_of(small, tmp_path)
     before = {p.name: p.stat().st_mtime_ns for p in (out / "points").iterdir()}
     calls = []
-    again = run_sweep(SMALL, out, workers=0, progress=False, point_fn=lambda s, p: calls.append(s))
+    again = run_sweep(SMALL, out, workers=0, progress=False, figures=False, point_fn=lambda s, p: calls.append(s))
     assert calls == [] and again["run_now"] == 0 and again["reused"] == 4 and again["done"] == 4
     assert {p.name: p.stat().st_mtime_ns for p in (out / "points").iterdir()} == before
     assert without_timing(again["rows"]) == without_timing(small[0]["rows"])
@@ -207,7 +229,7 @@ def test_a_deleted_point_is_flown_again_and_only_it(small, tmp_path):
         flown.append((scenario.faults[0].effectiveness, scenario.controller.name))
         return fly_point(scenario, policies)
 
-    again = run_sweep(SMALL, out, workers=0, progress=False, point_fn=counting)
+    again = run_sweep(SMALL, out, workers=0, progress=False, figures=False, point_fn=counting)
     assert flown == [(0.4, "nominal")] and again["run_now"] == 1 and again["reused"] == 3
     assert without_timing(again["rows"]) == without_timing(small[0]["rows"])
 
@@ -222,16 +244,15 @@ def test_a_point_that_raises_is_failed_after_its_retries_and_tried_on_a_rerun(tm
         return fake_metrics(scenario)
 
     out = tmp_path / "out"
-    summary = run_sweep(fake_sweep([1.0, 0.5, 0.2], retries=1), out, workers=0, progress=False, point_fn=flaky)
+    summary = run_sweep(fake_sweep([1.0, 0.5, 0.2], retries=1), out, workers=0, progress=False, figures=False, point_fn=flaky)
     assert tries == [1.0, 0.5, 0.5, 0.2]
     assert (summary["done"], summary["failed"]) == (2, 1)
     failed = summary["rows"][1]
     assert failed["status"] == "failed" and failed["attempts"] == 2 and failed["error"] == "RuntimeError: the plant fell over"
     assert "traceback" not in failed and "## Failed points" in (out / "sweep.md").read_text()
-    assert main(["sweep", str(_write(tmp_path, fake_sweep([1.0]))), "--out", str(tmp_path / "cli"), "--quiet", "--workers", "0"]) == 0
     # a failed point is not done: a re-run tries it again (and only it)
     tries.clear()
-    again = run_sweep(fake_sweep([1.0, 0.5, 0.2], retries=0), out, workers=0, progress=False, point_fn=flaky)
+    again = run_sweep(fake_sweep([1.0, 0.5, 0.2], retries=0), out, workers=0, progress=False, figures=False, point_fn=flaky)
     assert tries == [0.5] and again["failed"] == 1 and again["rows"][1]["attempts"] == 1
 
 
@@ -251,12 +272,12 @@ def test_ctrl_c_keeps_every_finished_row(tmp_path):
         return fake_metrics(scenario)
 
     out = tmp_path / "out"
-    summary = run_sweep(fake_sweep([1.0, 0.8, 0.6, 0.4]), out, workers=0, progress=False, point_fn=interrupted)
+    summary = run_sweep(fake_sweep([1.0, 0.8, 0.6, 0.4]), out, workers=0, progress=False, figures=False, point_fn=interrupted)
     assert summary["interrupted"] and summary["done"] == 2 and summary["missing"] == 2
     assert len(list((out / "points").glob("*.json"))) == 2 and "INTERRUPTED" in summary["summary"]
     assert len((out / "results.csv").read_text().splitlines()) == 3
     calls.clear()
-    again = run_sweep(fake_sweep([1.0, 0.8, 0.6, 0.4]), out, workers=0, progress=False, point_fn=lambda s, p: fake_metrics(s))
+    again = run_sweep(fake_sweep([1.0, 0.8, 0.6, 0.4]), out, workers=0, progress=False, figures=False, point_fn=fake_point)
     assert not again["interrupted"] and again["run_now"] == 2 and again["done"] == 4
 
 
@@ -271,7 +292,7 @@ def test_cli_reuses_the_points_on_disk(small, tmp_path, capsys):
 
 
 def test_two_dask_workers_give_the_same_rows(small, tmp_path):
-    summary = run_sweep(SMALL, tmp_path / "dask", workers=2, progress=False)
+    summary = run_sweep(SMALL, tmp_path / "dask", workers=2, progress=False, figures=False)
     assert summary["run_now"] == 4 and summary["done"] == 4
     assert without_timing(summary["rows"]) == without_timing(small[0]["rows"])
 
@@ -280,7 +301,7 @@ def test_a_killed_worker_loses_no_finished_result(tmp_path):
     log, marker = tmp_path / "log.txt", tmp_path / "marker"
     values = [1.0, 0.9, 0.8, 0.7, 0.6]
     fn = partial(logged_point, log=str(log), marker=str(marker), kill_at=0.7)
-    summary = run_sweep(fake_sweep(values), tmp_path / "out", workers=2, progress=False, point_fn=fn)
+    summary = run_sweep(fake_sweep(values), tmp_path / "out", workers=2, progress=False, figures=False, point_fn=fn)
     assert marker.is_file(), "the worker was never killed"
     assert (summary["done"], summary["failed"], summary["run_now"]) == (5, 0, 5)
     assert [r["rms_error_post_fault_m"][0] for r in summary["rows"]] == values

@@ -5,9 +5,11 @@
      Rotor layout: the "+" layout of docs/decisions.md E1 that Airframe.from_mjcf requires
      (rotor 1 on -x, 2 on +y, 3 on +x, 4 on -y).  Physically this is the same X frame rotated
      45 degrees in yaw: body x points along an arm instead of between two.
-     ctrl = squared rotor speed w^2 [(rad/s)^2]; the actuator gain is the thrust coefficient
-     c_T [N per (rad/s)^2]; the gear's yaw entry c_M/c_T = 0.0161 m gives the rotor drag torque
-     [N m per N of thrust]: +z for rotors 1 and 3 (clockwise seen from above), -z for 2 and 4. -->
+     ctrl = c_T w^2, the squared rotor speed in units of 1/c_T, which is the rotor's thrust in
+     newtons (c_T = 1.105e-5 N/(rad/s)^2): the actuator gain is then 1, and the controllers'
+     input units are newtons, the same order as the paper airframe's.  The gear's yaw entry
+     c_M/c_T = 0.0161 m gives the rotor drag torque [N m per N of thrust]: +z for rotors 1 and 3
+     (clockwise seen from above), -z for 2 and 4. -->
 <mujoco model="f450">
   <compiler angle="radian"/>
   <default>
@@ -19,10 +21,10 @@
         <geom contype="1" conaffinity="1" group="3" density="0" mass="0"/>
       </default>
       <default class="rotor">
-        <!-- thrust = c_T w^2, c_T = 1.105e-5 N/(rad/s)^2.  Range 0 .. w_max^2 with
-             4 c_T w_max^2 = 2 m g (thrust-to-weight 2): w_max = 788.3 rad/s (7528 rpm). -->
-        <general ctrllimited="true" ctrlrange="0 621447.9638" gaintype="fixed" biastype="none"
-                 gainprm="1.105e-5" gear="0 0 1 0 0 0"/>
+        <!-- thrust = ctrl = c_T w^2 [N], c_T = 1.105e-5 N/(rad/s)^2.  Range 0 .. c_T w_max^2 with
+             4 c_T w_max^2 = 2 m g (thrust-to-weight 2): 6.867 N, w_max = 788.3 rad/s (7528 rpm). -->
+        <general ctrllimited="true" ctrlrange="0 6.867" gaintype="fixed" biastype="none"
+                 gainprm="1" gear="0 0 1 0 0 0"/>
       </default>
     </default>
   </default>

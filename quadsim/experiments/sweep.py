@@ -640,11 +640,21 @@ def _run_in_process(jobs, policies_of, point_fn, retries, record) -> None:
 
 
 def _run_on_dask(jobs, groups, by_point, point_fn, retries, record, workers, scheduler, clock) -> None:
+    import logging
     import uuid
 
     from dask.distributed import as_completed
 
-    client, cluster = _start_client(workers, scheduler, len(jobs))
+    # Dask's INFO lines reach the terminal through the root logger when another library set one up
+    # (absl does): quiet them for the sweep (silence_logs only mutes Dask's own handler)
+    dask_logger = logging.getLogger("distributed")
+    level = dask_logger.level
+    dask_logger.setLevel(logging.ERROR)
+    try:
+        client, cluster = _start_client(workers, scheduler, len(jobs))
+    except BaseException:
+        dask_logger.setLevel(level)
+        raise
     futures: dict[Any, Point] = {}
     try:
         shared = {g: client.scatter(ps, broadcast=True) for g, ps in groups.items()}
@@ -658,17 +668,22 @@ def _run_on_dask(jobs, groups, by_point, point_fn, retries, record, workers, sch
             )
             futures[fut] = p
         for fut in as_completed(list(futures)):
-            p = futures[fut]
+            p = futures.pop(fut)
             try:
                 row = fut.result()
             except Exception as exc:  # noqa: BLE001 - a lost task (KilledWorker, …) fails its point only
                 row = _failed_row(p, exc)
+            # let go of the result at once: a worker that dies later must not make Dask fly this point again
+            fut.release()
             record(p, row)
     finally:
-        client.cancel([f for f in futures if not f.done()])
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        try:
+            client.cancel([f for f in futures if not f.done()])
+            client.close()
+            if cluster is not None:
+                cluster.close()
+        finally:
+            dask_logger.setLevel(level)
 
 
 def run_sweep(
@@ -680,6 +695,7 @@ def run_sweep(
     cache: CacheSettings | None = None,
     *,
     point_fn: Callable[[Scenario, PolicySet | None], dict[str, Any]] | None = None,
+    figures: bool = True,
 ) -> dict[str, Any]:
     """Run a sweep: every point not yet on disk, then the tables, ``sweep.md`` and figures.
 
@@ -694,6 +710,7 @@ def run_sweep(
     cache : where learned policies are cached (default :class:`~quadsim.learning.cache.CacheSettings`)
     point_fn : ``(scenario, policies) -> metrics dict`` flown per point (default :func:`fly_point`);
         it must be importable by the workers
+    figures : write the summary figures (``OUT/figures/``)
 
     Returns
     -------
@@ -702,8 +719,8 @@ def run_sweep(
         ``ok``, ``diverged``, ``failed``, ``run_now`` (points flown by this call), ``reused``
         (found on disk), ``missing`` (not done when interrupted), ``interrupted``,
         ``wall_time_s`` (this call), ``startup_s`` (starting the Dask cluster), ``dispatch_s``
-        (flying the points), ``points_per_second`` (``run_now / dispatch_s``), ``rows`` (as in the tables, point order), ``files``,
-        ``summary`` (the one-line summary).
+        (flying the points), ``points_per_second`` (``run_now / dispatch_s``), ``rows`` (as in
+        the tables, point order), ``files``, ``summary`` (the one-line summary).
 
     Raises
     ------
@@ -753,7 +770,7 @@ def run_sweep(
 
     rows = collect_rows(points, out_dir)
     summary = _summary(sweep, out_dir, points, rows, counter["run_now"], len(unique) - len(todo), interrupted, timing)
-    summary["files"] = write_results(sweep, axes, points, rows, summary, out_dir, start)
+    summary["files"] = write_results(sweep, axes, points, rows, summary, out_dir, start, figures)
     summary["wall_time_s"] = time.perf_counter() - start
     summary["summary"] = summary_line(summary)
     return summary
@@ -1052,7 +1069,8 @@ def curves_figure(axes: list[AxisInfo], points: list[Point], rows: list[dict], p
             elif kind == "div":
                 x_div.append(x)
         (line,) = ax.plot(x_ok, y_ok, marker="o", ms=4, lw=1.2, color=colour, label=label)
-        ax.plot(x_div, np.full(len(x_div), 0.96), "x", color=line.get_color(), ms=8, mew=2, transform=top)
+        # stacked, so that two curves diverging at the same x both show
+        ax.plot(x_div, np.full(len(x_div), 0.96 - 0.04 * j), "x", color=line.get_color(), ms=8, mew=2, transform=top)
         plotted = plotted or bool(y_ok)
     if plotted:
         ax.set_yscale("log")
@@ -1067,7 +1085,8 @@ def curves_figure(axes: list[AxisInfo], points: list[Point], rows: list[dict], p
 
 
 def divergence_figure(axes: list[AxisInfo], points: list[Point], rows: list[dict], path: Path) -> Path:
-    """The fraction of diverged points per cell of the first two axes (text: diverged/finished, ! = failed)."""
+    """The fraction of diverged points per cell of the first two axes (text: diverged/finished and the
+    earliest divergence time; ! = a point failed)."""
     import matplotlib.pyplot as plt
 
     from quadsim.output.figures import save  # selects Agg
@@ -1081,19 +1100,30 @@ def divergence_figure(axes: list[AxisInfo], points: list[Point], rows: list[dict
         if finished:
             frac[i, j] = n_div / len(finished)
         text = f"{n_div}/{len(finished)}" + ("!" if len(finished) < len(rs) else "")
-        ax.text(j, i, text, ha="center", va="center", fontsize=7)
+        times = [r["diverged_at_s"] for r in finished if r["status"] == "diverged" and r.get("diverged_at_s") is not None]
+        if times:
+            text += f"\nfrom {min(times):.3g} s"
+        dark = finished and n_div / len(finished) > 0.5
+        ax.text(j, i, text, ha="center", va="center", fontsize=7, color="white" if dark else "black")
     im = ax.imshow(np.ma.masked_invalid(frac), cmap="Reds", vmin=0.0, vmax=1.0, aspect="auto", origin="upper")
     fig.colorbar(im, ax=ax, label="fraction diverged")
     ax.set_xticks(range(len(xlabels)), xlabels, rotation=45 if len(xlabels) > 4 else 0, ha="right" if len(xlabels) > 4 else "center")
     ax.set_yticks(range(len(ylabels)), ylabels)
     ax.set_xlabel(xlab)
     ax.set_ylabel(ylab)
-    ax.set_title("Diverged points (diverged/finished; !: a point failed)", fontsize=10)
+    ax.set_title("Diverged points (diverged/finished, earliest time; !: a point failed)", fontsize=10)
     return save(fig, path)
 
 
 def write_results(
-    sweep: Sweep, axes: list[AxisInfo], points: list[Point], rows: list[dict], s: dict, out_dir: Path, start: float
+    sweep: Sweep,
+    axes: list[AxisInfo],
+    points: list[Point],
+    rows: list[dict],
+    s: dict,
+    out_dir: Path,
+    start: float,
+    figures: bool = True,
 ) -> dict[str, str]:
     """Write ``results.parquet``, ``results.csv``, ``sweep.yaml``, the figures and ``sweep.md``; return their paths.
 
@@ -1104,15 +1134,15 @@ def write_results(
     write_parquet(out_dir / "results.parquet", rows)
     write_csv(out_dir / "results.csv", rows)
     write_yaml(out_dir / "sweep.yaml", sweep.model_dump(mode="json"))
-    figures = []
-    if rows:
+    written = []
+    if rows and figures:
         for name, fn in (("heatmap", heatmap_figure), ("curves", curves_figure), ("divergence", divergence_figure)):
             leaf = {"heatmap": "heatmap_worst_rms.png", "curves": "curves_worst_rms.png", "divergence": "divergence.png"}[name]
             fn(axes, points, rows, out_dir / "figures" / leaf)
-            figures.append(f"figures/{leaf}")
+            written.append(f"figures/{leaf}")
             files[name] = str(out_dir / "figures" / leaf)
     s = dict(s, wall_time_s=time.perf_counter() - start)
-    write_text(out_dir / "sweep.md", sweep_markdown(sweep, axes, points, rows, s, figures))
+    write_text(out_dir / "sweep.md", sweep_markdown(sweep, axes, points, rows, s, written))
     files.update(
         parquet=str(out_dir / "results.parquet"), csv=str(out_dir / "results.csv"),
         markdown=str(out_dir / "sweep.md"), sweep=str(out_dir / "sweep.yaml"), points=str(out_dir / "points"),

@@ -215,7 +215,7 @@ def attitude_flight(scenario: Scenario, rng: np.random.Generator, bar) -> tuple[
     K, S, per_interval = _phase_timing(scenario, ph, "attitude")
     n, t_att, spc = scenario.n_quads, 1.0 / scenario.rates.attitude, scenario.steps_per_attitude()
     warm = int(round(WARMUP_S / t_att))
-    plant = build.build_plant(scenario, with_faults=False)
+    plant = build.build_plant(scenario, with_faults=False, learning=True)
     start = _start_state(scenario)
     plant.reset(start)
     ref = PiecewiseLinearReference(n, ph.duration, ph.reference_hold, ph.reference_amplitude, rng, 0.0, "angle")
@@ -263,7 +263,7 @@ def position_flight(
     n, t_att, spc = scenario.n_quads, 1.0 / scenario.rates.attitude, scenario.steps_per_attitude()
     warm = int(round(WARMUP_S / t_att))
     t_warm = warm * t_att
-    plant = build.build_plant(scenario, with_faults=False)
+    plant = build.build_plant(scenario, with_faults=False, learning=True)
     start = _start_state(scenario)
     plant.reset(start)
     ref = PiecewiseLinearReference(n, ph.duration, ph.reference_hold, ph.reference_amplitude, rng, start.p, "velocity")

@@ -135,10 +135,10 @@ def raise_if_failed(scenario: Scenario, results: dict[str, SubsystemResult]) -> 
     }
     first = failures[0]
     what = {
-        "converged": f"did not converge in {first['value']} iterations",
-        "holdout_residual": f"fails on held-back data (Bellman residual {first['value']:.3g}, limit {first['limit']:g})",
-        "value": f"has a value that is not positive definite (smallest eigenvalue {first['value']:.3g})",
-    }[first["check"]]
+        "converged": lambda f: f"did not converge in {f['value']} iterations",
+        "holdout_residual": lambda f: f"fails on held-back data (Bellman residual {f['value']:.3g}, limit {f['limit']:g})",
+        "value": lambda f: f"has a value that is not positive definite (smallest eigenvalue {f['value']:.3g})",
+    }[first["check"]](first)
     message = (
         f"the learned {first['subsystem']} policy of quadrotor {first['quad']} {what}; {first['advice']}"
         + (f" ({len(failures) - 1} more failed check{'s' * (len(failures) > 2)} in the report)" if len(failures) > 1 else "")

@@ -70,6 +70,8 @@ def check_scenario(s: Scenario, source: str) -> None:
         raise ScenarioError(source, "rates.position", f"{exc} (the attitude period)") from None
     if s.duration * s.rates.attitude < 2:
         raise ScenarioError(source, "duration", "shorter than two attitude periods")
+    if s.plant == "paper" and s.physics.effects.any():
+        raise ScenarioError(source, "physics.effects", "fidelity effects exist on the MuJoCo plant only (set plant: mujoco)")
     for k, f in enumerate(s.faults):
         if f.quad > n:
             raise ScenarioError(source, f"faults.{k}.quad", f"quadrotor {f.quad} does not exist (N = {n})")

@@ -32,6 +32,59 @@ NonNegative = Annotated[float, Field(ge=0)]
 Positive = Annotated[float, Field(gt=0)]
 
 
+class MotorLagEffect(_Strict):
+    enabled: bool = Field(False, description="first-order lag of each rotor's ω² (exact discretisation per physics step)")
+    time_constant: float = Field(0.05, gt=0, description="motor time constant τ [s]")
+
+
+class DragEffect(_Strict):
+    rotor_coefficient: float = Field(
+        0.0, ge=0, description="rotor drag k_d [N s/m per rotor]: force −k_d·(in-plane airspeed at the rotor); 0 for none"
+    )
+    body_coefficient: float = Field(
+        0.0, ge=0, description="parasitic body drag c_d [N/(m/s)²]: force −c_d |v_air| v_air; 0 for none"
+    )
+
+
+class WindEffect(_Strict):
+    mean: tuple[float, float, float] = Field((0.0, 0.0, 0.0), description="constant wind, world frame, where the air goes [m/s]")
+    gusts: bool = Field(False, description="Dryden gusts (MIL-F-8785C, low altitude), seeded by `seed`")
+    altitude: float = Field(10.0, gt=0, description="altitude for the Dryden length scales and intensities [m]")
+    wind_speed_6m: float | None = Field(
+        None, ge=0, description="W20, the wind speed at 6 m that sets the gust intensities [m/s]; default |mean|"
+    )
+
+
+class NoiseEffect(_Strict):
+    position_std: float = Field(0.0, ge=0, description="σ of the measured position [m]")
+    velocity_std: float = Field(0.0, ge=0, description="σ of the measured velocity [m/s]")
+    euler_std: float = Field(0.0, ge=0, description="σ of the measured Euler angles [rad]")
+    euler_rate_std: float = Field(0.0, ge=0, description="σ of the measured Euler-angle rates [rad/s]")
+    delay_steps: int = Field(0, ge=0, description="measurement delay in attitude periods")
+
+
+class Effects(_Strict):
+    """Fidelity beyond the rigid body (MuJoCo plant only; all off by default)."""
+
+    motor_lag: MotorLagEffect = MotorLagEffect()
+    saturation: bool = Field(True, description="rotor commands clipped to the airframe's ctrlrange (as the actuator does)")
+    drag: DragEffect = DragEffect()
+    wind: WindEffect = WindEffect()
+    noise: NoiseEffect = NoiseEffect()
+
+    def stochastic(self) -> bool:
+        n = self.noise
+        return self.wind.gusts or any(x > 0 for x in (n.position_std, n.velocity_std, n.euler_std, n.euler_rate_std))
+
+    def per_step(self) -> bool:
+        """Whether the plant must apply something at every physics step (lag, drag, wind)."""
+        d = self.drag
+        return self.motor_lag.enabled or d.rotor_coefficient > 0 or d.body_coefficient > 0 or self.wind.gusts or any(self.wind.mean)
+
+    def any(self) -> bool:
+        return self.per_step() or self.stochastic() or self.noise.delay_steps > 0 or not self.saturation
+
+
 class Physics(_Strict):
     timestep: float = Field(0.001, gt=0, description="physics step [s]")
     integrator: Literal["Euler", "RK4", "implicit", "implicitfast"] = Field(
@@ -41,6 +94,7 @@ class Physics(_Strict):
     paper_attitude_model: Literal["constant", "exact"] = Field(
         "constant", description="paper plant: constant J_Θ as in (1) (paper) or exact J(Θ) = WᵀIW"
     )
+    effects: Effects = Effects()
 
 
 class Rates(_Strict):
@@ -273,6 +327,18 @@ class Learning(_Strict):
     position: PositionLearning = PositionLearning()
 
 
+class Validation(_Strict):
+    """Verdict tolerances of ``quadsim validate`` (docs/validation.md)."""
+
+    max_rms_m: float = Field(0.10, gt=0, description="a rung holds when every quadrotor's post-fault RMS error is at most this [m]")
+    max_deviation_m: float = Field(
+        0.05, gt=0, description="a rung agrees with the reference rung when the RMS distance between their trajectories is at most this [m]"
+    )
+    max_saturation: float = Field(
+        0.05, ge=0, le=1, description="a rung is flagged as leaning on saturation above this fraction of samples clipped"
+    )
+
+
 class FaultSpec(_Strict):
     quad: int = Field(ge=1, description="quadrotor (1-based)")
     rotor: int = Field(ge=1, le=4, description="rotor 1..4 (layout of docs/decisions.md E1)")
@@ -313,6 +379,7 @@ class Scenario(_Strict):
     observer: Observer = Observer()
     controller: Controller = Controller()
     learning: Learning = Learning()
+    validation: Validation = Validation()
     faults: list[FaultSpec] = Field([], description="rotor loss-of-effectiveness events")
 
     # --- derived, validated quantities ------------------------------------------------

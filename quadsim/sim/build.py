@@ -37,8 +37,13 @@ def build_leader(scenario: Scenario) -> Leader:
     return Leader(scenario.leader.matrix(), scenario.leader.initial_state)
 
 
-def build_plant(scenario: Scenario, with_faults: bool = True, plant: str | None = None) -> Plant:
-    """The scenario's plant (``mujoco`` or ``paper``) with its fault schedule."""
+def build_plant(scenario: Scenario, with_faults: bool = True, plant: str | None = None, learning: bool = False) -> Plant:
+    """The scenario's plant (``mujoco`` or ``paper``) with its fault schedule and fidelity effects.
+
+    ``learning=True`` is the plant of the learning flights: the deterministic effects (motor
+    lag, saturation, drag, a constant wind) stay, the random ones (gusts, sensor noise and
+    delay) are off — learning is a calibration flown in calm air (decision D14).
+    """
     faults = fault_schedule(scenario) if with_faults else FaultSchedule.none(scenario.n_quads)
     kind = plant or scenario.plant
     ph = scenario.physics
@@ -47,7 +52,12 @@ def build_plant(scenario: Scenario, with_faults: bool = True, plant: str | None 
         from quadsim.sim.team import build_team
 
         team = build_team(scenario.airframe_path, scenario.n_quads, ph.timestep, ph.contacts, ph.integrator)
-        return MujocoPlant(team, faults)
+        effects = ph.effects
+        if learning:
+            effects = effects.model_copy(
+                update={"wind": effects.wind.model_copy(update={"gusts": False}), "noise": type(effects.noise)()}
+            )
+        return MujocoPlant(team, faults, effects, np.random.default_rng([scenario.seed, 1]))
     if kind == "paper":
         from quadsim.sim.plants.paper_plant import PaperPlant
 

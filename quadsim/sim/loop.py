@@ -72,7 +72,7 @@ def simulate(
         x0 = leader_states[k]
         # the last sample too gets its own commands (what the controller would apply next), so
         # no row of the log repeats another's controls
-        commands = controller.step(times[k], meas, x0)
+        commands = controller.step(times[k], plant.sense(), x0)
         _record(log, k, times[k], meas, commands, controller.signals, x0, delta_bar, plant.effectiveness)
         if k == n_steps:
             break

@@ -39,6 +39,13 @@ from __future__ import annotations
 import numpy as np
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a × b`` over the last axis (broadcasting); numpy's ``cross`` costs ten times more for small arrays."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def rotor_speed_scale(omega_sq, omega_sq_ref) -> np.ndarray:
     """Per-rotor scale ``s_i = ω_i / ω_ref = sqrt(ω_i² / ω_ref²)`` for :func:`rotor_drag`.
 
@@ -84,12 +91,12 @@ def rotor_drag(rotation, v_air, rotor_pos, k_d: float, scale=None, omega=None) -
     v_body = np.einsum("nji,nj->ni", R, np.asarray(v_air, dtype=float))  # Rᵀ v
     v_rotor = np.broadcast_to(v_body[:, None, :], (R.shape[0], r.shape[0], 3))
     if omega is not None:
-        v_rotor = v_rotor + np.cross(np.asarray(omega, dtype=float)[:, None, :], r[None, :, :])
+        v_rotor = v_rotor + _cross(np.asarray(omega, dtype=float)[:, None, :], r[None, :, :])
     v_inplane = v_rotor * np.array([1.0, 1.0, 0.0])
     s = np.ones(v_inplane.shape[:2]) if scale is None else np.broadcast_to(np.asarray(scale, dtype=float), v_inplane.shape[:2])
     f_rotor = -k_d * s[:, :, None] * v_inplane  # (N, 4, 3) body frame
     f_body = f_rotor.sum(axis=1)
-    t_body = np.cross(r[None, :, :], f_rotor).sum(axis=1)
+    t_body = _cross(r[None, :, :], f_rotor).sum(axis=1)
     return np.einsum("nij,nj->ni", R, f_body), np.einsum("nij,nj->ni", R, t_body)
 
 

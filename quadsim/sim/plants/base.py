@@ -127,6 +127,13 @@ class Plant(ABC):
         """Measured ``p, ṗ, Θ (ZYX), dΘ``, each ``(N, 3)``."""
         ...
 
+    def sense(self) -> TeamState:
+        """What the flight computer sees (noisy, delayed where the plant models that); default :meth:`measure`.
+
+        The loop gives this to the controller and logs :meth:`measure`, the truth.
+        """
+        return self.measure()
+
     @abstractmethod
     def check(self) -> Divergence | None:
         """A :class:`Divergence` if the state is no longer trustworthy, else None."""

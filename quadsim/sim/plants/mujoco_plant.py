@@ -25,7 +25,7 @@ class MujocoPlant(Plant):
 
     name = "mujoco"
 
-    def __init__(self, team: Team, faults: FaultSchedule | None = None):
+    def __init__(self, team: Team, faults: FaultSchedule | None = None, effects=None, rng: np.random.Generator | None = None):
         super().__init__(team.n_quads, float(team.model.opt.timestep), faults)
         self.team = team
         self.model = team.model
@@ -41,6 +41,8 @@ class MujocoPlant(Plant):
         self._qpos_owner[self._qpos.ravel()] = np.repeat(np.arange(self.n_quads), 7)
         self._act_owner = np.full(self.model.nu, -1)
         self._act_owner[self._act] = np.repeat(np.arange(self.n_quads), 4)
+        self.effects = effects
+        self._fidelity = None if effects is None or not effects.any() else FidelityEffects(self, effects, rng)
 
     def _reset_state(self, state: TeamState) -> None:
         mujoco.mj_resetData(self.model, self.data)
@@ -50,11 +52,22 @@ class MujocoPlant(Plant):
         self.data.qvel[self._qvel[:, 3:]] = euler_rates_to_body_rates(state.euler, state.euler_rate)
         mujoco.mj_forward(self.model, self.data)
         self._measured: tuple[int, TeamState] | None = None
+        if self._fidelity is not None:
+            self._fidelity.reset(self.measure())
 
     def _advance(self, commands: np.ndarray, n_steps: int) -> None:
-        self.data.ctrl[self._act] = commands.ravel()
-        mujoco.mj_step(self.model, self.data, nstep=n_steps)
+        if self._fidelity is not None and self._fidelity.per_step:
+            self._fidelity.advance(commands, n_steps)
+        else:
+            self.data.ctrl[self._act] = commands.ravel()
+            mujoco.mj_step(self.model, self.data, nstep=n_steps)
         self._measured = None
+
+    def sense(self) -> TeamState:
+        """What the flight computer sees: :meth:`measure`, with the noise and delay of the effects."""
+        if self._fidelity is None or self._fidelity.noise is None:
+            return self.measure()
+        return self._fidelity.sense(self.measure())
 
     def _set_effectiveness(self, eff: np.ndarray) -> None:
         self.model.actuator_gainprm[self._act, 0] = self._gain0 * eff.ravel()
@@ -97,3 +110,90 @@ class MujocoPlant(Plant):
             return None
         bad = first_bad_quad(m, **SANE_BOUNDS)
         return None if bad is None else Divergence(self.time, bad[0], bad[1])
+
+
+class FidelityEffects:
+    """Motor lag, drag, wind and sensor noise on a :class:`MujocoPlant` (scenario ``physics.effects``).
+
+    Per physics step: the commands pass through the motor lag into ``ctrl``; the drag of the
+    rotors and of the body, against the airspeed (ground velocity minus the wind), goes into
+    ``xfrc_applied`` of each airframe body (world frame, about its centre of mass); then one
+    ``mj_step``.  Per control step, :meth:`sense` adds the measurement noise and delay.
+    The random effects draw from their own generators, split from the scenario's seed.
+    """
+
+    def __init__(self, plant: MujocoPlant, effects, rng: np.random.Generator | None):
+        from quadsim.sim import effects as fx
+        from quadsim.sim.names import AIRFRAME_BODY, quad_prefix, rotor_site
+
+        self.plant, self.spec = plant, effects
+        model, n, h = plant.model, plant.n_quads, plant.timestep
+        rng = np.random.default_rng(0) if rng is None else rng
+        wind_rng, noise_rng = rng.spawn(2)
+        self.bodies = np.array([model.body(quad_prefix(i) + AIRFRAME_BODY).id for i in range(n)])
+        body0 = self.bodies[0]
+        sites = [model.site(quad_prefix(0) + rotor_site(k)).id for k in range(4)]
+        self.rotor_pos = model.site_pos[sites] - model.body_ipos[body0]  # body frame, about the COM
+        self.per_step = effects.per_step()
+        self.lag = fx.MotorLag(effects.motor_lag.time_constant, h, n) if effects.motor_lag.enabled else None
+        w = effects.wind
+        self.wind = None
+        if w.gusts or any(w.mean):
+            self.wind = fx.DrydenWind(
+                n, h, wind_rng, mean_wind=w.mean, altitude=w.altitude, wind_speed_6m=w.wind_speed_6m, gusts=w.gusts
+            )
+        nz = effects.noise
+        self.noise = None
+        if any(x > 0 for x in (nz.position_std, nz.velocity_std, nz.euler_std, nz.euler_rate_std)) or nz.delay_steps > 0:
+            self.noise = fx.SensorNoise(
+                n, noise_rng, nz.position_std, nz.velocity_std, nz.euler_std, nz.euler_rate_std, delay=nz.delay_steps
+            )
+        if not effects.saturation:
+            model.actuator_ctrllimited[plant._act] = 0
+        self.hover = None
+
+    def reset(self, state: TeamState) -> None:
+        if self.lag is not None:  # start at hover, so the vehicle does not sag while the rotors spin up
+            self.lag.reset(np.broadcast_to(self._hover_command(), (self.plant.n_quads, 4)))
+        if self.wind is not None:
+            self.wind.reset()
+        if self.noise is not None:
+            self.noise.reset(state.p, state.v, state.euler, state.euler_rate)
+        self.plant.data.xfrc_applied[:] = 0.0
+
+    def _hover_command(self) -> float:
+        model, body = self.plant.model, self.bodies[0]
+        mass = float(model.body_subtreemass[body])
+        gain = float(self.plant._gain0[0])
+        return mass * float(-model.opt.gravity[2]) / (4.0 * gain)
+
+    def advance(self, commands: np.ndarray, n_steps: int) -> None:
+        from quadsim.sim import effects as fx
+
+        plant, data, spec = self.plant, self.plant.data, self.spec
+        qvel = plant._qvel
+        for _ in range(n_steps):
+            applied = commands if self.lag is None else self.lag.step(commands)
+            data.ctrl[plant._act] = applied.ravel()
+            d = spec.drag
+            if d.rotor_coefficient > 0 or d.body_coefficient > 0:
+                v = data.qvel[qvel[:, :3]]
+                v_air = v if self.wind is None else v - self.wind.step()
+                R = data.xmat[self.bodies].reshape(-1, 3, 3)
+                force = np.zeros_like(v)
+                torque = np.zeros_like(v)
+                if d.rotor_coefficient > 0:
+                    f, t = fx.rotor_drag(R, v_air, self.rotor_pos, d.rotor_coefficient, omega=data.qvel[qvel[:, 3:]])
+                    force, torque = force + f, torque + t
+                if d.body_coefficient > 0:
+                    f, _ = fx.parasitic_drag(v_air, d.body_coefficient)
+                    force = force + f
+                data.xfrc_applied[self.bodies, :3] = force
+                data.xfrc_applied[self.bodies, 3:] = torque
+            elif self.wind is not None:
+                self.wind.step()  # no drag: the wind has nothing to push on, but its clock runs
+            mujoco.mj_step(plant.model, data)
+
+    def sense(self, state: TeamState) -> TeamState:
+        p, v, euler, rate = self.noise(state.p, state.v, state.euler, state.euler_rate)
+        return TeamState(p, v, euler, rate)

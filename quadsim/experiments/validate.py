@@ -1,0 +1,236 @@
+"""Validation ladder: one controller from the paper's model up to MuJoCo with every fidelity effect.
+
+Rungs, in order (docs/validation.md):
+
+1. ``paper``: the paper's equations (1)–(8), no effects — the reference rung;
+2. ``mujoco``: MuJoCo's rigid body, no effects (the actuators' own range only);
+3. ``mujoco+<effect>``: MuJoCo with one of the scenario's effects alone (motor lag; drag;
+   wind, which acts through the drag; sensor noise and delay) — only those the scenario turns on;
+4. ``mujoco+all``: MuJoCo with every effect of the scenario.
+
+Each rung is flown with the policies learned on the paper plant (*transfer*) and with the
+policies relearned on the rung's own plant.  A learning that fails its self-checks is a
+result too: the rung records why.  Every flight is a normal run directory
+(``DIR/rungs/<rung>_<source>/``: log, metrics, figures; ``quadsim render`` works on it).
+Verdicts use the scenario's ``validation`` tolerances.
+"""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from quadsim.experiments.common import json_ready, largest
+from quadsim.learning.flights import LearningError
+from quadsim.output.atomic import write_json, write_text
+from quadsim.output.figures import mark_faults, save
+from quadsim.output.metrics import formation_error
+from quadsim.progress import Progress
+from quadsim.scenario import Scenario, parse_scenario
+from quadsim.scenario.schema import Effects
+from quadsim.sim.run import execute, resolve_policies, write_outputs
+
+if TYPE_CHECKING:
+    from quadsim.learning.cache import CacheSettings
+
+SOURCES = ("transfer", "relearned")
+
+
+def _effects_of(scenario: Scenario) -> dict[str, dict[str, Any]]:
+    """The scenario's effects as rungs: name → the ``physics.effects`` of that rung alone."""
+    e = scenario.physics.effects
+    none = Effects().model_dump(mode="json")
+    full = e.model_dump(mode="json")
+    rungs: dict[str, dict[str, Any]] = {}
+    if e.motor_lag.enabled:
+        rungs["motor_lag"] = dict(copy.deepcopy(none), motor_lag=full["motor_lag"])
+    if e.drag.rotor_coefficient > 0 or e.drag.body_coefficient > 0:
+        rungs["drag"] = dict(copy.deepcopy(none), drag=full["drag"])
+    if e.wind.gusts or any(e.wind.mean):
+        rungs["wind"] = dict(copy.deepcopy(none), wind=full["wind"], drag=full["drag"])  # wind pushes through the drag
+    n = e.noise
+    if n.delay_steps > 0 or any(x > 0 for x in (n.position_std, n.velocity_std, n.euler_std, n.euler_rate_std)):
+        rungs["noise"] = dict(copy.deepcopy(none), noise=full["noise"])
+    if not e.saturation:
+        rungs["no_saturation"] = dict(copy.deepcopy(none), saturation=False)
+    return rungs
+
+
+def ladder(scenario: Scenario) -> list[dict[str, Any]]:
+    """The rungs for ``scenario``: ``name``, ``plant``, ``effects`` (names) and the rung's scenario."""
+    none = Effects().model_dump(mode="json")
+    alone = _effects_of(scenario)
+    rungs = [("paper", "paper", [], none), ("mujoco", "mujoco", [], none)]
+    rungs += [(f"mujoco+{name}", "mujoco", [name], fx) for name, fx in alone.items()]
+    if len(alone) > 1:
+        rungs.append(("mujoco+all", "mujoco", list(alone), scenario.physics.effects.model_dump(mode="json")))
+    out = []
+    for name, plant, effects, fx in rungs:
+        data = scenario.resolved()
+        data["name"] = f"{scenario.name}_{name.replace('+', '_')}"
+        data["plant"] = plant
+        data["physics"]["effects"] = fx
+        out.append({"name": name, "plant": plant, "effects": effects, "scenario": parse_scenario(data, scenario.name, scenario.base_dir)})
+    return out
+
+
+def _deviation(log: dict[str, np.ndarray], reference: dict[str, np.ndarray] | None) -> float | None:
+    """RMS distance [m] between a rung's positions and the reference rung's, over the common samples."""
+    if reference is None:
+        return None
+    k = min(log["t"].size, reference["t"].size)
+    if k == 0 or not np.allclose(log["t"][:k], reference["t"][:k]):
+        return None
+    d = np.linalg.norm(log["p"][:k] - reference["p"][:k], axis=2)
+    return float(np.sqrt(np.mean(d * d)))
+
+
+def verdict(entry: dict[str, Any], tol) -> str:
+    """One sentence: holds or breaks, and the first reason why."""
+    if entry.get("learning_error"):
+        return f"learning failed on this plant: {entry['learning_error']}"
+    m = entry["metrics"]
+    if m["diverged"]:
+        who = f"quadrotor {m['diverged_quad']}" if m["diverged_quad"] else "the team"
+        return f"breaks: diverged at {m['diverged_at_s']:.2f} s ({who}: {m['divergence_reason']})"
+    worst = largest(m["rms_error_post_fault_m"]) if m["rms_error_post_fault_m"] is not None else largest(m["formation_error_final_m"])
+    parts = []
+    what = "post-fault RMS" if m["rms_error_post_fault_m"] is not None else "final error"
+    if worst is not None and worst > tol.max_rms_m:
+        parts.append(f"breaks: worst {what} {worst:.3g} m > {tol.max_rms_m:g} m")
+    else:
+        parts.append(f"holds: worst {what} {worst:.3g} m ≤ {tol.max_rms_m:g} m")
+    if entry["saturation_fraction"] > tol.max_saturation:
+        parts.append(f"rotors at their limits in {100 * entry['saturation_fraction']:.1f} % of samples")
+    dev = entry["deviation_from_reference_m"]
+    if dev is not None and dev > tol.max_deviation_m:
+        parts.append(f"departs from the paper-plant rung by {dev:.3g} m RMS")
+    det = m.get("fault_detection")
+    if det and det["n_false_detections"]:
+        parts.append(f"{det['n_false_detections']} false fault detections")
+    return "; ".join(parts)
+
+
+def validate(
+    scenario: Scenario, out_dir: Path, progress: bool = False, cache: CacheSettings | None = None
+) -> dict[str, Any]:
+    """Fly the ladder; write ``validation.json``, ``validation.md``, ``validation.png`` and the run folders.
+
+    Returns
+    -------
+    dict
+        ``{"scenario", "controller", "tolerances", "rungs": [{"name", "plant", "effects",
+        "policy_learned_on", "metrics", "saturation_fraction", "deviation_from_reference_m",
+        "verdict", "run_dir"}, …]}`` (``metrics`` null and ``learning_error`` set where the
+        relearning failed).
+    """
+    out_dir = Path(out_dir)
+    rungs = ladder(scenario)
+    tol = scenario.validation
+    transfer = resolve_policies(rungs[0]["scenario"], progress=progress, cache=cache)
+    entries, logs = [], {}
+    reference_log = None
+    with Progress(2 * len(rungs) - 1, "validate", "flight", enabled=progress, leave=True) as bar:
+        for rung in rungs:
+            for source in SOURCES:
+                if rung["plant"] == "paper" and source == "relearned":
+                    continue  # the same policies: learned on the paper plant
+                s = rung["scenario"]
+                entry = {
+                    "name": rung["name"],
+                    "plant": rung["plant"],
+                    "effects": rung["effects"],
+                    "policy_learned_on": "paper" if source == "transfer" else rung["name"],
+                    "source": source,
+                }
+                try:
+                    policies = transfer if source == "transfer" else resolve_policies(s, progress=progress, cache=cache)
+                except LearningError as exc:
+                    entry.update(metrics=None, learning_error=str(exc), saturation_fraction=0.0, deviation_from_reference_m=None)
+                    entry["verdict"] = verdict(entry, tol)
+                    entries.append(entry)
+                    bar.update()
+                    continue
+                result = execute(s, policies=policies)
+                run_dir = out_dir / "rungs" / f"{rung['name'].replace('+', '_')}_{source}"
+                metrics = write_outputs(s, result, run_dir)
+                if reference_log is None:
+                    reference_log = result.log
+                clipped = metrics["rotor_command_clipped_fraction"] or [0.0]
+                entry.update(
+                    metrics=metrics,
+                    run_dir=str(run_dir.relative_to(out_dir)),
+                    saturation_fraction=float(max(clipped)),
+                    deviation_from_reference_m=_deviation(result.log, reference_log),
+                )
+                entry["verdict"] = verdict(entry, tol)
+                entries.append(entry)
+                logs[(rung["name"], source)] = result.log
+                bar.update()
+    report = {
+        "scenario": scenario.name,
+        "controller": scenario.controller.name,
+        "tolerances": tol.model_dump(mode="json"),
+        "rungs": entries,
+    }
+    faults = [f.time for f in scenario.faults]
+    report["figure"] = str(validation_figure(logs, faults, out_dir / "validation.png").relative_to(out_dir))
+    write_json(out_dir / "validation.json", json_ready(report))
+    write_text(out_dir / "validation.md", validation_markdown(report))
+    return report
+
+
+def validation_figure(logs: dict[tuple[str, str], dict], fault_times: list[float], path: Path) -> Path:
+    """The worst quadrotor's formation error against time for every rung, one panel per policy source."""
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.5), sharey=True, squeeze=False)
+    names = list(dict.fromkeys(name for name, _ in logs))
+    colours = plt.get_cmap("tab10")
+    for ax, source in zip(axes[0], SOURCES):
+        for k, name in enumerate(names):
+            log = logs.get((name, source)) or (logs.get((name, "transfer")) if name == "paper" else None)
+            if log is None:
+                continue
+            ax.plot(log["t"], formation_error(log).max(axis=1), color=colours(k % 10), lw=1.1, label=name)
+        mark_faults(ax, fault_times)
+        ax.set_yscale("log")
+        ax.set_xlabel("t [s]")
+        ax.set_title({"transfer": "policies learned on the paper plant", "relearned": "policies relearned on each rung"}[source])
+        ax.grid(alpha=0.3, which="both")
+    axes[0, 0].set_ylabel("worst quadrotor's formation error [m]")
+    axes[0, 0].legend(fontsize=8, loc="upper right")
+    return save(fig, path)
+
+
+def _cell(value: float | None, spec: str = ".3g") -> str:
+    return "-" if value is None else format(value, spec)
+
+
+def validation_markdown(report: dict[str, Any]) -> str:
+    """``validation.md``: one row per rung and policy source, the verdict in words."""
+    tol = report["tolerances"]
+    lines = [
+        f"# Validation of `{report['controller']}` on {report['scenario']}",
+        "",
+        f"Tolerances: post-fault RMS ≤ {tol['max_rms_m']:g} m per quadrotor; deviation from the paper-plant rung ≤ "
+        f"{tol['max_deviation_m']:g} m RMS; saturation ≤ {100 * tol['max_saturation']:g} % of samples.",
+        "",
+        "| rung | effects | policy learned on | worst post-fault RMS [m] | saturated | deviation from paper rung [m] | verdict |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for e in report["rungs"]:
+        m = e.get("metrics")
+        worst = None
+        if m is not None and not m["diverged"]:
+            worst = largest(m["rms_error_post_fault_m"]) if m["rms_error_post_fault_m"] is not None else None
+        elif m is not None:
+            worst = float("inf")
+        lines.append(
+            f"| {e['name']} | {', '.join(e['effects']) or '-'} | {e['policy_learned_on']} | {_cell(worst)} | "
+            f"{100 * e['saturation_fraction']:.1f} % | {_cell(e['deviation_from_reference_m'])} | {e['verdict']} |"
+        )
+    lines += ["", f"![]({report['figure']})", ""]
+    return "\n".join(lines)

@@ -1,0 +1,109 @@
+"""Fidelity effects inside the MuJoCo plant, against MuJoCo's own accelerations, and the validation ladder.
+
+The effect models are tested alone in ``test_effects.py``; here the plant must apply them:
+the motor lag's 63 % after one time constant and the drag force are read back from MuJoCo's
+``qacc`` (statics: a = F/m), the noise from ``sense() − measure()``.
+"""
+
+from __future__ import annotations
+
+import json
+
+import mujoco
+import numpy as np
+import pytest
+
+from quadsim.experiments.validate import ladder, validate
+from quadsim.scenario import ScenarioError, load_scenario
+from quadsim.sim import build
+from quadsim.sim.airframe import Airframe
+
+OFF = [
+    "physics.effects.motor_lag.enabled=false",
+    "physics.effects.drag.rotor_coefficient=0",
+    "physics.effects.drag.body_coefficient=0",
+    "physics.effects.wind.mean=[0,0,0]",
+    "physics.effects.wind.gusts=false",
+    "physics.effects.noise.position_std=0",
+    "physics.effects.noise.velocity_std=0",
+    "physics.effects.noise.euler_std=0",
+    "physics.effects.noise.euler_rate_std=0",
+    "physics.effects.noise.delay_steps=0",
+]
+
+
+def _plant(*overrides):
+    scenario = load_scenario("realistic_triangle", [*OFF, "faults=[]", "controller.policy=model", *overrides])
+    plant = build.build_plant(scenario)
+    plant.reset(build.initial_state(scenario))
+    return scenario, plant
+
+
+def _vertical_acceleration(plant) -> np.ndarray:
+    return plant.data.qacc[plant._qvel[:, 2]]
+
+
+def test_motor_lag_reaches_63_percent_after_one_time_constant():
+    """From hover, the command steps up by 10 %: the vertical acceleration (thrust/m − g, read from
+    MuJoCo) reaches 1 − e⁻¹ of its final value after τ = 50 ms (exact discretisation: to 1e-9)."""
+    scenario, plant = _plant("physics.effects.motor_lag.enabled=true")
+    af = Airframe.from_mjcf(scenario.airframe_path)
+    hover = af.hover_command / 4
+    tau = scenario.physics.effects.motor_lag.time_constant
+    final = 0.1 * 4 * hover * af.thrust_coeff / af.mass  # m/s², the step's acceleration once settled
+    plant.step(np.full((3, 4), 1.1 * hover), int(round(tau / plant.timestep)))
+    # ctrl now holds the command after τ/h lag updates (one per physics step): its acceleration
+    mujoco.mj_forward(plant.model, plant.data)
+    reached = _vertical_acceleration(plant) / final
+    np.testing.assert_allclose(reached, 1.0 - np.exp(-1.0), rtol=1e-6)
+
+
+def test_body_drag_is_minus_cd_v_abs_v_over_m():
+    """A quadrotor at hover moving at 3 m/s along x: MuJoCo's horizontal acceleration is −c_d |v| v / m."""
+    scenario, plant = _plant("physics.effects.drag.body_coefficient=0.055")
+    plant.data.qvel[plant._qvel[:, 0]] = 3.0
+    hover = Airframe.from_mjcf(scenario.airframe_path).hover_command / 4
+    plant.step(np.full((3, 4), hover), 1)
+    mass = Airframe.from_mjcf(scenario.airframe_path).mass
+    # the force is set from the velocity at the start of the step; the step changes v by ~1e-4 m/s
+    np.testing.assert_allclose(plant.data.qacc[plant._qvel[:, 0]], -0.055 * 3.0 * 3.0 / mass, rtol=1e-3)
+
+
+def test_noise_has_the_stated_deviation_and_the_truth_is_logged():
+    _, plant = _plant("physics.effects.noise.position_std=0.01")
+    errors = []
+    for _ in range(400):
+        errors.append(plant.sense().p - plant.measure().p)
+        plant.step(np.full((3, 4), 3.4335), 4)
+    errors = np.array(errors)
+    # 3600 samples: the sample std is within 5 % (≈ 4 standard errors of 1/√(2·3600)) of 0.01 m
+    assert np.std(errors) == pytest.approx(0.01, rel=0.05)
+    assert abs(np.mean(errors)) < 5 * 0.01 / np.sqrt(errors.size)
+
+
+def test_effects_are_refused_on_the_paper_plant():
+    with pytest.raises(ScenarioError, match="physics.effects"):
+        load_scenario("realistic_triangle", ["plant=paper"])
+
+
+def test_the_ladder_of_the_realistic_scenario():
+    names = [r["name"] for r in ladder(load_scenario("realistic_triangle"))]
+    assert names == ["paper", "mujoco", "mujoco+motor_lag", "mujoco+drag", "mujoco+wind", "mujoco+noise", "mujoco+all"]
+    assert [r["name"] for r in ladder(load_scenario("paper_triangle"))] == ["paper", "mujoco"]
+
+
+def test_validate_writes_the_report_and_normal_run_folders(tmp_path, load_paper):
+    scenario = load_paper("duration=2", "faults=[]", "controller.name=model_based")
+    report = validate(scenario, tmp_path)
+    data = json.loads((tmp_path / "validation.json").read_text())
+    assert [r["name"] for r in data["rungs"]] == ["paper", "mujoco", "mujoco"]
+    for key in ("name", "plant", "effects", "policy_learned_on", "metrics", "saturation_fraction", "deviation_from_reference_m", "verdict"):
+        assert all(key in r for r in data["rungs"]), key
+    rows = [line for line in (tmp_path / "validation.md").read_text().splitlines() if line.startswith("| mujoco |")]
+    assert len(rows) == 2
+    assert (tmp_path / "validation.png").stat().st_size > 0
+    for r in report["rungs"]:
+        run = tmp_path / r["run_dir"]
+        assert (run / "log.npz").is_file() and (run / "metrics.json").is_file() and (run / "team.xml").is_file()
+    # the two plants agree on the healthy paper scenario within the first-order Euler-vs-RK4 term
+    assert data["rungs"][1]["deviation_from_reference_m"] < 0.02
