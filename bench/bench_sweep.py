@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import os
 import tempfile
 import time
@@ -48,8 +49,9 @@ def _warm() -> None:
     import quadsim.sim.run  # noqa: F401
 
 
-def rate(workers: int, sweep: dict, repeats: int) -> tuple[float, float]:
-    """(best points per second over the repeats, cluster start-up [s]) on a warm cluster of ``workers``."""
+def rate(workers: int, sweep: dict, repeats: int) -> tuple[float, float, float]:
+    """(best points per second over the repeats, cluster start-up [s], mean wall time of a point [s]) on a warm
+    cluster of ``workers``; a point's wall time that grows with the workers means they share a core with other work."""
     from dask.distributed import Client, LocalCluster
 
     start = time.perf_counter()
@@ -60,17 +62,18 @@ def rate(workers: int, sweep: dict, repeats: int) -> tuple[float, float]:
     client = Client(cluster)
     client.run(_warm)
     startup = time.perf_counter() - start
-    best = 0.0
+    best, per_point = 0.0, math.inf
     try:
         for _ in range(repeats):
             with tempfile.TemporaryDirectory() as out:
                 s = run_sweep(sweep, out, scheduler=cluster.scheduler_address, progress=False)
                 assert s["done"] == s["points"] == s["run_now"], s["summary"]
                 best = max(best, s["points_per_second"])
+                per_point = min(per_point, sum(r["wall_time_s"] for r in s["rows"]) / len(s["rows"]))
     finally:
         client.close()
         cluster.close()
-    return best, startup
+    return best, startup, per_point
 
 
 def main() -> None:
@@ -84,9 +87,13 @@ def main() -> None:
     print(f"sweep: {args.points} points of {args.duration:g} s (paper scenario, MuJoCo, controller.policy=model)")
     rates = {}
     for workers in (1, 2):
-        rates[workers], startup = rate(workers, sweep, args.repeats)
-        print(f"{workers} worker{'s' * (workers > 1)}: {rates[workers]:.3f} points/s  (cluster start-up {startup:.1f} s, not counted)")
-    print(f"ratio 2 workers / 1 worker: {rates[2] / rates[1]:.2f}x  (target >= 1.8x on 2 cores)")
+        rates[workers], startup, per_point = rate(workers, sweep, args.repeats)
+        print(
+            f"{workers} worker{'s' * (workers > 1)}: {rates[workers]:.3f} points/s, {per_point:.2f} s per point on a worker"
+            f"  (cluster start-up {startup:.1f} s, not counted)"
+        )
+    ratio = rates[2] / rates[1]
+    print(f"ratio 2 workers / 1 worker: {ratio:.2f}x  (target >= 1.8x on 2 idle cores); load average {os.getloadavg()[0]:.2f}")
 
 
 if __name__ == "__main__":

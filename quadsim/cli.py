@@ -79,7 +79,9 @@ def cmd_compare(args) -> int:
 
     scenario = _load(args)
     out = _out_dir(args, scenario, "compare")
-    report = compare(scenario, _csv(args.controllers), _csv(args.plants), out, progress=not args.quiet, cache=_cache(args))
+    report = compare(
+        scenario, _csv(args.controllers), _csv(args.plants), out, progress=not args.quiet, cache=_cache(args), threshold=args.threshold
+    )
     print(comparison_table(report))
     print(f"outputs in {out}/")
     return EXIT_OK
@@ -243,6 +245,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--controllers", default="ftc,ftc_practical,nominal,model_based,realloc,ftc_realloc", help="comma-separated controller names"
     )
     sp.add_argument("--plants", default="mujoco,paper", help="comma-separated plant names")
+    sp.add_argument(
+        "--threshold", type=float, default=0.2, help="a controller holds the formation at or below this worst post-fault RMS [m]"
+    )
 
     sp = add("envelope", "sweep one rotor's effectiveness: down to which level does each controller hold?", cmd_envelope)
     scenario_args(sp)
@@ -251,7 +256,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--quad", type=int, default=1, help="faulty quadrotor (1-based)")
     sp.add_argument("--rotor", type=int, default=1, help="faulty rotor (1-4)")
     sp.add_argument("--levels", default=None, help="comma-separated effectiveness values (default: 1.0, 0.9, ..., 0.1, 0.05)")
-    sp.add_argument("--threshold", type=float, default=0.2, help="a level passes below this worst post-fault RMS error [m]")
+    sp.add_argument(
+        "--threshold", type=float, default=0.2, help="a level passes at or below this worst post-fault RMS error [m]"
+    )
 
     sp = add(
         "sweep",

@@ -52,7 +52,10 @@ learning:
   interval: 0.04                    # s: 10 attitude periods at 250 Hz
   attitude:
     behaviour_gains: [2.0, 0.3]     # N per rad, N s per rad: b_tau is 10.5 here (41 on the paper airframe)
-    exploration: {amplitude: 0.08}  # N
+    reference_amplitude: 0.0025     # rad: Euler coupling into yaw (phi theta'' + phi' theta') is quadratic in roll/pitch,
+                                    # yaw's own response linear and b_psi = 0.44 is 24x weaker than b_phi; that share (80 % at
+                                    # 0.05 rad, 4 % here) and the learned gains' error scale with the amplitude
+    exploration: {amplitude: 0.004} # N (0.08 before): scaled with the reference amplitude, for the same reason
     reference_hold: 0.24            # s, a whole number of intervals
   position:
     reference_hold: 0.48            # s

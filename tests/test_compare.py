@@ -54,14 +54,15 @@ def test_compare_writes_every_output(triangle):
         for name in ("scenario.yaml", "team.xml", "log.npz", "metrics.json"):
             assert (out / "runs" / f"mujoco_{c}" / name).is_file()
     data = _load(out)
-    assert data["scenario"] == "paper_triangle" and data["fault_time_s"] == 2.0 and data["threshold_m"] == 0.05
+    assert data["scenario"] == "paper_triangle" and data["fault_time_s"] == 2.0 and data["threshold_m"] == 0.2
     assert [(r["plant"], r["controller"]) for r in data["runs"]] == [
         ("mujoco", "model_based"),
         ("mujoco", "nominal"),
         ("mujoco", "ftc"),
     ]
     md = (out / "comparison.md").read_text()
-    assert md.count("| mujoco |") == 3 and "mujoco: ftc" in md
+    assert "| plant | controller | diverged | quad 1 | quad 2 | quad 3 |" in md  # one column per quadrotor
+    assert md.count("| mujoco | ftc |") == 5 and "mujoco: ftc" in md  # one row per metric table
     table = comparison_table(report)
     assert "model_based" in table and "mujoco: ftc" in table
 
@@ -100,11 +101,16 @@ def test_control_effort_and_chattering_from_the_log(triangle):
 def test_verdict_numbers(triangle):
     report, out = triangle
     worst = {r["controller"]: max(r["metrics"]["rms_error_post_fault_m"]) for r in report["runs"]}
-    (v,) = report["verdicts"]
+    assert [v["controller"] for v in report["verdicts"]] == ["model_based", "nominal", "ftc"]  # one per run
+    v = report["verdicts"][2]
     assert v["controller"] == "ftc" and v["plant"] == "mujoco"
     assert v["worst_rms_m"] == worst["ftc"]
     assert v["improvement_over_nominal"] == pytest.approx(worst["nominal"] / worst["ftc"])
-    assert v["holds_formation"] == (worst["ftc"] <= 0.05)
+    assert v["holds_formation"] == (worst["ftc"] <= 0.2)
+    assert "improvement_over_nominal" not in report["verdicts"][1]  # nominal is the reference
+    # the sentence leads with the comparison
+    line = [x for x in comparison_table(report).splitlines() if x.startswith("mujoco: ftc")][0]
+    assert "better than nominal" in line or "worse than nominal" in line
     assert _load(out)["verdicts"] == report["verdicts"]  # all finite: JSON equals memory
 
 

@@ -25,6 +25,9 @@ CONTROLLERS: tuple[str, ...] = get_args(ControllerName)
 PLANTS: tuple[str, ...] = get_args(PlantName)
 #: controllers flying the learned (or the scenario's) policies, resolved once per plant
 POLICY_CONTROLLERS = ("ftc", "ftc_practical", "nominal", "realloc", "ftc_realloc")
+#: a controller holds the formation when every quadrotor's post-fault RMS error is at most this [m]
+#: (compare and envelope alike; ``--threshold``)
+DEFAULT_THRESHOLD_M = 0.2
 INF_NOTE = 'JSON has no infinity: "inf" is an infinite value (a diverged run), null an undefined one'
 
 
@@ -36,10 +39,15 @@ def check_names(scenario: Scenario, controllers: list[str], plants: list[str]) -
     ScenarioError
         Naming ``--controllers`` or ``--plants`` and the allowed names.
     """
+    from quadsim.sim.plugins import PLUGIN_PATTERN, load_class
+
+    for name in controllers:  # a plug-in must be found before anything flies
+        if name not in CONTROLLERS and PLUGIN_PATTERN.match(name):
+            load_class(name, "--controllers")
     for field, names, allowed in (("--controllers", controllers, CONTROLLERS), ("--plants", plants, PLANTS)):
         if not names:
             raise ScenarioError(scenario.name, field, f"give at least one of {', '.join(allowed)}")
-        unknown = [x for x in names if x not in allowed]
+        unknown = [x for x in names if x not in allowed and not (field == "--controllers" and PLUGIN_PATTERN.match(x))]
         if unknown:
             raise ScenarioError(
                 scenario.name, field, f"unknown {', '.join(map(repr, unknown))}; choose from {', '.join(allowed)}"
@@ -51,6 +59,8 @@ def variant(scenario: Scenario, plant: str, controller: str, faults: list[dict] 
     """The scenario on another plant with another controller (and optionally other faults), re-validated."""
     data = scenario.resolved()
     data["plant"] = plant
+    if controller != data["controller"]["name"]:
+        data["controller"]["params"] = {}  # the scenario's params belong to its own (plug-in) controller
     data["controller"]["name"] = controller
     if faults is not None:
         data["faults"] = faults

@@ -22,6 +22,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from quadsim.experiments.common import (
+    DEFAULT_THRESHOLD_M,
     INF_NOTE,
     check_names,
     first_fault_time,
@@ -50,16 +51,29 @@ WITH_BOUND_ESTIMATES = ("ftc", "ftc_practical", "ftc_realloc")
 CONTROLLER_COLOURS = {
     "ftc": "tab:blue",
     "ftc_practical": "tab:green",
-    "nominal": "tab:red",
+    "nominal": "tab:brown",
     "model_based": "0.35",
     "realloc": "tab:purple",
     "ftc_realloc": "tab:orange",
 }
 COMPENSATED_STYLES = {"ftc": "-", "ftc_practical": "--", "ftc_realloc": ":"}
+_PLUGIN_COLOURS = ("tab:cyan", "tab:olive", "tab:pink", "tab:gray")
+
+
+def controller_colour(name: str) -> str:
+    """A controller's colour in every figure (plug-ins get one from a spare palette, stable per name)."""
+    if name in CONTROLLER_COLOURS:
+        return CONTROLLER_COLOURS[name]
+    return _PLUGIN_COLOURS[sum(map(ord, name)) % len(_PLUGIN_COLOURS)]
+
+
+def controller_style(name: str) -> str:
+    return CONTROLLER_STYLES.get(name, "--")
+
+
 #: dashed, so that model_based stays visible where it equals nominal (controller.policy = model)
 CONTROLLER_STYLES = {"ftc": "-", "ftc_practical": "-", "nominal": "-", "model_based": "--", "realloc": "-", "ftc_realloc": "-."}
 #: a compensated controller holds the formation if every quadrotor's post-fault RMS is at most this
-THRESHOLD_M = 0.05
 
 
 # --- flying ------------------------------------------------------------------------------
@@ -95,58 +109,70 @@ def improvement(nominal_worst: float | None, worst: float | None) -> float | Non
 
 
 def verdicts(runs: list[dict[str, Any]], threshold: float) -> list[dict[str, Any]]:
-    """One verdict per compensated run; ``improvement_over_nominal`` only where ``nominal`` flew that plant.
+    """One verdict per run; ``improvement_over_nominal`` only where ``nominal`` flew that plant.
 
     ``holds_formation`` is None (undecided) when there is no post-fault window.
     """
-    nominal = {r["plant"]: worst_rms(r["metrics"]) for r in runs if r["controller"] == "nominal"}
+    nominal = {r["plant"]: r for r in runs if r["controller"] == "nominal"}
     out = []
     for r in runs:
-        if r["controller"] not in COMPENSATED:
-            continue
         worst = worst_rms(r["metrics"])
         v = {
             "plant": r["plant"],
             "controller": r["controller"],
             "holds_formation": passes(worst, threshold),
             "worst_rms_m": worst,
+            "diverged_at_s": r["metrics"]["diverged_at_s"],
         }
-        if r["plant"] in nominal:
-            v["improvement_over_nominal"] = improvement(nominal[r["plant"]], worst)
+        if r["plant"] in nominal and r["controller"] != "nominal":
+            v["improvement_over_nominal"] = improvement(worst_rms(nominal[r["plant"]]["metrics"]), worst)
+            v["nominal_worst_rms_m"] = worst_rms(nominal[r["plant"]]["metrics"])
+            v["nominal_diverged_at_s"] = nominal[r["plant"]]["metrics"]["diverged_at_s"]
         out.append(v)
     return out
 
 
+def _metres(value: float) -> str:
+    return f"{1000 * value:.3g} mm" if value < 0.1 else f"{value:.3g} m"
+
+
 def verdict_line(v: dict[str, Any], threshold: float) -> str:
-    """One sentence per verdict."""
+    """One sentence per run, leading with the comparison against ``nominal``, then the threshold."""
     head = f"{v['plant']}: {v['controller']}"
     worst = v["worst_rms_m"]
     if worst is None:
-        text = f"{head}: no post-fault window (no fault, or the fault is less than 2 s before the end)"
-    elif math.isinf(worst):
-        text = f"{head} does NOT hold the formation: it diverged"
-    else:
-        rel = "≤" if v["holds_formation"] else ">"
-        word = "holds" if v["holds_formation"] else "does NOT hold"
-        text = f"{head} {word} the formation: worst post-fault RMS {worst:.4g} m {rel} {threshold:g} m"
+        return f"{head}: no post-fault window (no fault, or the fault is less than 2 s before the end)"
     if "improvement_over_nominal" in v:
-        ratio = v["improvement_over_nominal"]
-        text += f"; nominal's worst RMS / this one's = {fmt(ratio, '.3g')} (> 1: better than nominal)"
-    return text
+        ratio, ref = v["improvement_over_nominal"], v["nominal_worst_rms_m"]
+        if math.isinf(worst) and math.isinf(ref):
+            lead = f"diverged at {v['diverged_at_s']:.2f} s, nominal at {v['nominal_diverged_at_s']:.2f} s"
+        elif math.isinf(worst):
+            lead = f"diverged at {v['diverged_at_s']:.2f} s, where nominal stayed bounded ({_metres(ref)})"
+        elif math.isinf(ref):
+            lead = f"stays bounded ({_metres(worst)} worst post-fault RMS) where nominal diverged at {v['nominal_diverged_at_s']:.2f} s"
+        else:
+            better = f"{ratio:.3g}× better than" if ratio >= 1 else f"{1 / ratio:.3g}× worse than"
+            lead = f"{better} nominal ({_metres(worst)} against {_metres(ref)} worst post-fault RMS)"
+    elif math.isinf(worst):
+        lead = f"diverged at {v['diverged_at_s']:.2f} s"
+    else:
+        lead = f"{_metres(worst)} worst post-fault RMS"
+    held = v["holds_formation"]
+    tail = f"holds the formation (≤ {threshold:g} m)" if held else f"does not hold the formation (> {threshold:g} m)"
+    return f"{head}: {lead}; {tail}"
 
 
 def verdict_lines(report: dict[str, Any]) -> list[str]:
-    """The report's verdict sentences (one saying why there is none, if so)."""
-    if not report["verdicts"]:
-        return [f"no verdict: none of {', '.join(COMPENSATED)} was flown"]
+    """The report's verdict sentences, one per run."""
     return [verdict_line(v, report["threshold_m"]) for v in report["verdicts"]]
 
 
 # --- outputs ------------------------------------------------------------------------------
 
 
-def _per_quad(values: list[float] | None) -> str:
-    return "-" if values is None else " / ".join(fmt(v) for v in values)
+def _per_quad(values: list[float] | None, n: int) -> list[str]:
+    """One cell per quadrotor (dashes where there is no value)."""
+    return ["-"] * n if values is None else [fmt(v) for v in values]
 
 
 def _diverged_cell(m: dict[str, Any]) -> str:
@@ -157,35 +183,34 @@ def _diverged_cell(m: dict[str, Any]) -> str:
 
 
 def comparison_markdown(report: dict[str, Any]) -> str:
-    """``comparison.md``: one table row per run, then the verdict lines."""
+    """``comparison.md``: the verdicts first, then one table per metric with one column per quadrotor."""
     t_s = report["fault_time_s"]
+    runs = report["runs"]
+    n = runs[0]["metrics"]["n_quads"] if runs else 0
+    quads = " | ".join(f"quad {i + 1}" for i in range(n))
     lines = [
         f"# Comparison: {report['scenario']}",
         "",
         f"Faults from t_s = {t_s} s." if t_s is not None else "No faults: post-fault columns are empty.",
-        "Per-quadrotor values are listed quadrotor 1 first.  RMS over [t_s + 2 s, end], max over [t_s, end], "
-        "error at the last sample before t_s; control effort ∫‖ω̄²‖dt; chattering: total variation of the "
-        "rotor commands per second after t_s (after 0 without faults).",
         "",
-        "| plant | controller | diverged | post-fault RMS [m] | max post-fault error [m] | error at fault [m] "
-        "| control effort | chattering [1/s] |",
-        "|---|---|---|---|---|---|---|---|",
+        f"## Verdicts (threshold {report['threshold_m']:g} m worst post-fault RMS)",
+        "",
+        *[f"- {line}" for line in verdict_lines(report)],
+        "",
+        "RMS over [t_s + 2 s, end], max over [t_s, end], error at the last sample before t_s; control effort "
+        "∫‖ω̄²‖dt; chattering: total variation of the rotor commands per second after t_s (after 0 without faults).",
     ]
-    for r in report["runs"]:
-        m = r["metrics"]
-        cells = [
-            r["plant"],
-            r["controller"],
-            _diverged_cell(m),
-            _per_quad(m["rms_error_post_fault_m"]),
-            _per_quad(m["max_error_post_fault_m"]),
-            _per_quad(m["formation_error_at_fault_m"]),
-            _per_quad(r["control_effort"]),
-            _per_quad(r["chattering"]),
-        ]
-        lines.append("| " + " | ".join(cells) + " |")
-    lines += ["", f"## Verdicts (threshold {report['threshold_m']:g} m)", ""]
-    lines += [f"- {line}" for line in verdict_lines(report)]
+    tables = (
+        ("Post-fault RMS error [m]", lambda r: r["metrics"]["rms_error_post_fault_m"]),
+        ("Max post-fault error [m]", lambda r: r["metrics"]["max_error_post_fault_m"]),
+        ("Error at the fault [m]", lambda r: r["metrics"]["formation_error_at_fault_m"]),
+        ("Control effort", lambda r: r["control_effort"]),
+        ("Chattering [1/s]", lambda r: r["chattering"]),
+    )
+    for title, get in tables:
+        lines += ["", f"### {title}", "", f"| plant | controller | diverged | {quads} |", "|---|---|---|" + "---|" * n]
+        for r in runs:
+            lines.append("| " + " | ".join([r["plant"], r["controller"], _diverged_cell(r["metrics"]), *_per_quad(get(r), n)]) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -218,7 +243,7 @@ def errors_figure(
         ax.axhline(threshold, color="0.5", ls=":", lw=0.9, label=f"{threshold:g} m")
         for controller, log in logs.items():
             err = formation_error(log)[:, i]
-            style = {"color": CONTROLLER_COLOURS[controller], "ls": CONTROLLER_STYLES[controller], "lw": 1.1}
+            style = {"color": controller_colour(controller), "ls": controller_style(controller), "lw": 1.1}
             # dashed model_based on top: with controller.policy = model it coincides with nominal
             ax.plot(log["t"], err, label=controller, zorder=3 if controller == "model_based" else 2, **style)
             if controller in diverged:
@@ -265,9 +290,9 @@ def estimators_figure(plant: str, logs: dict[str, dict], t_s: float | None, path
 
 
 def _plant_figures(
-    plant: str, logs: dict[str, dict], diverged: set[str], t_s: float | None, out_dir: Path
+    plant: str, logs: dict[str, dict], diverged: set[str], t_s: float | None, out_dir: Path, threshold: float
 ) -> list[Path]:
-    paths = [errors_figure(plant, logs, diverged, t_s, THRESHOLD_M, out_dir / "figures" / f"errors_{plant}.png")]
+    paths = [errors_figure(plant, logs, diverged, t_s, threshold, out_dir / "figures" / f"errors_{plant}.png")]
     compensated = {c: log for c, log in logs.items() if c in WITH_BOUND_ESTIMATES}
     if compensated:
         paths.append(estimators_figure(plant, compensated, t_s, out_dir / "figures" / f"estimators_{plant}.png"))
@@ -284,6 +309,7 @@ def compare(
     out_dir: Path,
     progress: bool = False,
     cache: CacheSettings | None = None,
+    threshold: float = DEFAULT_THRESHOLD_M,
 ) -> dict[str, Any]:
     """Fly every controller on every plant; write run directories, ``comparison.json/.md`` and figures.
 
@@ -324,13 +350,13 @@ def compare(
             runs.append(entry)
             if entry["metrics"]["diverged"]:
                 diverged.add(controller)
-        figures += [str(p.relative_to(out_dir)) for p in _plant_figures(plant, logs, diverged, t_s, out_dir)]
+        figures += [str(p.relative_to(out_dir)) for p in _plant_figures(plant, logs, diverged, t_s, out_dir, threshold)]
     report = {
         "scenario": scenario.name,
         "fault_time_s": t_s,
-        "threshold_m": THRESHOLD_M,
+        "threshold_m": threshold,
         "runs": runs,
-        "verdicts": verdicts(runs, THRESHOLD_M),
+        "verdicts": verdicts(runs, threshold),
         "figures": figures,
         "note": INF_NOTE,
     }

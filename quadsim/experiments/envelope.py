@@ -19,6 +19,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from quadsim.experiments.common import (
+    DEFAULT_THRESHOLD_M,
     INF_NOTE,
     check_names,
     first_fault_time,
@@ -30,7 +31,7 @@ from quadsim.experiments.common import (
     variant,
     worst_rms,
 )
-from quadsim.experiments.compare import CONTROLLER_COLOURS, CONTROLLER_STYLES
+from quadsim.experiments.compare import controller_colour, controller_style
 from quadsim.output.atomic import write_json
 from quadsim.output.figures import save  # also selects the Agg backend
 from quadsim.output.metrics import compute_metrics
@@ -145,10 +146,10 @@ def envelope_figure(report: dict[str, Any], path: Path) -> Path:
     for ax, plant in zip(axes[0], plants):
         for controller in report["controllers"]:
             recs = _records_of(report["runs"], plant, controller)
-            colour = CONTROLLER_COLOURS[controller]
+            colour = controller_colour(controller)
             ok = [r for r in recs if not math.isinf(r["worst_rms_m"])]
             xy = ([r["effectiveness"] for r in ok], [r["worst_rms_m"] for r in ok])
-            ax.plot(*xy, marker="o", ls=CONTROLLER_STYLES[controller], color=colour, ms=4, lw=1.2, label=controller)
+            ax.plot(*xy, marker="o", ls=controller_style(controller), color=colour, ms=4, lw=1.2, label=controller)
             lost = [r["effectiveness"] for r in recs if math.isinf(r["worst_rms_m"])]
             # diverged runs have no RMS: a × on the top edge (x in data, y in axes units)
             top = ax.get_xaxis_transform()
@@ -172,7 +173,7 @@ def envelope(
     quad: int = 1,
     rotor: int = 1,
     levels: list[float] | None = None,
-    threshold: float = 0.2,
+    threshold: float = DEFAULT_THRESHOLD_M,
     out_dir: Path | None = None,
     progress: bool = False,
     cache: CacheSettings | None = None,

@@ -33,7 +33,7 @@ def save(fig, path: Path) -> Path:
 
 def mark_faults(ax, fault_times: list[float]) -> None:
     for k, ts in enumerate(sorted(set(fault_times))):
-        ax.axvline(ts, color="tab:red", ls="--", lw=0.9, alpha=0.7, label="fault" if k == 0 else None)
+        ax.axvline(ts, color="0.25", ls="--", lw=0.9, alpha=0.8, label="fault" if k == 0 else None)
 
 
 def observer_errors(log, path: Path) -> Path:

@@ -64,7 +64,7 @@ def compute_metrics(scenario: Scenario, result: RunResult) -> dict[str, Any]:
         "scenario": scenario.name,
         "plant": scenario.plant,
         "controller": scenario.controller.name,
-        "policy": "model" if scenario.controller.name == "model_based" else scenario.controller.policy,
+        "policy": _policy_source(scenario),
         "n_quads": scenario.n_quads,
         "duration_s": float(scenario.duration),
         "simulated_s": t_end,
@@ -87,6 +87,15 @@ def compute_metrics(scenario: Scenario, result: RunResult) -> dict[str, Any]:
         "wall_time_s": float(result.wall_time),
         "real_time_factor": float(t_end / result.wall_time) if result.wall_time > 0 else None,
     }
+
+
+def _policy_source(scenario: Scenario) -> str:
+    from quadsim.sim.plugins import is_plugin
+
+    name = scenario.controller.name
+    if is_plugin(name):
+        return "plug-in"
+    return "model" if name == "model_based" else scenario.controller.policy
 
 
 def clipped_fraction(scenario: Scenario, log: dict[str, np.ndarray]) -> np.ndarray | None:

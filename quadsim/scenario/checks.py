@@ -70,6 +70,7 @@ def check_scenario(s: Scenario, source: str) -> None:
         raise ScenarioError(source, "rates.position", f"{exc} (the attitude period)") from None
     if s.duration * s.rates.attitude < 2:
         raise ScenarioError(source, "duration", "shorter than two attitude periods")
+    check_controller_name(s, source)
     if s.plant == "paper" and s.physics.effects.any():
         raise ScenarioError(source, "physics.effects", "fidelity effects exist on the MuJoCo plant only (set plant: mujoco)")
     for k, f in enumerate(s.faults):
@@ -81,3 +82,32 @@ def check_scenario(s: Scenario, source: str) -> None:
         if not math.isclose(steps, round(steps), abs_tol=1e-6):
             raise ScenarioError(source, f"faults.{k}.time", "must be a whole number of physics steps")
 
+
+
+def check_controller_name(s: Scenario, source: str) -> None:
+    """A built-in controller, or a plug-in that can be found (a near built-in name is suggested)."""
+    import difflib
+
+    from quadsim.scenario.schema import BUILTIN_CONTROLLERS
+    from quadsim.sim.plugins import load_class
+
+    name = s.controller.name
+    if name in BUILTIN_CONTROLLERS:
+        if s.controller.params:
+            raise ScenarioError(source, "controller.params", f"the built-in controller {name!r} takes no params (plug-ins do)")
+        return
+    if ":" not in name:
+        near = difflib.get_close_matches(name, BUILTIN_CONTROLLERS, n=1, cutoff=0.6)
+        if near:
+            raise ScenarioError(source, "controller.name", f"unknown controller {name!r} (did you mean {near[0]!r}?)")
+    cls = load_class(name, source)
+    schema = getattr(cls, "Params", None)
+    if schema is not None and hasattr(schema, "model_validate"):
+        from pydantic import ValidationError
+
+        try:
+            schema.model_validate(s.controller.params)
+        except ValidationError as exc:
+            err = exc.errors()[0]
+            where = ".".join(str(x) for x in err["loc"])
+            raise ScenarioError(source, f"controller.params.{where}" if where else "controller.params", err["msg"]) from None

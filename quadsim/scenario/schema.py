@@ -9,6 +9,7 @@ quadrotor 1, rotor 1).  Cross-field checks live in :mod:`quadsim.scenario.checks
 
 from __future__ import annotations
 
+import re
 import typing
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -20,6 +21,7 @@ from quadsim.resources import portable_model_name, resolve_model_path
 from quadsim.scenario.formation import resolve_offsets
 
 ControllerName = Literal["ftc", "ftc_practical", "nominal", "model_based", "realloc", "ftc_realloc"]
+BUILTIN_CONTROLLERS: tuple[str, ...] = typing.get_args(ControllerName)
 PlantName = Literal["mujoco", "paper"]
 Vec3 = tuple[float, float, float]
 
@@ -218,11 +220,13 @@ class Limits(_Strict):
 
 
 class Controller(_Strict):
-    name: ControllerName = Field(
+    name: str = Field(
         "ftc",
         description="ftc | ftc_practical | nominal | model_based | realloc (learned policies, effectiveness "
-        "estimate, fault-aware allocation) | ftc_realloc (realloc with the ftc_practical compensation on top)",
+        "estimate, fault-aware allocation) | ftc_realloc (realloc with the ftc_practical compensation on top) | "
+        "a plug-in: 'package.module:ClassName' or an entry point of the quadsim.controllers group (docs/controllers.md)",
     )
+    params: dict[str, Any] = Field({}, description="parameters passed to a plug-in controller (its context's `params`)")
     policy: Literal["learned", "model"] = Field(
         "learned",
         description="where u*_p, u*_τ come from: `learned` (IRL, Algorithms 3.2-3.3) or `model` "
@@ -245,6 +249,13 @@ class Controller(_Strict):
         "exact", description="E13: exact inversion of u_p = R(Θ)e3 u_z, or the paper's (17)"
     )
     yaw_reference: float = Field(0.0, description="desired yaw ψ_r [rad]")
+
+    @field_validator("name")
+    @classmethod
+    def _known(cls, v: str) -> str:
+        if v in BUILTIN_CONTROLLERS or re.match(r"^[A-Za-z_][\w.]*(:[A-Za-z_]\w*)?$", v):
+            return v
+        raise ValueError(f"{v!r}: choose one of {', '.join(BUILTIN_CONTROLLERS)}, or a plug-in 'package.module:ClassName'")
 
 
 class Exploration(_Strict):

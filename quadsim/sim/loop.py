@@ -18,6 +18,7 @@ from quadsim.progress import Progress
 from quadsim.sim.controller import LOGGED_SIGNALS, OPTIONAL_SIGNALS, Controller
 from quadsim.sim.leader import Leader
 from quadsim.sim.plants.base import Divergence, Plant, TeamState
+from quadsim.sim.plugins import checked_commands
 
 
 @dataclass
@@ -44,6 +45,7 @@ def simulate(
     steps_per_attitude: int,
     progress: bool = False,
     desc: str = "simulating",
+    controller_name: str = "controller",
 ) -> RunResult:
     """Fly ``duration`` seconds; one controller step and one log sample per attitude period.
 
@@ -72,8 +74,8 @@ def simulate(
         x0 = leader_states[k]
         # the last sample too gets its own commands (what the controller would apply next), so
         # no row of the log repeats another's controls
-        commands = controller.step(times[k], plant.sense(), x0)
-        _record(log, k, times[k], meas, commands, controller.signals, x0, delta_bar, plant.effectiveness)
+        commands = checked_commands(controller_name, controller.step(times[k], plant.sense(), x0), n, times[k])
+        _record(log, k, times[k], meas, commands, getattr(controller, "signals", {}), x0, delta_bar, plant.effectiveness)
         if k == n_steps:
             break
         plant.step(commands, steps_per_attitude)
@@ -99,10 +101,9 @@ def _record(log, k, t, meas, commands, signals, x0, delta_bar, effectiveness) ->
     log["euler"][k], log["euler_rate"][k] = meas.euler, meas.euler_rate
     log["rotor_cmd"][k] = commands
     log["leader"][k] = x0
-    log["observer_error"][k] = signals["zeta"]  # ς for now; turned into x̃ by _derive_references
+    if "zeta" in signals:  # ς for now; turned into x̃ by derive_references (NaN for a controller without one)
+        log["observer_error"][k] = signals["zeta"]
     log["effectiveness"][k] = effectiveness
-    for key in LOGGED_SIGNALS[1:]:
-        log[key][k] = signals[key]
-    for key in OPTIONAL_SIGNALS:
+    for key in LOGGED_SIGNALS[1:] + OPTIONAL_SIGNALS:
         if key in signals:
             log[key][k] = signals[key]

@@ -17,17 +17,23 @@ from quadsim.output.metrics import compute_metrics
 from quadsim.scenario import Scenario
 from quadsim.sim import build
 from quadsim.sim.loop import RunResult, simulate
+from quadsim.sim.plugins import build_plugin, is_plugin
 
 if TYPE_CHECKING:
     from quadsim.learning.cache import CacheSettings
 
 
-def resolve_policies(scenario: Scenario, progress: bool = False, cache: CacheSettings | None = None) -> PolicySet:
-    """The policies the scenario's controller flies: the model's, a policy file's, or learned (cached)."""
+def resolve_policies(scenario: Scenario, progress: bool = False, cache: CacheSettings | None = None) -> PolicySet | None:
+    """The policies the scenario's controller flies: the model's, a policy file's, or learned (cached).
+
+    None for a plug-in controller, which brings its own.
+    """
     from quadsim.learning.policies import model_policies
     from quadsim.sim.airframe import Airframe
 
     c = scenario.controller
+    if is_plugin(c.name):
+        return None
     if c.name == "model_based" or c.policy == "model":
         return model_policies(scenario, Airframe.from_mjcf(scenario.airframe_path))
     from quadsim.learning.cache import learned_policies
@@ -39,10 +45,13 @@ def execute(
     scenario: Scenario, policies: PolicySet | None = None, progress: bool = False, cache: CacheSettings | None = None
 ) -> RunResult:
     """Fly the scenario once on its plant with its controller (policies resolved if not given)."""
-    if policies is None:
-        policies = resolve_policies(scenario, progress=progress, cache=cache)
+    if is_plugin(scenario.controller.name):
+        controller = build_plugin(scenario)
+    else:
+        if policies is None:
+            policies = resolve_policies(scenario, progress=progress, cache=cache)
+        controller = build.build_controller(scenario, policies)
     plant = build.build_plant(scenario)
-    controller = build.build_controller(scenario, policies)
     return simulate(
         plant,
         controller,
@@ -54,6 +63,7 @@ def execute(
         scenario.steps_per_attitude(),
         progress=progress,
         desc=f"{scenario.name} [{scenario.plant}, {scenario.controller.name}]",
+        controller_name=scenario.controller.name,
     )
 
 

@@ -1,0 +1,1 @@
+"""Examples of using quadsim as a library: a plug-in controller and a notebook-style script."""
