@@ -293,7 +293,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp = add("render", "render a finished run directory to MP4 (off-screen, either plant)", cmd_render)
     sp.add_argument("run_dir", help="a run directory (holds log.npz and team.xml)")
     sp.add_argument("--out", default=None, help="video file (default: RUN_DIR/video.mp4)")
-    sp.add_argument("--camera", default="follow", help="follow | wide | quad{i} (0-based: quad0 chases quadrotor 1)")
+    sp.add_argument("--camera", default="follow", help="follow | wide | quad{i}, 1-based: quad1 chases quadrotor 1")
     sp.add_argument("--width", type=int, default=640, help="frame width [px]")
     sp.add_argument("--height", type=int, default=480, help="frame height [px]")
     sp.add_argument("--fps", type=int, default=30, help="frames per second of simulated time")

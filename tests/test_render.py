@@ -103,13 +103,13 @@ def test_quadrotor_shows_where_the_camera_projects_it(tmp_path, team_xml):
     fps, k = 10, 10
     present = hover_run(tmp_path, team_xml, "present", [1.5, 0.8, 1.0])
     away = hover_run(tmp_path, team_xml, "away", [-30.0, 0.0, 1.0])  # behind the camera
-    with frame_renderer(present, "quad1", fps) as frames:
+    with frame_renderer(present, "quad2", fps) as frames:
         frames.render_scene(k)
         q1_xy, q2_xy = frames.project(frames.data.xpos[frames.team.body_ids])
     np.testing.assert_allclose(q2_xy, [W / 2, H / 2], atol=1.0)  # the chase camera looks at q2
     assert 10 < q1_xy[0] < W - 10 and 10 < q1_xy[1] < H - 10
-    with_q1 = read_video(render_run(present, camera="quad1", width=W, height=H, fps=fps, progress=False))[k]
-    without = read_video(render_run(away, camera="quad1", width=W, height=H, fps=fps, progress=False))[k]
+    with_q1 = read_video(render_run(present, camera="quad2", width=W, height=H, fps=fps, progress=False))[k]
+    without = read_video(render_run(away, camera="quad2", width=W, height=H, fps=fps, progress=False))[k]
     assert np.abs(patch(with_q1, q1_xy) - patch(without, q1_xy)).mean() > 30
     assert np.abs(patch(with_q1, q2_xy) - patch(without, q2_xy)).mean() < 8
 
@@ -117,8 +117,8 @@ def test_quadrotor_shows_where_the_camera_projects_it(tmp_path, team_xml):
 def test_faulty_rotor_disc_turns_red_from_the_fault_time(tmp_path, team_xml):
     fps, before, after = 10, 5, 15  # frames at 0.5 s and 1.5 s; the fault is at 1.0 s
     run = hover_run(tmp_path, team_xml, "fault", [2.0, -1.0, 1.0], fault=(0, 0, 0.1))
-    frames = read_video(render_run(run, camera="quad0", width=W, height=H, fps=fps, progress=False))
-    with frame_renderer(run, "quad0", fps) as renderer:
+    frames = read_video(render_run(run, camera="quad1", width=W, height=H, fps=fps, progress=False))
+    with frame_renderer(run, "quad1", fps) as renderer:
         renderer.render_scene(after)
         faulty_xy, healthy_xy = renderer.project(renderer.data.geom_xpos[renderer.team.rotor_geom_ids[0, [0, 2]]])
 
@@ -181,7 +181,7 @@ def test_without_an_offscreen_backend_in_process_a_child_renders(tmp_path, team_
     "kwargs, message",
     [
         (dict(camera="top"), "follow.*wide.*quad"),
-        (dict(camera="quad2"), "follow.*wide.*quad"),
+        (dict(camera="quad0"), "follow.*wide.*quad"),  # 1-based: there is no quadrotor 0
         (dict(width=321), "even"),
         (dict(width=3840, height=2160), "offscreen buffer"),
         (dict(fps=0), "fps"),

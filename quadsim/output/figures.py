@@ -16,12 +16,26 @@ import numpy as np  # noqa: E402
 from quadsim.output.atomic import atomic_path  # noqa: E402
 
 AXES = ("x", "y", "z")
-QUAD_COLOURS = ("tab:red", "black", "tab:blue", "tab:green", "tab:orange", "tab:purple", "tab:brown", "tab:pink")
+#: One colour per quadrotor in every figure and the video: matplotlib's tab10 without its red,
+#: which marks a faulty rotor (the video) and nothing else.
+QUAD_RGB = np.array(
+    [
+        [0.12, 0.47, 0.71],
+        [1.00, 0.50, 0.05],
+        [0.17, 0.63, 0.17],
+        [0.58, 0.40, 0.74],
+        [0.55, 0.34, 0.29],
+        [0.89, 0.47, 0.76],
+        [0.50, 0.50, 0.50],
+        [0.74, 0.74, 0.13],
+        [0.09, 0.75, 0.81],
+    ]
+)
 
 
-def quad_colour(i: int) -> str:
-    """Colour of quadrotor ``i`` (0-based); the paper's red, black, blue come first."""
-    return QUAD_COLOURS[i % len(QUAD_COLOURS)]
+def quad_colour(i: int) -> tuple[float, float, float]:
+    """Colour of quadrotor ``i`` (0-based), the same in every figure and in the video."""
+    return tuple(float(c) for c in QUAD_RGB[i % len(QUAD_RGB)])
 
 
 def save(fig, path: Path) -> Path:
@@ -68,12 +82,28 @@ def trajectories_3d(log, path: Path) -> Path:
     for k in np.linspace(0, len(log["t"]) - 1, 5).astype(int)[1:]:
         tri = np.vstack([p[k], p[k][:1]])
         ax.plot(*tri.T, color="0.3", lw=0.6, alpha=0.6)
+        ax.scatter(*ref[k].T, color=[quad_colour(i) for i in range(p.shape[1])], marker="x", s=28, linewidths=1.2)
+    ax.scatter([], [], [], color="0.3", marker="x", label="desired slots")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
-    ax.set_title("3-D trajectories (Fig. 2); dashed: desired slots")
+    _equal_axes(ax, np.concatenate([p.reshape(-1, 3), ref.reshape(-1, 3), log["leader"][:, :3]]))
+    ax.set_title("3-D trajectories (Fig. 2); dashed and ×: desired slots")
     ax.legend(loc="upper left", fontsize=8)
     return save(fig, path)
+
+
+def _equal_axes(ax, points: np.ndarray) -> None:
+    """One metre is one metre on every axis: a 3 m square looks square."""
+    points = points[np.isfinite(points).all(axis=1)]
+    if points.size == 0:
+        return
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    centre, half = (lo + hi) / 2, max(float((hi - lo).max()) / 2, 0.5)
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_zlim(centre[2] - half, centre[2] + half)
+    ax.set_box_aspect((1, 1, 1))
 
 
 def position_errors(log, path: Path, fault_times: list[float], title: str) -> Path:
@@ -92,19 +122,35 @@ def position_errors(log, path: Path, fault_times: list[float], title: str) -> Pa
     return save(fig, path)
 
 
-def rotor_commands(log, path: Path, fault_times: list[float]) -> Path:
-    """Rotor commands ω² of every quadrotor, faults marked."""
+def fault_label(faults) -> str:
+    """``quad 1 rotor 1 → 10 % at 4 s; …`` for a figure's caption (faults as (quad, rotor, ρ, t), 1-based)."""
+    return "; ".join(f"quad {q} rotor {r} → {100 * e:.0f} % at {t:g} s" for q, r, e, t in faults)
+
+
+def rotor_commands(log, path: Path, fault_times: list[float], faults=(), rotor_range=None) -> Path:
+    """Rotor commands ω² of every quadrotor, faults marked, the rotors' range shaded outside."""
     t, cmd = log["t"], log["rotor_cmd"]
     n = cmd.shape[1]
     fig, axes = plt.subplots(n, 1, figsize=(7, 1.9 * n + 0.6), sharex=True, squeeze=False)
     for i, ax in enumerate(axes[:, 0]):
         for k in range(4):
-            ax.plot(t, cmd[:, i, k], lw=1.0, label=f"rotor {k + 1}")
+            faulty = [f for f in faults if f[0] == i + 1 and f[1] == k + 1]
+            note = f" ({', '.join(f'{100 * f[2]:.0f} % at {f[3]:g} s' for f in faulty)})" if faulty else ""
+            ax.plot(t, cmd[:, i, k], lw=1.0, label=f"rotor {k + 1}{note}")
+        if rotor_range is not None:
+            low, high = rotor_range
+            top = max(float(np.nanmax(cmd[:, i])), low)
+            ax.axhline(low, color="0.3", lw=0.8, ls=":")
+            if high <= 1.5 * top:  # draw the upper limit where it is in view
+                ax.axhline(high, color="0.3", lw=0.8, ls=":")
+            ax.axhspan(min(float(np.nanmin(cmd[:, i])), low) - 1.0, low, color="0.85", zorder=0)
         mark_faults(ax, fault_times)
         ax.set_ylabel(f"quad {i + 1}\n$\\omega^2$")
         ax.grid(alpha=0.3)
-    axes[0, 0].legend(loc="upper right", fontsize=7, ncol=4)
-    axes[0, 0].set_title("Rotor commands")
+    axes[0, 0].legend(loc="upper right", fontsize=7, ncol=2)
+    axes[0, 0].set_title("Rotor commands; dotted: the rotors' range (shaded: outside it)")
+    if faults:
+        fig.text(0.01, 0.005, "faults: " + fault_label(faults), fontsize=7, alpha=0.8)
     axes[-1, 0].set_xlabel("t [s]")
     return save(fig, path)
 
@@ -131,8 +177,14 @@ def effectiveness(log, path: Path, fault_times: list[float]) -> Path:
     return save(fig, path)
 
 
-def write_run_figures(log, out_dir: Path, fault_times: list[float], controller: str) -> list[Path]:
-    """All figures of one run into ``out_dir`` (created if needed)."""
+def write_run_figures(
+    log, out_dir: Path, fault_times: list[float], controller: str, faults=(), rotor_range=None
+) -> list[Path]:
+    """All figures of one run into ``out_dir`` (created if needed).
+
+    ``faults`` as ``(quad, rotor, effectiveness, time)`` (1-based) name each fault in the figures;
+    ``rotor_range`` draws the rotors' command range on the rotor-command plot.
+    """
     out_dir.mkdir(parents=True, exist_ok=True)
     label = {
         "ftc": "the proposed controller (14), (22) (Fig. 3)",
@@ -148,6 +200,9 @@ def write_run_figures(log, out_dir: Path, fault_times: list[float], controller: 
     return extra + [
         observer_errors(log, out_dir / "fig1_observer_errors.png"),
         trajectories_3d(log, out_dir / "fig2_trajectories_3d.png"),
-        position_errors(log, out_dir / "fig3_position_errors.png", fault_times, f"Position tracking errors: {label}"),
-        rotor_commands(log, out_dir / "rotor_commands.png", fault_times),
+        position_errors(
+            log, out_dir / "fig3_position_errors.png", fault_times,
+            f"Position tracking errors: {label}" + (f"\n{fault_label(faults)}" if faults else ""),
+        ),
+        rotor_commands(log, out_dir / "rotor_commands.png", fault_times, faults, rotor_range),
     ]

@@ -80,6 +80,7 @@ def compute_metrics(scenario: Scenario, result: RunResult) -> dict[str, Any]:
         "formation_error_final_m": _per_quad(err[-1] if t.size else None),
         "observer_error_final": _per_quad(obs),
         "rotor_command_clipped_fraction": _per_quad(clipped_fraction(scenario, log)),
+        "rotor_command_clipped_span_s": clipped_span(scenario, log),
         "max_rotor_command": float(np.nanmax(log["rotor_cmd"])) if t.size else None,
         "min_rotor_command": float(np.nanmin(log["rotor_cmd"])) if t.size else None,
         "fault_feasibility": fault_feasibility(scenario),
@@ -114,6 +115,21 @@ def clipped_fraction(scenario: Scenario, log: dict[str, np.ndarray]) -> np.ndarr
     cmd = log["rotor_cmd"]
     outside = ((cmd < bounds[0]) | (cmd > bounds[1])).any(axis=2)
     return outside.mean(axis=0)
+
+
+def clipped_span(scenario: Scenario, log: dict[str, np.ndarray]) -> list[list[float] | None] | None:
+    """Per quad, ``[first, last]`` time [s] a rotor command lay outside the rotors' range (None: never)."""
+    from quadsim.sim.airframe import Airframe
+
+    if log["t"].size == 0:
+        return None
+    bounds = Airframe.from_mjcf(scenario.airframe_path).rotor_range
+    if bounds is None:
+        return [None] * scenario.n_quads
+    cmd = log["rotor_cmd"]
+    outside = ((cmd < bounds[0]) | (cmd > bounds[1])).any(axis=2)
+    t = log["t"]
+    return [[float(t[k[0]]), float(t[k[-1]])] if k.size else None for k in (np.flatnonzero(outside[:, i]) for i in range(cmd.shape[1]))]
 
 
 def control_effort(log: dict[str, np.ndarray]) -> list[float]:

@@ -7,7 +7,7 @@ into the team model's ``qpos`` and drawn, with markers (leader, desired slots, t
 faulty rotor discs in red, and the simulation time and fault events burned into the frame.
 
 On-screen names follow the paper: quadrotors ``q1 … qN`` and rotors ``1 … 4``; the
-``quad{i}`` camera uses the model's 0-based prefixes (``quad0`` chases ``q1``).
+``quad{i}`` camera chases quadrotor i, 1-based like every index a user types (``quad1`` chases ``q1``).
 
 GL: off-screen only (``MUJOCO_GL=egl`` by default, ``osmesa`` as a fallback rendered in a
 child process; see :mod:`quadsim.output.video`).  Run as ``python -m quadsim.render ARGS_JSON``,
@@ -29,6 +29,7 @@ import numpy as np  # noqa: E402
 from PIL import Image, ImageDraw, ImageFont  # noqa: E402
 
 from quadsim.output import video
+from quadsim.output.figures import QUAD_RGB  # noqa: E402
 from quadsim.output.video import RenderBackendError
 from quadsim.progress import progress_over  # noqa: E402
 from quadsim.sim.rotations import euler_to_quat  # noqa: E402
@@ -36,27 +37,14 @@ from quadsim.sim.team import Team, load_team_xml  # noqa: E402
 
 __all__ = ["RenderBackendError", "RunLog", "RunRenderer", "render_run", "CAMERA_CHOICES", "QUALITIES"]
 
-CAMERA_CHOICES = "'follow', 'wide' or 'quad{i}' with 0 <= i < N"
+CAMERA_CHOICES = "'follow', 'wide' or 'quad{i}' with 1 <= i <= N (quad1 chases quadrotor 1)"
 QUALITIES = ("fast", "high")
 TRAIL_SECONDS = 2.0
 TRAIL_POINTS = 21  # opaque capsules between them: translucent ones cost a third of the frame rate on llvmpipe
 FAULT_RGBA = np.array([0.9, 0.05, 0.05, 1.0], dtype=np.float32)
 LEADER_RGBA = np.array([0.05, 0.05, 0.05, 0.45])
 SLOT_ALPHA = 0.35
-# Matplotlib's tab10 without its red: red means a faulty rotor.
-PALETTE = np.array(
-    [
-        [0.12, 0.47, 0.71],
-        [1.00, 0.50, 0.05],
-        [0.17, 0.63, 0.17],
-        [0.58, 0.40, 0.74],
-        [0.55, 0.34, 0.29],
-        [0.89, 0.47, 0.76],
-        [0.50, 0.50, 0.50],
-        [0.74, 0.74, 0.13],
-        [0.09, 0.75, 0.81],
-    ]
-)
+PALETTE = QUAD_RGB  # one colour per quadrotor, the figures' (red is kept for faulty rotors)
 LOOKAT_TAU_S = 0.3  # smoothing time constants of the follow and chase cameras
 DISTANCE_TAU_S = 1.0
 FIT_MARGIN = 1.1  # a fitted camera leaves this much room around what it shows
@@ -171,8 +159,8 @@ def chase_index(camera: str, n_quads: int) -> int | None:
         For any other name, naming the allowed values.
     """
     match = re.fullmatch(r"quad(\d+)", camera)
-    if match and int(match.group(1)) < n_quads:
-        return int(match.group(1))
+    if match and 1 <= int(match.group(1)) <= n_quads:  # 1-based, as everywhere a user types an index
+        return int(match.group(1)) - 1
     if camera in ("follow", "wide"):
         return None
     raise ValueError(f"unknown camera {camera!r}: expected {CAMERA_CHOICES} (N = {n_quads})")
@@ -255,11 +243,13 @@ def camera_path(
         )
     points = np.concatenate([p, marks], axis=1)
     if camera == "wide":
+        # the arena's fixed view direction, following the team and framing all of it (quadrotors,
+        # slots, leader) at every frame: a formation flying 30 m stays a team in the frame, not dots
         azimuth, elevation = _arena_view(team.model)
-        points = points.reshape(-1, 3)
-        centre = (points.min(axis=0) + points.max(axis=0)) / 2.0
-        lookat = np.broadcast_to(centre, (n_frames, 3))
-        distance = np.full(n_frames, fit_distance(points - centre, azimuth, elevation, fovy, aspect, radius))
+        centre = (points.min(axis=1) + points.max(axis=1)) / 2.0
+        lookat = smooth(centre, dt, LOOKAT_TAU_S)
+        fitted = fit_distance(points - lookat[:, None], azimuth, elevation, fovy, aspect, radius)
+        distance = np.maximum(smooth(fitted, dt, DISTANCE_TAU_S), MIN_FOLLOW_DISTANCE)
     else:
         azimuth, elevation = float(team.model.vis.global_.azimuth), float(team.model.vis.global_.elevation)
         lookat = smooth(p.mean(axis=1), dt, LOOKAT_TAU_S)
@@ -463,6 +453,13 @@ class RunRenderer:
             for a, b in zip(trail[:-1, i], trail[1:, i]):
                 geom = self._add_geom(sphere, np.zeros(3), a, np.append(colour, 1.0))
                 mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, TRAIL_RADIUS * scale, a, b)
+        # altitude cue: a thin line from each quadrotor down to the floor, and its foot
+        for p, colour in zip(self._p[k], self._colours):
+            foot = np.array([p[0], p[1], 0.0])
+            if p[2] > 0.05:
+                geom = self._add_geom(sphere, np.zeros(3), foot, np.append(colour, 0.5))
+                mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, 0.4 * TRAIL_RADIUS * scale, foot, p)
+            self._add_geom(mujoco.mjtGeom.mjGEOM_CYLINDER, np.array([2.5 * SLOT_RADIUS * scale, 0.002, 0]), foot, np.append(colour, 0.5))
 
     def render_scene(self, k: int) -> np.ndarray:
         """Frame ``k`` without text: (height, width, 3) uint8."""
@@ -488,6 +485,12 @@ class RunRenderer:
             for i in range(self.team.n_quads)
             if np.all(np.isfinite(xy[i]))
         ]
+        leader = self.project(self._leader[k][None])[0]
+        if np.all(np.isfinite(leader)):
+            labels.append(("leader", leader, (230, 230, 230)))
+        if self.team.n_quads <= 6:  # the altitude, in numbers, where it fits
+            lines.append((" ".join(f"q{i + 1} z={z:.1f} m" for i, z in enumerate(self._p[k][:, 2])), (200, 200, 200)))
+        lines.append(("light spheres: slots, dark: leader", (170, 170, 170)))
         return self._overlay.draw(pixels, lines, labels)
 
     def project(self, points: np.ndarray) -> np.ndarray:

@@ -86,7 +86,13 @@ def write_outputs(scenario: Scenario, result: RunResult, out_dir: Path, figures:
     write_npz(out_dir / "log.npz", result.log)
     write_json(out_dir / "metrics.json", metrics)
     if figures and result.log["t"].size > 1:
-        write_run_figures(result.log, out_dir / "figures", [f.time for f in scenario.faults], scenario.controller.name)
+        from quadsim.sim.airframe import Airframe
+
+        faults = [(f.quad, f.rotor, f.effectiveness, f.time) for f in scenario.faults]
+        rotor_range = Airframe.from_mjcf(scenario.airframe_path).rotor_range
+        write_run_figures(
+            result.log, out_dir / "figures", [f.time for f in scenario.faults], scenario.controller.name, faults, rotor_range
+        )
     return metrics
 
 
@@ -117,6 +123,25 @@ def detection_lines(det: dict[str, Any] | None) -> list[str]:
         lines.append(f"FALSE DETECTIONS: {n} (first: quad {first['quad']} rotor {first['rotor']} at {first['time_s']:.3f} s)")
     else:
         lines.append("no false detection")
+    return lines
+
+
+def _clipping_reasons(m: dict[str, Any]) -> list[str]:
+    """When each quadrotor's rotors were at their limits, and what that means."""
+    spans = m.get("rotor_command_clipped_span_s") or []
+    t_fault = m.get("fault_time_s")
+    lines = []
+    for i, span in enumerate(spans):
+        if span is None:
+            continue
+        first, last = span
+        if last < 2.0 and (t_fault is None or last < t_fault):
+            why = "the start transient: the observers begin far from the reference and the policy asks for more than the rotors give"
+        elif t_fault is not None and first >= t_fault:
+            why = "after the fault: the remaining rotors cannot give what the controller asks"
+        else:
+            why = "in flight: the controller asks for more than the rotors give"
+        lines.append(f"  quad {i + 1}: from {first:.2f} s to {last:.2f} s — {why}")
     return lines
 
 
@@ -152,6 +177,7 @@ def summary_table(metrics: dict[str, Any]) -> str:
     if any(c > 0 for c in clipped):
         share = ", ".join(f"{100 * c:.1f} %" for c in clipped)
         lines.append(f"ROTOR LIMITS HIT: commands outside the rotors' range in {share} of the samples (per quad); the plant clipped them")
+        lines += _clipping_reasons(m)
     if m["fault_time_s"] is not None:
         lines.append(f"faults from t = {m['fault_time_s']:.2f} s; RMS over [t_s + 2 s, end], max over [t_s, end]")
     lines += detection_lines(m.get("fault_detection"))
