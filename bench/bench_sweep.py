@@ -4,9 +4,11 @@ The same small sweep each time: 8 points of a 4 s paper-scenario run on the MuJo
 with the model's policies (nothing is learned), one fault on quadrotor 1, rotor 1 at
 t = 1 s, its effectiveness swept.  Each cluster is started and its workers have imported
 the simulator before the clock starts, so the figure is the steady rate of flying points
-(start-up is printed apart).  The target is a ratio ≥ 1.8 on 2 cores.
+(start-up is printed apart).  The target is a ratio ≥ 1.8 on 2 cores.  A control flies
+the same point in 1 and 2 plain processes (no Dask): on a machine that other work keeps
+busy, that ratio is what any parallel sweep can reach, and the two ratios should agree.
 
-Usage: ``python bench/bench_sweep.py [--points 8] [--duration 4] [--repeats 1]``.
+Usage: ``python bench/bench_sweep.py [--points 8] [--duration 4] [--repeats 1] [--no-control]``.
 """
 
 from __future__ import annotations
@@ -76,11 +78,38 @@ def rate(workers: int, sweep: dict, repeats: int) -> tuple[float, float, float]:
     return best, startup, per_point
 
 
+def _fly_control(overrides: list[str], flights: int) -> float:
+    """In a plain process: one warm-up flight, then ``flights`` flights; their wall time [s]."""
+    from quadsim.scenario import load_scenario
+    from quadsim.sim.run import execute
+
+    scenario = load_scenario(PAPER, overrides)
+    execute(scenario)
+    start = time.perf_counter()
+    for _ in range(flights):
+        execute(scenario)
+    return time.perf_counter() - start
+
+
+def control(processes: int, sweep: dict, flights: int) -> float:
+    """Points per second of ``processes`` plain processes (no Dask) flying the same point: what the machine gives."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    overrides = sweep["set"] + ["faults.0.effectiveness=0.5"]
+    with ProcessPoolExecutor(processes) as pool:
+        walls = list(pool.map(_fly_control, [overrides] * processes, [flights] * processes))
+    return processes * flights / max(walls)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--points", type=int, default=8)
     ap.add_argument("--duration", type=float, default=4.0, help="simulated seconds per point")
     ap.add_argument("--repeats", type=int, default=1, help="sweeps per cluster; the best rate counts")
+    ap.add_argument(
+        "--no-control", dest="control", action="store_false",
+        help="skip the control: the same flights in 1 and 2 plain processes, the machine's own scaling",
+    )
     args = ap.parse_args()
     sweep = small_sweep(args.points, args.duration)
     print(f"machine: {machine()}; load average {os.getloadavg()[0]:.2f}")
@@ -91,6 +120,12 @@ def main() -> None:
         print(
             f"{workers} worker{'s' * (workers > 1)}: {rates[workers]:.3f} points/s, {per_point:.2f} s per point on a worker"
             f"  (cluster start-up {startup:.1f} s, not counted)"
+        )
+    if args.control:
+        plain = {k: control(k, sweep, max(2, args.points // 2)) for k in (1, 2)}
+        print(
+            f"control, the same flights in plain processes (no Dask): 1 process {plain[1]:.3f} points/s, "
+            f"2 processes {plain[2]:.3f} points/s, ratio {plain[2] / plain[1]:.2f}x (what this machine gives now)"
         )
     ratio = rates[2] / rates[1]
     print(f"ratio 2 workers / 1 worker: {ratio:.2f}x  (target >= 1.8x on 2 idle cores); load average {os.getloadavg()[0]:.2f}")

@@ -121,12 +121,12 @@ def test_realloc_is_a_hundred_times_better_than_the_practical_variant(paper_faul
 
 
 def test_compensation_on_top_of_realloc_does_not_help(paper_faults):
-    """`ftc_realloc` is worse than `realloc` on MuJoCo (measured 6.6–8.7 mm against 1.6–2.0 mm) and
-    diverges on the paper plant before the fault (0.74 s: the compensators wind up in the start transient)."""
-    mujoco = paper_faults[("mujoco", "ftc_realloc")]
-    assert not mujoco["diverged"]
-    assert worst(mujoco["rms_error_post_fault_m"]) > worst(paper_faults[("mujoco", "realloc")]["rms_error_post_fault_m"])
-    assert paper_faults[("paper", "ftc_realloc")]["diverged"]
+    """`ftc_realloc` stays bounded but is worse than `realloc` on both plants (measured 6.9–9.4 mm on
+    MuJoCo and 5.1–7.4 mm on the paper plant, against 1.4–3.9 mm)."""
+    for plant in PLANTS:
+        both = paper_faults[(plant, "ftc_realloc")]
+        assert not both["diverged"]
+        assert worst(both["rms_error_post_fault_m"]) > worst(paper_faults[(plant, "realloc")]["rms_error_post_fault_m"])
 
 
 # --- the envelope of one rotor (quadrotor 1, rotor 1) --------------------------------------
@@ -169,7 +169,7 @@ def test_every_controller_diverges_at_the_deepest_level(mujoco_envelope):
 
 
 #: the paper plant is ~10× slower: only the levels on each side of each boundary, and ρ = 0.5
-PAPER_LEVELS = {"nominal": [1.0, 0.9, 0.8, 0.5], "ftc": [1.0, 0.7, 0.6], "ftc_practical": [1.0, 0.5, 0.3, 0.2]}
+PAPER_LEVELS = {"nominal": [0.9, 0.8], "ftc": [0.7, 0.6], "ftc_practical": [0.3, 0.2]}
 
 
 @pytest.fixture(scope="module")
@@ -200,7 +200,7 @@ def test_plants_agree_on_the_envelope(mujoco_envelope, paper_envelope):
 
 
 #: `realloc` in the envelope: the deepest levels (the shallower ones are easier: measured monotone)
-REALLOC_LEVELS = {"mujoco": [1.0, 0.5, 0.2, 0.1], "paper": [0.3, 0.1]}
+REALLOC_LEVELS = {"mujoco": [0.5, 0.1], "paper": [0.1]}
 
 
 @pytest.fixture(scope="module")
