@@ -43,7 +43,7 @@ def small_sweep(points: int, duration: float) -> dict:
             f"duration={duration}",
             "faults=[{quad: 1, rotor: 1, effectiveness: 1.0, time: 1.0}]",
         ],
-        "axes": [{"path": "faults.0.effectiveness", "values": levels}],
+        "axes": [{"path": "faults.1.effectiveness", "values": levels}],
     }
 
 
@@ -95,7 +95,7 @@ def control(processes: int, sweep: dict, flights: int) -> float:
     """Points per second of ``processes`` plain processes (no Dask) flying the same point: what the machine gives."""
     from concurrent.futures import ProcessPoolExecutor
 
-    overrides = sweep["set"] + ["faults.0.effectiveness=0.5"]
+    overrides = sweep["set"] + ["faults.1.effectiveness=0.5"]
     with ProcessPoolExecutor(processes) as pool:
         walls = list(pool.map(_fly_control, [overrides] * processes, [flights] * processes))
     return processes * flights / max(walls)

@@ -1,4 +1,4 @@
-"""Command line: ``quadsim run | learn | compare | envelope | render | scenarios``.
+"""Command line: ``quadsim run | learn | compare | envelope | validate | sweep | render | scenarios``.
 
 Exit codes: 0 success, 1 unexpected error, 2 bad input (nothing written),
 3 the run diverged (log and metrics written, marked as diverged), 4 no usable

@@ -48,7 +48,7 @@ def true_reference(t, leader0):
     "mutate, overrides, field",
     [
         (lambda d: d["physics"].update(timstep=0.001), [], "physics.timstep"),
-        (lambda d: d["faults"][0].update(effectiveness=1.5), [], "faults.0.effectiveness"),
+        (lambda d: d["faults"][0].update(effectiveness=1.5), [], "faults.1.effectiveness"),
         (None, ["--set", "graph.pin_gains=[0, 0, 0]"], "graph"),
         (None, ["--set", "rates.attitude=300"], "rates.attitude"),
     ],

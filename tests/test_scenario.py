@@ -49,7 +49,7 @@ def test_unknown_key(write_scenario, paper_raw, where, key, field):
         (lambda d: d.update(duration="long"), "duration"),
         (lambda d: d["observer"].update(gain=[80, 80]), "observer.gain"),
         (lambda d: d["physics"].update(contacts="maybe"), "physics.contacts"),
-        (lambda d: d["team"]["initial_positions"].__setitem__(1, [0.0, "x", 0.0]), "team.initial_positions.1.1"),
+        (lambda d: d["team"]["initial_positions"].__setitem__(1, [0.0, "x", 0.0]), "team.initial_positions.2.2"),  # 1-based: 2nd position, its y
     ],
 )
 def test_wrong_type(write_scenario, paper_raw, mutate, field):
@@ -66,7 +66,7 @@ def test_wrong_type(write_scenario, paper_raw, mutate, field):
         (lambda d: d["team"].update(initial_velocities=[[0, 0, 0]]), "team.initial_velocities"),
         (lambda d: d["leader"].update(initial_state=[0, 0, 0, 1, 1]), "leader.initial_state"),
         (lambda d: d["leader"].update(dynamics=np.eye(3).tolist()), "leader.dynamics"),
-        (lambda d: d["formation"]["pair_offsets"][0].update(delta=[1.5, 3.75]), "formation.pair_offsets.0.delta"),
+        (lambda d: d["formation"]["pair_offsets"][0].update(delta=[1.5, 3.75]), "formation.pair_offsets.1.delta"),
         (lambda d: d["formation"].update(offsets=[[0, 0, 0]] * 2), "formation.offsets"),
     ],
 )
@@ -79,7 +79,7 @@ def test_wrong_shape(write_scenario, paper_raw, mutate, field):
 def test_effectiveness_outside_unit_interval(write_scenario, paper_raw, value):
     paper_raw["faults"][0]["effectiveness"] = value
     err = rejected(write_scenario, paper_raw)
-    assert err.field == "faults.0.effectiveness"
+    assert err.field == "faults.1.effectiveness"  # 1-based, as a user types it
 
 
 def test_effectiveness_one_is_allowed(write_scenario, paper_raw):
@@ -90,10 +90,10 @@ def test_effectiveness_one_is_allowed(write_scenario, paper_raw):
 @pytest.mark.parametrize(
     "k, key, value, field",
     [
-        (0, "rotor", 5, "faults.0.rotor"),
-        (2, "rotor", 0, "faults.2.rotor"),
-        (1, "quad", 4, "faults.1.quad"),
-        (1, "quad", 0, "faults.1.quad"),
+        (0, "rotor", 5, "faults.1.rotor"),
+        (2, "rotor", 0, "faults.3.rotor"),
+        (1, "quad", 4, "faults.2.quad"),
+        (1, "quad", 0, "faults.2.quad"),
     ],
 )
 def test_fault_index_out_of_range(write_scenario, paper_raw, k, key, value, field):
@@ -104,7 +104,7 @@ def test_fault_index_out_of_range(write_scenario, paper_raw, k, key, value, fiel
 @pytest.mark.parametrize("time", [20.0, 25.0])
 def test_fault_at_or_after_the_end(write_scenario, paper_raw, time):
     paper_raw["faults"][2]["time"] = time
-    assert rejected(write_scenario, paper_raw).field == "faults.2.time"
+    assert rejected(write_scenario, paper_raw).field == "faults.3.time"
 
 
 def test_fault_just_before_the_end_is_allowed(write_scenario, paper_raw):
@@ -114,7 +114,7 @@ def test_fault_just_before_the_end_is_allowed(write_scenario, paper_raw):
 
 def test_fault_between_physics_steps(write_scenario, paper_raw):
     paper_raw["faults"][1]["time"] = 4.0005  # half a 1 ms physics step
-    assert rejected(write_scenario, paper_raw).field == "faults.1.time"
+    assert rejected(write_scenario, paper_raw).field == "faults.2.time"
 
 
 def test_self_loop(write_scenario, paper_raw):
@@ -239,7 +239,7 @@ def test_nested_override_keeps_sibling_defaults(load_paper):
 
 
 def test_nested_override_keeps_the_files_siblings(load_paper):
-    s = load_paper("controller.position.Q=[1, 2, 3]", "faults.1.effectiveness=0.5")
+    s = load_paper("controller.position.Q=[1, 2, 3]", "faults.2.effectiveness=0.5")  # the 2nd fault, 1-based
     assert s.controller.position.Q == (1.0, 2.0, 3.0)
     assert s.controller.position.alpha == 0.1 and s.controller.position.R == (1.0, 1.0, 1.0)
     assert s.controller.attitude.Q == (100.0, 100.0, 100.0)
@@ -260,8 +260,9 @@ def test_override_can_repair_the_file(write_scenario, paper_raw):
     [
         ("controller.name=pid", "controller.name"),
         ("physics.bogus=1", "physics.bogus"),
-        ("faults.7.time=1", "faults.7"),  # no 8th fault: the path up to the missing item
-        ("faults.0.effectiveness=0", "faults.0.effectiveness"),
+        ("faults.7.time=1", "faults.7"),  # no 7th fault: the path up to the missing item
+        ("faults.0.time=1", "faults.0"),  # indices count from 1
+        ("faults.1.effectiveness=0", "faults.1.effectiveness"),
         ("no_equals_sign", "no_equals_sign"),
     ],
 )

@@ -36,7 +36,7 @@ SMALL = {
     "base": PAPER,
     "set": ["controller.policy=model", "duration=2", "faults=[{quad: 1, rotor: 1, effectiveness: 1.0, time: 0.0}]"],
     "axes": [
-        {"path": "faults.0.effectiveness", "values": [0.9, 0.4]},
+        {"path": "faults.1.effectiveness", "values": [0.9, 0.4]},
         {"path": "controller.name", "values": ["nominal", "ftc"]},
     ],
 }
@@ -76,7 +76,7 @@ def fake_sweep(values, retries: int = 2) -> dict:
         "base": PAPER,
         "retries": retries,
         "set": ["controller.policy=model", "duration=2", "faults=[{quad: 1, rotor: 1, effectiveness: 1.0, time: 0.0}]"],
-        "axes": [{"path": "faults.0.effectiveness", "values": list(values)}],
+        "axes": [{"path": "faults.1.effectiveness", "values": list(values)}],
     }
 
 
@@ -118,10 +118,10 @@ def test_schema_errors_name_the_file_and_the_field(tmp_path, change, field, word
 
 
 def test_a_value_that_breaks_the_scenario_names_its_axis(tmp_path, capsys):
-    sweep = {**SMALL, "axes": [{"path": "faults.0.effectiveness", "values": [0.5, 0.0]}]}
+    sweep = {**SMALL, "axes": [{"path": "faults.1.effectiveness", "values": [0.5, 0.0]}]}
     with pytest.raises(ScenarioError) as info:
         run_sweep(sweep, tmp_path / "out", workers=0, progress=False, figures=False)
-    assert info.value.field == "axes.0" and "point 1" in info.value.message and "faults.0.effectiveness" in info.value.message
+    assert info.value.field == "axes.0" and "point 1" in info.value.message and "faults.1.effectiveness" in info.value.message
     path = tmp_path / "bad.yaml"
     path.write_text(yaml.safe_dump(sweep))
     assert main(["sweep", str(path), "--out", str(tmp_path / "out"), "--workers", "0", "--quiet"]) == 2
@@ -134,7 +134,7 @@ def test_grid_zip_and_random_axes_expand_to_their_product():
         "base": "paper_triangle",
         "seed": 7,
         "axes": [
-            {"path": "faults.0.effectiveness", "values": [1.0, 0.5, 0.2]},
+            {"path": "faults.1.effectiveness", "values": [1.0, 0.5, 0.2]},
             {"zip": [{"path": "controller.name", "values": ["ftc", "realloc"]}, {"path": "observer.gain", "uniform": [40, 120], "n": 2}]},
             {"path": "learning.interval", "uniform": [0.01, 0.1], "n": 4},
         ],
@@ -142,7 +142,7 @@ def test_grid_zip_and_random_axes_expand_to_their_product():
     points = expand_points(parse_sweep(sweep))
     assert len(points) == 3 * 2 * 4 and [p.index for p in points] == list(range(24))
     # first axis slowest, zipped values together
-    assert [p.values["faults.0.effectiveness"] for p in points[::8]] == [1.0, 0.5, 0.2]
+    assert [p.values["faults.1.effectiveness"] for p in points[::8]] == [1.0, 0.5, 0.2]
     pairs = {(p.values["controller.name"], p.values["observer.gain"]) for p in points}
     assert len(pairs) == 2 and {name for name, _ in pairs} == {"ftc", "realloc"}
     intervals = sorted({p.values["learning.interval"] for p in points})
@@ -152,7 +152,7 @@ def test_grid_zip_and_random_axes_expand_to_their_product():
     assert [p.overrides for p in expand_points(parse_sweep(sweep))] == [p.overrides for p in points]
     other = expand_points(parse_sweep({**sweep, "seed": 8}))
     assert {p.values["learning.interval"] for p in other}.isdisjoint(intervals)
-    assert [p.values["faults.0.effectiveness"] for p in other] == [p.values["faults.0.effectiveness"] for p in points]
+    assert [p.values["faults.1.effectiveness"] for p in other] == [p.values["faults.1.effectiveness"] for p in points]
 
 
 def test_a_whole_faults_list_is_an_axis_value():
@@ -193,7 +193,7 @@ def test_in_process_sweep_writes_rows_tables_and_figures(small):
     assert (summary["points"], summary["done"], summary["failed"], summary["run_now"]) == (4, 4, 0, 4)
     rows = summary["rows"]
     assert [r["index"] for r in rows] == [0, 1, 2, 3] and all(point_file(out, r["key"]).is_file() for r in rows)
-    assert [(r["faults.0.effectiveness"], r["controller.name"]) for r in rows] == [
+    assert [(r["faults.1.effectiveness"], r["controller.name"]) for r in rows] == [
         (0.9, "nominal"), (0.9, "ftc"), (0.4, "nominal"), (0.4, "ftc")
     ]
     for r in rows:
@@ -201,9 +201,9 @@ def test_in_process_sweep_writes_rows_tables_and_figures(small):
         assert r["worst_rms_error_post_fault_m"] == max(r["rms_error_post_fault_m"]) and len(r["rms_error_post_fault_m"]) == 3
     assert without_timing(pq.read_table(out / "results.parquet").to_pylist()) == without_timing(rows)
     csv_lines = (out / "results.csv").read_text().splitlines()
-    assert len(csv_lines) == 5 and csv_lines[0].startswith("index,key,status,faults.0.effectiveness,controller.name")
+    assert len(csv_lines) == 5 and csv_lines[0].startswith("index,key,status,faults.1.effectiveness,controller.name")
     md = (out / "sweep.md").read_text()
-    assert "| 4 | 4 |" in md and "faults.0.effectiveness \\ controller.name" in md and "## Best points" in md
+    assert "| 4 | 4 |" in md and "faults.1.effectiveness \\ controller.name" in md and "## Best points" in md
     for name in ("heatmap_worst_rms.png", "curves_worst_rms.png", "divergence.png"):
         assert (out / "figures" / name).stat().st_size > 1000, name
     assert summary["summary"].startswith("sweep sweep: 4/4 points done") and "points/s" in summary["summary"]

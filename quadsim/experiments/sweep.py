@@ -11,7 +11,7 @@ Cartesian product of the axes is the base scenario with its overrides, flown onc
       - duration=8
       - "faults=[{quad: 1, rotor: 1, effectiveness: 1.0, time: 4.0}]"
     axes:
-      - {path: faults.0.effectiveness, values: [1.0, 0.5, 0.2]}        # a grid
+      - {path: faults.1.effectiveness, values: [1.0, 0.5, 0.2]}        # a grid
       - {path: observer.gain, uniform: [40, 120], n: 4}                # a seeded random sample
       - zip:                                                           # zipped: one axis
           - {path: controller.name, values: [ftc, realloc]}
@@ -108,9 +108,9 @@ class _Strict(BaseModel):
 
 
 class GridAxis(_Strict):
-    """``{path: faults.0.effectiveness, values: [1.0, 0.5]}``: each value in turn."""
+    """``{path: faults.1.effectiveness, values: [1.0, 0.5]}``: each value in turn."""
 
-    path: StrictStr = Field(pattern=PATH_PATTERN, description="a `--set` path (`faults.0.effectiveness`)")
+    path: StrictStr = Field(pattern=PATH_PATTERN, description="a `--set` path (`faults.1.effectiveness`)")
     values: list[Any] = Field(min_length=1, description="the values, any YAML (a number, a name, a whole list)")
 
 
@@ -451,10 +451,16 @@ def _json_text(value: Any) -> str | None:
 
 
 def _per_quad_summary(values: list | None) -> tuple[float | None, float | None]:
-    if values is None or len(values) == 0:
+    """(largest, mean) of the quadrotors' values that are there; None if none is."""
+    present = [float(v) for v in values or [] if v is not None]
+    if not present:
         return None, None
-    arr = np.array([math.nan if v is None else v for v in values], dtype=float)
+    arr = np.array(present)
     return float(np.max(arr)), float(np.mean(arr))
+
+
+def _number_list(v: Any) -> bool:
+    return isinstance(v, list) and any(_is_number(x) for x in v) and all(x is None or _is_number(x) for x in v)
 
 
 def flatten_metrics(metrics: dict[str, Any]) -> dict[str, Any]:
@@ -474,7 +480,7 @@ def flatten_metrics(metrics: dict[str, Any]) -> dict[str, Any]:
             row["detection_worst_delay_s"] = max(delays) if delays and None not in delays else None
             row["detection_false_alarms"] = None if v is None else v.get("n_false_detections")
             row[k] = _json_text(v)
-        elif k in PER_QUAD_METRICS or (isinstance(v, list) and v and all(x is None or _is_number(x) for x in v)):
+        elif k in PER_QUAD_METRICS or _number_list(v):
             row[f"worst_{k}"], row[f"mean_{k}"] = _per_quad_summary(v)
             row[k] = None if v is None else [None if x is None else float(x) for x in v]
         elif isinstance(v, (dict, list)):
@@ -786,6 +792,18 @@ def collect_rows(points: list[Point], out_dir: Path) -> list[dict[str, Any]]:
         row.pop("traceback", None)
         row.update(_head(p, row.get("status", "failed")))
         rows.append(row)
+    return _uniform_columns(rows)
+
+
+def _uniform_columns(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Rows whose every column holds one kind of value: a column that mixes JSON text with lists or
+    mappings (a metric written as a list in one row, as JSON text in another) becomes JSON text throughout."""
+    for col in _columns(rows):
+        values = [r[col] for r in rows if r.get(col) is not None]
+        if any(isinstance(v, str) for v in values) and any(isinstance(v, (list, dict)) for v in values):
+            for r in rows:
+                if isinstance(r.get(col), (list, dict)):
+                    r[col] = _json_text(r[col])
     return rows
 
 

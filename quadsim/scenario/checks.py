@@ -75,12 +75,12 @@ def check_scenario(s: Scenario, source: str) -> None:
         raise ScenarioError(source, "physics.effects", "fidelity effects exist on the MuJoCo plant only (set plant: mujoco)")
     for k, f in enumerate(s.faults):
         if f.quad > n:
-            raise ScenarioError(source, f"faults.{k}.quad", f"quadrotor {f.quad} does not exist (N = {n})")
+            raise ScenarioError(source, f"faults.{k + 1}.quad", f"quadrotor {f.quad} does not exist (N = {n})")
         if f.time >= s.duration:
-            raise ScenarioError(source, f"faults.{k}.time", f"fault at {f.time} s is not before the end ({s.duration} s)")
+            raise ScenarioError(source, f"faults.{k + 1}.time", f"fault at {f.time} s is not before the end ({s.duration} s)")
         steps = f.time / s.physics.timestep
         if not math.isclose(steps, round(steps), abs_tol=1e-6):
-            raise ScenarioError(source, f"faults.{k}.time", "must be a whole number of physics steps")
+            raise ScenarioError(source, f"faults.{k + 1}.time", "must be a whole number of physics steps")
 
 
 

@@ -20,9 +20,9 @@ def resolve_offsets(formation: Formation, n: int, source: str) -> np.ndarray:
     for k, pr in enumerate(pairs):
         for side in ("i", "j"):
             if getattr(pr, side) > n:
-                raise ScenarioError(source, f"formation.pair_offsets.{k}.{side}", f"quadrotor {getattr(pr, side)} > N = {n}")
+                raise ScenarioError(source, f"formation.pair_offsets.{k + 1}.{side}", f"quadrotor {getattr(pr, side)} > N = {n}")
         if pr.i == pr.j:
-            raise ScenarioError(source, f"formation.pair_offsets.{k}", "i and j must differ")
+            raise ScenarioError(source, f"formation.pair_offsets.{k + 1}", "i and j must differ")
     if formation.offsets is not None:
         delta = np.asarray(formation.offsets, dtype=float)
         if delta.shape != (n, 3):
@@ -42,7 +42,7 @@ def resolve_offsets(formation: Formation, n: int, source: str) -> np.ndarray:
         if np.max(np.abs(got - np.asarray(pr.delta))) > 1e-9 * max(1.0, float(np.max(np.abs(pr.delta)))):
             raise ScenarioError(
                 source,
-                f"formation.pair_offsets.{k}",
+                f"formation.pair_offsets.{k + 1}",
                 f"δ_{pr.i}{pr.j} = {list(pr.delta)} is inconsistent with the other offsets (they give {got.round(6).tolist()})",
             )
     return delta

@@ -25,7 +25,8 @@ def find_scenario(name_or_path: str | Path) -> Path:
 
 
 def _format_loc(loc: tuple) -> str:
-    return ".".join(str(x) for x in loc)
+    """A field's path as a user types it in ``--set``: list positions 1-based (``faults.1.quad``)."""
+    return ".".join(str(x + 1) if isinstance(x, int) else str(x) for x in loc)
 
 
 def _unknown_key_message(err: dict) -> str:

@@ -68,9 +68,10 @@ def apply_overrides(data: dict, overrides: list[str], source: str) -> dict:
 
 
 def _index(key: str, node: list, path: str, source: str) -> int:
-    if not key.isdigit() or int(key) >= len(node):
-        raise ScenarioError(source, path, f"'{key}' is not an index of a list of {len(node)}")
-    return int(key)
+    """The 0-based position of a 1-based list index typed in a path (``faults.1`` is the first fault)."""
+    if not key.isdigit() or not 1 <= int(key) <= len(node):
+        raise ScenarioError(source, path, f"'{key}' is not an index of a list of {len(node)} (indices count from 1)")
+    return int(key) - 1
 
 
 def _child(node: Any, key: str, path: str, source: str, create: bool) -> Any:

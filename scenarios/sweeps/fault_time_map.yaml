@@ -6,7 +6,7 @@ set:
   - controller.name=realloc
   - "faults=[{quad: 1, rotor: 1, effectiveness: 1.0, time: 4.0}]"
 axes:
-  - path: faults.0.time             # s; the post-fault RMS window [t_s + 2 s, 20 s] stays non-empty
+  - path: faults.1.time             # s; the post-fault RMS window [t_s + 2 s, 20 s] stays non-empty
     values: [0.5, 2.0, 4.0, 8.0, 12.0, 16.0]
-  - path: faults.0.effectiveness
+  - path: faults.1.effectiveness
     values: [0.7, 0.5, 0.3, 0.1, 0.05]

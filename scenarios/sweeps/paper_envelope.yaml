@@ -6,7 +6,7 @@ base: paper_triangle                # a shipped scenario, or a path relative to 
 set:                                # the one swept fault replaces the paper's three (as `quadsim envelope` does)
   - "faults=[{quad: 1, rotor: 1, effectiveness: 1.0, time: 4.0}]"
 axes:
-  - path: faults.0.effectiveness
+  - path: faults.1.effectiveness
     values: [1.0, 0.9, 0.8, 0.7, 0.6, 0.5, 0.4, 0.3, 0.2, 0.1, 0.05]
   - path: controller.name
     values: [ftc, ftc_practical, nominal, realloc]
