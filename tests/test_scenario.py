@@ -49,7 +49,7 @@ def test_unknown_key(write_scenario, paper_raw, where, key, field):
         (lambda d: d.update(duration="long"), "duration"),
         (lambda d: d["observer"].update(gain=[80, 80]), "observer.gain"),
         (lambda d: d["physics"].update(contacts="maybe"), "physics.contacts"),
-        (lambda d: d["team"]["initial_positions"].__setitem__(1, [0.0, "x", 0.0]), "team.initial_positions.2.2"),  # 1-based: 2nd position, its y
+        (lambda d: d["team"]["initial_positions"].__setitem__(1, [0.0, "x", 0.0]), "team.initial_positions.2.2"),  # 1-based
     ],
 )
 def test_wrong_type(write_scenario, paper_raw, mutate, field):
