@@ -180,3 +180,48 @@ def test_the_last_log_row_has_its_own_commands(load_paper):
     scenario = load_paper("duration=1", "faults=[]", "controller.name=model_based")
     log = execute(scenario).log
     assert not np.array_equal(log["rotor_cmd"][-1], log["rotor_cmd"][-2])
+
+
+@pytest.mark.slow
+def test_swarm100_flies_its_faults_from_zero_observers():
+    """The 100-quadrotor grid (sparse digraph, four pinned, ten faulty rotors at 50 % from 4 s), every
+    observer starting at zero, 6 s with the model's policies: no divergence, the tilt reference within
+    35°, every faulty rotor named (measured 85 ms) and no false detection."""
+    from quadsim.output.metrics import compute_metrics
+
+    scenario = load_scenario("swarm100", ["duration=6", "controller.policy=model"])
+    assert scenario.n_quads == 100 and int(np.count_nonzero(scenario.graph.pin_gains)) == 4
+    links = np.count_nonzero(np.asarray(scenario.graph.adjacency), axis=1)
+    assert links.max() <= 3 and (links[1:] >= 1).all()
+    result = execute(scenario)
+    assert result.divergence is None
+    er = result.log["euler_ref"]
+    assert np.arccos(np.clip(np.cos(er[..., 0]) * np.cos(er[..., 1]), -1, 1)).max() <= TILT + 1e-9
+    det = compute_metrics(scenario, result)["fault_detection"]
+    assert len(det["faults"]) == 10 and all(f["detected"] and f["detection_delay_s"] <= 0.5 for f in det["faults"])
+    assert det["n_false_detections"] == 0
+
+
+def test_the_3d_figure_has_equal_axes_and_the_slots(tmp_path, load_paper):
+    """A metre is a metre on every axis of Fig. 2 (a 3 m square looks square), and the slots are drawn."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from unittest import mock
+
+    from quadsim.output import figures
+
+    log = execute(load_paper("duration=1", "faults=[]", "controller.name=model_based")).log
+    captured = {}
+    real_save = figures.save
+
+    def keep(fig, path):
+        captured["ax"] = fig.axes[0]
+        return real_save(fig, path)
+
+    with mock.patch.object(figures, "save", keep):
+        figures.trajectories_3d(log, tmp_path / "fig2.png")
+    ax = captured["ax"]
+    spans = [np.diff(lim)[0] for lim in (ax.get_xlim(), ax.get_ylim(), ax.get_zlim())]
+    np.testing.assert_allclose(spans, spans[0], rtol=1e-9)
+    assert "desired slots" in [t.get_text() for t in ax.get_legend().get_texts()]
