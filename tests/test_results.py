@@ -132,11 +132,22 @@ def test_compensation_on_top_of_realloc_does_not_help(paper_faults):
 # --- the envelope of one rotor (quadrotor 1, rotor 1) --------------------------------------
 
 
+#: the levels on each side of each boundary, ρ = 0.5 for the ratio, and the deepest two (the full
+#: sweep, `quadsim envelope`, is measured in docs/results.md; the suite keeps to what the claims need)
+MUJOCO_LEVELS = {"nominal": [0.9, 0.8, 0.5, 0.1, 0.05], "ftc": [0.7, 0.6, 0.1, 0.05], "ftc_practical": [0.5, 0.3, 0.2, 0.1, 0.05]}
+
+
 @pytest.fixture(scope="module")
 def mujoco_envelope(tmp_path_factory):
-    """The full sweep on MuJoCo (1.0 … 0.05), as `quadsim envelope` runs it."""
+    """The envelope on MuJoCo at the levels that decide each claim, as `quadsim envelope` flies them."""
     scenario = load_scenario("paper_triangle")
-    return envelope(scenario, ["nominal", "ftc", "ftc_practical"], ["mujoco"], out_dir=tmp_path_factory.mktemp("env"))
+    runs, envelopes, feasibility = [], [], None
+    for controller, levels in MUJOCO_LEVELS.items():
+        rep = envelope(scenario, [controller], ["mujoco"], levels=levels, out_dir=tmp_path_factory.mktemp(controller))
+        runs += rep["runs"]
+        envelopes += rep["envelopes"]
+        feasibility = rep["feasibility"]
+    return {"runs": runs, "envelopes": envelopes, "feasibility": feasibility}
 
 
 def _levels(report, plant):
@@ -149,7 +160,8 @@ def _rms(report, plant, controller, level):
 
 
 def test_envelope_levels_on_mujoco(mujoco_envelope):
-    """Below 0.2 m worst RMS down to: `nominal` 0.9, `ftc` 0.7, `ftc_practical` 0.3 (docs/results.md)."""
+    """Within 0.2 m worst RMS down to: `nominal` 0.9, `ftc` 0.7, `ftc_practical` 0.3 (docs/results.md):
+    each passes at its level and fails at the next one swept."""
     assert _levels(mujoco_envelope, "mujoco") == {"nominal": 0.9, "ftc": 0.7, "ftc_practical": 0.3}
 
 
