@@ -106,24 +106,11 @@ def run(scenario: Scenario | str | Path | dict, controller: type | None = None, 
 
 
 def _execute_with(s: Scenario, controller_class: type, progress: bool) -> RunResult:
-    from quadsim.sim import build
-    from quadsim.sim.loop import simulate
     from quadsim.sim.plugins import context_of
+    from quadsim.sim.run import execute
 
     name = f"{controller_class.__module__}:{controller_class.__qualname__}"
-    controller = controller_class(context_of(s))
-    return simulate(
-        build.build_plant(s),
-        controller,
-        build.build_leader(s),
-        build.initial_state(s),
-        s.offsets(),
-        s.duration,
-        1.0 / s.rates.attitude,
-        s.steps_per_attitude(),
-        progress=progress,
-        controller_name=name,
-    )
+    return execute(s, progress=progress, controller=controller_class(context_of(s)), controller_name=name)
 
 
 def compare(scenario, controllers: list[str], plants: list[str], out_dir: str | Path, **kwargs) -> dict[str, Any]:

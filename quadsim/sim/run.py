@@ -42,12 +42,21 @@ def resolve_policies(scenario: Scenario, progress: bool = False, cache: CacheSet
 
 
 def execute(
-    scenario: Scenario, policies: PolicySet | None = None, progress: bool = False, cache: CacheSettings | None = None
+    scenario: Scenario,
+    policies: PolicySet | None = None,
+    progress: bool = False,
+    cache: CacheSettings | None = None,
+    controller=None,
+    controller_name: str | None = None,
 ) -> RunResult:
-    """Fly the scenario once on its plant with its controller (policies resolved if not given)."""
-    if is_plugin(scenario.controller.name):
+    """Fly the scenario once on its plant with its controller (policies resolved if not given).
+
+    ``controller`` flies a controller object instead of the scenario's (the API's plug-in classes).
+    """
+    name = controller_name or scenario.controller.name
+    if controller is None and is_plugin(scenario.controller.name):
         controller = build_plugin(scenario)
-    else:
+    elif controller is None:
         if policies is None:
             policies = resolve_policies(scenario, progress=progress, cache=cache)
         controller = build.build_controller(scenario, policies)
@@ -62,8 +71,8 @@ def execute(
         1.0 / scenario.rates.attitude,
         scenario.steps_per_attitude(),
         progress=progress,
-        desc=f"{scenario.name} [{scenario.plant}, {scenario.controller.name}]",
-        controller_name=scenario.controller.name,
+        desc=f"{scenario.name} [{scenario.plant}, {name}]",
+        controller_name=name,
     )
 
 
