@@ -108,7 +108,7 @@ def test_every_scenario_steps_without_mujoco_warnings(path):
     # controller may lose the vehicle — the plant's own sanity check then stops the run)
     n_faults = len((yaml.safe_load(path.read_text()) or {}).get("faults") or [])
     if n_faults:
-        moved = [f"faults.{k}.time=0.5" for k in range(n_faults)]
+        moved = [f"faults.{k + 1}.time=0.5" for k in range(n_faults)]  # list positions count from 1
         s = load_scenario(path, ["controller.policy=model", "plant=mujoco", "duration=1.0", *moved])
         plant, result, warnings = fly_short(s)
         assert not any(warnings.values()), warnings

@@ -26,7 +26,7 @@ import quadsim.learning.cache as learning_cache
 from quadsim.learning.cache import CacheSettings, learn_and_write
 from quadsim.learning.flights import LearningError
 from quadsim.learning.learn import learn
-from quadsim.learning.policy_file import load_policy
+from quadsim.learning.policy_file import load_policy, load_policy_file
 from quadsim.output.metrics import compute_metrics
 from quadsim.scenario import load_scenario
 from quadsim.sim.run import execute
@@ -119,10 +119,20 @@ def test_oracle_inputs_are_the_paper_numbers():
 
 @pytest.fixture(scope="module", params=PLANTS)
 def learned(request):
-    """(plant, scenario, policies, report) of the full paper learning on one plant."""
+    """(plant, scenario, policies, report) of the full paper learning on one plant.
+
+    Through the policy cache, whose key hashes every learning source and model file (so a
+    cached entry is this code's own result): the results tests then fly the same policies
+    without learning them again.
+    """
     scenario = load_scenario(PAPER, [f"plant={request.param}"])
-    policies, report, _ = learn(scenario)
-    return request.param, scenario, policies, report
+    cache = CacheSettings()
+    npz, rep = cache.paths(scenario)
+    if npz.is_file() and rep.is_file():
+        return request.param, scenario, load_policy_file(npz), json.loads(rep.read_text())
+    policies, report, arrays = learn(scenario)
+    learning_cache._store_cache(cache, scenario, arrays, report)
+    return request.param, scenario, policies, json.loads(rep.read_text())  # as stored: JSON, like the cached path
 
 
 POSITION_ORDER = ["p_x", "p_y", "p_z", "v_x", "v_y", "v_z", "pr_x", "pr_y", "pr_z", "vr_x", "vr_y", "vr_z"]
