@@ -150,7 +150,6 @@ class FidelityEffects:
             )
         if not effects.saturation:
             model.actuator_ctrllimited[plant._act] = 0
-        self.hover = None
 
     def reset(self, state: TeamState) -> None:
         if self.lag is not None:  # start at hover, so the vehicle does not sag while the rotors spin up
