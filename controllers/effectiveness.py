@@ -13,7 +13,7 @@ u_z] = G_m ω²``):
 with a small offset ``c`` (gyroscopic and drag terms, sensor biases).  Everything here is
 *model-free*: ``B`` and ``c`` are identified from data (:func:`identify_input_map`), then
 ``ρ`` is tracked by recursive least squares (:class:`EffectivenessEstimator`) and thresholded
-(:class:`FaultDetector`).  Only numpy is needed; all arrays are batched over the team,
+(:class:`FaultDetector`).  numpy, and numba for the per-step kernels (:mod:`.kernels`); all arrays are batched over the team,
 ``(N, …)``, and no per-step code loops over quadrotors.
 
 Sampling convention: a sample ``k`` is the pair of consecutive measurements ``(k−1, k)``
@@ -27,6 +27,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from .kernels import detector_update, rls_update
 
 __all__ = [
     "euler_rate_matrix",
@@ -328,14 +330,15 @@ class EffectivenessEstimator:
         self.n, self.dt, self.forgetting_time = n, float(dt), float(forgetting_time)
         self.lam = 1.0 if math.isinf(forgetting_time) else math.exp(-dt / forgetting_time)
         self.rho_min, self.rho_max = float(rho_min), float(rho_max)
-        self.B, self.offset, self.sigma = B.copy(), offset.copy(), sigma.copy()
+        self.B, self.offset, self.sigma = B.copy(), offset.copy(), np.ascontiguousarray(sigma, dtype=float)
         self.P0 = _batch_cov(P0, n, "P0")
         self.p_max = float(np.linalg.eigvalsh(self.P0)[:, -1].max()) if p_max is None else float(p_max)
         self.p_min = float(p_min)
         if not 0 <= self.p_min < self.p_max:
             raise ValueError(f"need 0 <= p_min < p_max, got {self.p_min}, {self.p_max}")
-        self._Bw = B / sigma[:, :, None]  # whitened map, rows scaled by 1/σ
-        self._cw = offset / sigma
+        self._Bw = np.ascontiguousarray(B / sigma[:, :, None])  # whitened map, rows scaled by 1/σ
+        self._cw = np.ascontiguousarray(offset / sigma)
+        self._ones = np.ones(n)
         self.reset()
 
     def reset(self) -> None:
@@ -365,41 +368,18 @@ class EffectivenessEstimator:
         (N, 4) array
             The updated estimate ρ̂ (a copy).
         """
-        y = np.asarray(y, dtype=float)
-        u = np.asarray(u, dtype=float)
-        lam, eye = self.lam, np.eye(4)
-        Mw = self._Bw * u[:, None, :]  # B diag(u), whitened, (N, 4, 4)
-        e = y / self.sigma - self._cw - np.einsum("nij,nj->ni", Mw, self.rho)  # a-priori residual
-        if weight is not None:
-            w = np.asarray(weight, dtype=float)[:, None]
-            Mw, e = Mw * w[..., None], e * w
-        MP = Mw @ self.P
-        MPMt = MP @ np.swapaxes(Mw, -1, -2)
-        sol = np.linalg.solve(lam * eye + MPMt, np.concatenate([MP, e[:, :, None]], axis=-1))
-        self.rho = self.rho + np.einsum("nij,ni->nj", MP, sol[:, :, 4])
-        P = (self.P - np.swapaxes(MP, -1, -2) @ sol[:, :, :4]) / lam
-        self.P = self._guard(0.5 * (P + np.swapaxes(P, -1, -2)))
-        # residual variance from the normalised innovation: Cov(e) = I + M̃ Cov(ρ̂) M̃ᵀ, with
-        # Cov(ρ̂) ≈ σ̂² P / (1 + λ) (steady state of forgetting RLS, see `confidence`)
-        nis = np.einsum("ni,ni->n", e, np.linalg.solve(eye + MPMt / (1.0 + lam), e[:, :, None])[:, :, 0]) / 4.0
+        y = np.ascontiguousarray(y, dtype=float)
+        u = np.ascontiguousarray(u, dtype=float)
+        if y.shape != (self.n, 4) or u.shape != (self.n, 4):
+            raise ValueError(f"y and u must be ({self.n}, 4), got {y.shape} and {u.shape}")
+        w = self._ones if weight is None else np.ascontiguousarray(weight, dtype=float)
         self.samples += 1
-        weight = max(1.0 - lam, 1.0 / (self.samples + 1))  # running mean at first (prior = one sample), then EW
-        self.resid_var = (1.0 - weight) * self.resid_var + weight * nis
-        self.rho = np.clip(self.rho, self.rho_min, self.rho_max)
+        # one compiled call for the team (numpy's per-call overhead was the whole cost): the maths above
+        rls_update(
+            self.rho, self.P, self.resid_var, self._Bw, self._cw, self.sigma, y, u, w,
+            self.samples, self.lam, self.rho_min, self.rho_max, self.p_min, self.p_max,
+        )  # fmt: skip
         return self.rho.copy()
-
-    def _guard(self, P: np.ndarray) -> np.ndarray:
-        """Clip the eigenvalues of P to ``[p_min, p_max]`` where they leave that range."""
-        trace = np.einsum("nii->n", P)
-        if self.p_min > 0:
-            idx = np.arange(self.n)
-        else:  # λ_max ≤ trace: nothing can exceed p_max where the trace does not
-            idx = np.flatnonzero(trace > self.p_max)
-        if idx.size:
-            w, V = np.linalg.eigh(P[idx])
-            w = np.clip(w, self.p_min, self.p_max)
-            P[idx] = (V * w[:, None, :]) @ np.swapaxes(V, -1, -2)
-        return P
 
     @property
     def estimate(self) -> np.ndarray:
@@ -487,14 +467,10 @@ class FaultDetector:
 
     def update(self, t: float, rho_hat) -> np.ndarray:
         """Process the estimate at time ``t`` [s]; returns the flags ``(N, 4)`` (a copy)."""
-        rho_hat = np.asarray(rho_hat, dtype=float)
-        below = rho_hat < self.raise_level
-        self._below_since = np.where(below, np.where(np.isnan(self._below_since), t, self._below_since), np.nan)
-        # NaN comparisons are False: rotors not below never qualify (tolerance for t = k·dt round-off)
-        held = below & (t - np.where(below, self._below_since, t) >= self.dwell - 1e-9 * max(1.0, self.dwell))
-        raised = held & ~self._flags
-        self._first = np.where(raised & np.isnan(self._first), t, self._first)
-        self._flags = (self._flags | held) & ~(rho_hat > self.clear_level)
+        rho_hat = np.ascontiguousarray(rho_hat, dtype=float)
+        if rho_hat.shape != (self.n, 4):
+            raise ValueError(f"rho_hat must be ({self.n}, 4), got {rho_hat.shape}")
+        detector_update(self._flags, self._below_since, self._first, float(t), rho_hat, self.raise_level, self.clear_level, self.dwell)
         return self._flags.copy()
 
     @property

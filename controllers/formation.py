@@ -22,9 +22,10 @@ import numpy as np
 
 from .allocation import allocate
 from .attitude_reference import exact_attitude_reference, limit_thrust_vector, paper_attitude_reference
-from .effectiveness import EffectivenessEstimator, FaultDetector, euler_rate_matrix, measured_outputs
+from .effectiveness import EffectivenessEstimator, FaultDetector
 from .fault_allocation import allocate_with_effectiveness
 from .ftc import Compensator, CompensatorConfig
+from .kernels import measured_outputs_into
 from .observer import DistributedObserver, ObserverIntegrator
 from .policy import PolynomialPolicy
 from .tracking import angles_near
@@ -168,6 +169,7 @@ class FormationController:
             e.B, e.offset, e.forgetting_time, self.config.attitude_period, residual_std=sigma
         )
         self.detector = FaultDetector(self.n, e.threshold, e.dwell, e.release_ratio)
+        self._outputs, self._weight = np.empty((self.n, 4)), np.empty(self.n)
 
     def _gravity_feedforward(self) -> np.ndarray:
         ff = self.config.position_policy.at_zero()
@@ -227,13 +229,16 @@ class FormationController:
         e = self.config.effectiveness
         if self._previous is not None:
             v0, euler0, rate0 = self._previous
-            y = measured_outputs(v0, meas.v, euler0, meas.euler, rate0, meas.euler_rate, self.config.attitude_period, e.gravity)
-            rate = np.einsum("nij,nj->ni", euler_rate_matrix(meas.euler), meas.euler_rate)
-            weight = 1.0 / (1.0 + np.einsum("ni,ni->n", rate, rate) / e.rate_scale**2)
+            # y of eq. (y = B diag(ρ) ω² + c) and the weight 1/(1 + |ω|²/rate_scale²), one compiled call
+            y, weight = self._outputs, self._weight
+            measured_outputs_into(
+                y, weight, v0, _c(meas.v), euler0, _c(meas.euler), rate0, _c(meas.euler_rate),
+                self.config.attitude_period, e.gravity, e.rate_scale,
+            )  # fmt: skip
             rho = self.estimator.update(y, self._applied, weight)
             # flag on an upper confidence bound: a dip the data do not yet support raises nothing
             self.detector.update(t, rho + e.confidence_sigmas * self.estimator.confidence)
-        self._previous = (meas.v.copy(), meas.euler.copy(), meas.euler_rate.copy())
+        self._previous = (_c(meas.v, copy=True), _c(meas.euler, copy=True), _c(meas.euler_rate, copy=True))
         lo, hi = e.rotor_range
         if e.reallocate:
             v = np.concatenate([u_tau, self.u_z[:, None]], axis=1)
@@ -273,3 +278,8 @@ class FormationController:
             self.zeta = self._integrator.step(self.zeta, leader_state)
         self.k += 1
         return commands
+
+
+def _c(a: np.ndarray, copy: bool = False) -> np.ndarray:
+    """``a`` as a C-contiguous float array (the compiled kernels' layout); a copy when asked."""
+    return np.array(a, dtype=float, order="C", copy=True) if copy else np.ascontiguousarray(a, dtype=float)

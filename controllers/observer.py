@@ -13,6 +13,13 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.linalg import expm
+from scipy.sparse import csr_array
+
+from .kernels import csr_matvec
+
+#: Entries of the exact transition below this fraction of its largest are dropped (see
+#: :meth:`ObserverIntegrator._exact_transition`): far below float64 resolution of any product.
+SPARSE_TOLERANCE = 1e-18
 
 
 class DistributedObserver:
@@ -61,7 +68,8 @@ class ObserverIntegrator:
 
     ``method="exact"``: (9) together with the leader is a linear time-invariant system
     in ``[ς_1 … ς_N; x_p0; 1]``, so one period is one matrix product with its matrix
-    exponential (exact to round-off).  ``method="rk4"``: RK4 substeps with
+    exponential (exact to round-off; stored sparse when most of its entries are negligible,
+    below :data:`SPARSE_TOLERANCE` of the largest).  ``method="rk4"``: RK4 substeps with
     ``|λ| h ≤ 0.5``, for teams too large for a dense ``(6N+7)²`` matrix.  ``"auto"``
     picks exact up to N = 300.
     """
@@ -89,13 +97,29 @@ class ObserverIntegrator:
         const = ob.gamma[:, None] * (ob._pair_term + ob.pins[:, None] * ob.delta_bar)
         M[: 6 * n, -1] = const.ravel()
         M[6 * n : 6 * n + 6, 6 * n : 6 * n + 6] = ob.A0
-        return expm(M * self.period)[: 6 * n]
+        T = expm(M * self.period)[: 6 * n]
+        # Over one period a node hears its graph neighbours at distance d with weight ~(γT)^d/d!,
+        # so on a sparse graph most entries of T are below float64 resolution: dropped, the product
+        # is a sparse one (N = 100 on a 2–3-neighbour graph keeps a few % of the dense entries).
+        small = np.abs(T) < SPARSE_TOLERANCE * np.abs(T).max()
+        if small.mean() < 0.75:
+            return T
+        T[small] = 0.0
+        return csr_array(T)
+
+    def _apply_transition(self, z: np.ndarray) -> np.ndarray:
+        T = self._transition
+        if isinstance(T, np.ndarray):
+            return T @ z
+        out = np.empty(T.shape[0])
+        csr_matvec(T.indptr, T.indices, T.data, z, out)  # one compiled call (scipy's product has ~0.1 ms of overhead)
+        return out
 
     def step(self, zeta: np.ndarray, leader_state: np.ndarray) -> np.ndarray:
         """Advance ``ς`` (N, 6) by one period from a leader state at the period's start."""
         if self.method == "exact":
             z = np.concatenate([zeta.ravel(), leader_state, (1.0,)])
-            return (self._transition @ z).reshape(zeta.shape)
+            return self._apply_transition(z).reshape(zeta.shape)
         f, h = self.observer.derivative, self.h
         x0 = np.asarray(leader_state, dtype=float)
         for _ in range(self.substeps):

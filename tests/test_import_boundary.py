@@ -38,7 +38,7 @@ MODULE_FILES = sorted(CONTROLLERS.glob("*.py"))
 FORBIDDEN_ROOTS = {"quadsim", "mujoco", "dm_control"}
 #: What the learner and the controller may import: numerics and pure-language helpers.
 ALLOWED_ROOTS = {
-    "__future__", "numpy", "scipy", "controllers",
+    "__future__", "numpy", "scipy", "numba", "controllers",
     "dataclasses", "typing", "itertools", "math", "functools", "collections", "abc", "enum", "numbers", "warnings",
 }
 #: Calls that import by name or run code from strings.
@@ -114,7 +114,7 @@ CHILD = textwrap.dedent(
     import builtins, importlib, importlib.abc, io, json, os, pathlib, sys
     sys.dont_write_bytecode = True
     FORBIDDEN = ("quadsim", "mujoco", "dm_control")
-    attempts, reads = [], []
+    attempts, reads, compiler_reads = [], [], []
 
     def forbidden(name):
         """The simulator side: mujoco, dm_control, and quadsim.* except the bare package and quadsim.controllers."""
@@ -135,11 +135,21 @@ CHILD = textwrap.dedent(
 
     import numpy as np            # the allowed third-party dependencies, imported before
     import scipy.linalg           # file access is poisoned (their own imports read files)
+    import numba                  # noqa: F401  (the compiler of controllers/kernels.py; with files denied
+                                  # it finds no cache location and compiles in memory, controllers/jit.py)
     from scipy.linalg import expm, solve_continuous_are
+
+    numba_dir = os.path.dirname(numba.__file__)
 
     def deny(what):
         def raiser(*args, **kwargs):
-            reads.append(what)
+            # every file access raises; one made by numba itself (probing for a writable kernel
+            # cache, controllers/jit.py) is the compiler's, counted apart from the controllers' own
+            frame, by_compiler = sys._getframe(1), False
+            while frame is not None and not by_compiler:
+                by_compiler = frame.f_code.co_filename.startswith(numba_dir)
+                frame = frame.f_back
+            (compiler_reads if by_compiler else reads).append(what)
             raise PermissionError(f"boundary test: {what} called")
         return raiser
 
@@ -221,7 +231,7 @@ CHILD = textwrap.dedent(
     del attempts[-1], reads[-1]
 
     print(json.dumps({
-        "attempts": attempts, "reads": reads, "checks": checks, "controls": controls,
+        "attempts": attempts, "reads": reads, "compiler_reads": compiler_reads, "checks": checks, "controls": controls,
         "loaded": sorted(m for m in sys.modules if m == "quadsim.controllers" or m.startswith("quadsim.controllers.")),
         "forbidden_loaded": sorted(m for m in sys.modules if forbidden(m) and sys.modules[m] is not None),
         "relative_error": rel, "converged": res.converged, "rank": res.report["rank"],

@@ -199,3 +199,30 @@ def test_unreached_quadrotor_never_converges():
     xt[1, :3] = 1.0
     errors = fly(ob, "exact", xt, np.zeros(6), 100)
     np.testing.assert_allclose(errors[-1, 1, :3], 1.0, atol=1e-12)  # quadrotor 2's error stays
+
+
+def test_sparse_transition_of_a_large_sparse_team_equals_the_dense_one(monkeypatch):
+    """N = 100 on a ring with 2 neighbours each: the exact transition keeps only the entries above
+    1e-18 of its largest and is applied as a sparse product.  Dropped entries are below float64
+    resolution of each product, so sparse and dense agree to a few ulps of the state's scale."""
+    import quadsim.controllers.observer as observer_module
+
+    n = 100
+    W = np.zeros((n, n))
+    W[np.arange(n), (np.arange(n) - 1) % n] = 1.0
+    W[np.arange(n), (np.arange(n) + 1) % n] = 1.0
+    pins = np.zeros(n)
+    pins[::25] = 1.0
+    A0 = np.zeros((6, 6))
+    A0[:3, 3:] = np.eye(3)
+    ob = DistributedObserver(W, pins, 80.0, A0, np.random.default_rng(0).normal(size=(n, 3)))
+    sparse = ObserverIntegrator(ob, 0.005)
+    monkeypatch.setattr(observer_module, "SPARSE_TOLERANCE", 0.0)
+    dense = ObserverIntegrator(ob, 0.005)
+    assert not isinstance(sparse._transition, np.ndarray) and isinstance(dense._transition, np.ndarray)
+    assert sparse._transition.nnz < 0.25 * dense._transition.size  # the point of it
+    z, x0 = 10 * np.random.default_rng(1).normal(size=(n, 6)), np.array([1.0, 2.0, 3.0, 0.1, 0.2, 0.3])
+    for _ in range(50):
+        a, b = sparse.step(z, x0), dense.step(z, x0)
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-13 * np.abs(b).max())
+        z = b

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from quadsim.sim.kernels import body_rates_to_euler_rates_into, quat_to_euler_into
+
 
 def euler_to_matrix(euler: np.ndarray) -> np.ndarray:
     """Rotation matrices ``R = Rz(ψ) Ry(θ) Rx(φ)`` (body to world), shape ``(..., 3, 3)``."""
@@ -44,6 +46,10 @@ def quat_to_euler(quat: np.ndarray) -> np.ndarray:
     The pitch is clipped to ``[-π/2, π/2]``; at ``|θ| = π/2`` the ZYX chart is singular.
     """
     q = np.asarray(quat, dtype=float)
+    if q.ndim == 2:  # the per-step case, (N, 4): one compiled call
+        out = np.empty((q.shape[0], 3))
+        quat_to_euler_into(out, np.ascontiguousarray(q))
+        return out
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     yy = y * y
     out = np.empty(q.shape[:-1] + (3,))
@@ -94,6 +100,10 @@ def body_rates_to_euler_rates(euler: np.ndarray, omega_body: np.ndarray) -> np.n
     """
     euler = np.asarray(euler, dtype=float)
     w = np.asarray(omega_body, dtype=float)
+    if euler.ndim == 2 and w.shape == euler.shape:  # the per-step case, (N, 3): one compiled call
+        out = np.empty(w.shape)
+        body_rates_to_euler_rates_into(out, np.ascontiguousarray(euler), np.ascontiguousarray(w))
+        return out
     sf, cf = np.sin(euler[..., 0]), np.cos(euler[..., 0])
     ct = np.cos(euler[..., 1])
     q, r = w[..., 1], w[..., 2]

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from quadsim.sim.faults import FaultSchedule
+from quadsim.sim.kernels import all_within
 
 
 @dataclass
@@ -154,12 +155,8 @@ def surely_sane(state: TeamState, max_position: float, max_speed: float, max_rat
     when it fails, :func:`first_bad_quad` decides.
     """
     c = 1.0 / np.sqrt(3.0)
-    return bool(
-        np.abs(state.p).max() < c * max_position
-        and np.abs(state.v).max() < c * max_speed
-        and np.abs(state.euler_rate).max() < c * max_rate
-        and np.abs(state.euler[:, 1]).max() < PITCH_LIMIT
-    )
+    arrays = [np.ascontiguousarray(a, dtype=float) for a in (state.p, state.v, state.euler, state.euler_rate)]
+    return bool(all_within(*arrays, c * max_position, c * max_speed, c * max_rate, PITCH_LIMIT))
 
 
 def first_bad_quad(state: TeamState, max_position: float, max_speed: float, max_rate: float) -> tuple[int, str] | None:

@@ -1,0 +1,204 @@
+"""Compiled per-step kernels of the rotor-effectiveness pipeline (numba, loops over the team).
+
+The controller runs these at every attitude step (200 Hz on the paper scenario).  Written as
+batched numpy they are a few dozen tiny array operations each, and on small teams numpy's
+per-call overhead (≈ 1 µs a call) is the whole cost: about 1 ms per step for the estimator
+alone.  Here each is one compiled call whose cost is the arithmetic.
+
+The maths is that of :mod:`.effectiveness` — :func:`measured_outputs`,
+:class:`EffectivenessEstimator` and :class:`FaultDetector` document it and call these
+kernels; the tests there check them against closed-form answers (weighted least squares,
+scipy's rotations).  Compiled on first use and cached on disk (:func:`.jit.compiled`): importing
+this module compiles nothing.  Model-free: data arrays in, data arrays out.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .jit import compiled
+
+__all__ = ["measured_outputs_into", "rls_update", "detector_update", "csr_matvec"]
+
+
+@compiled
+def _thrust_axis_z_dot(ax, ay, az, phi, theta, psi):
+    """``a · R(Θ) e3`` for ZYX Euler angles (:func:`.effectiveness.thrust_axis`)."""
+    sf, cf = math.sin(phi), math.cos(phi)
+    st, ct = math.sin(theta), math.cos(theta)
+    ss, cs = math.sin(psi), math.cos(psi)
+    return ax * (cf * st * cs + sf * ss) + ay * (cf * st * ss - sf * cs) + az * (cf * ct)
+
+
+@compiled
+def _body_rate(phi, theta, dphi, dtheta, dpsi):
+    """``ω = W(Θ) dΘ`` (:func:`.effectiveness.euler_rate_matrix`)."""
+    sf, cf = math.sin(phi), math.cos(phi)
+    st, ct = math.sin(theta), math.cos(theta)
+    return dphi - st * dpsi, cf * dtheta + sf * ct * dpsi, -sf * dtheta + cf * ct * dpsi
+
+
+@compiled
+def _wrap(a):
+    """Angle wrapped to ``[−π, π)``, as ``np.mod(a + π, 2π) − π``."""
+    two_pi = 2.0 * math.pi
+    r = (a + math.pi) % two_pi  # Python's (and numba's) float % has the sign of the divisor, as np.mod
+    return r - math.pi
+
+
+@compiled
+def measured_outputs_into(out, rate_weight, v_prev, v, euler_prev, euler, rate_prev, rate, dt, gravity, rate_scale):
+    """Outputs ``y = [f, ω̇]`` of one interval, ``(N, 4)``, and the sample weights, ``(N,)``, in place.
+
+    ``f = ((v − v_prev)/dt + g e3)·R(Θ_mid) e3`` and ``ω̇ = (W(Θ)dΘ − W(Θ_prev)dΘ_prev)/dt``
+    (see :func:`.effectiveness.measured_outputs`); ``rate_weight = 1 / (1 + |W(Θ)dΘ|² / rate_scale²)``
+    (pass ``rate_scale = inf`` for weights of 1).
+    """
+    n = v.shape[0]
+    for i in range(n):
+        ax = (v[i, 0] - v_prev[i, 0]) / dt
+        ay = (v[i, 1] - v_prev[i, 1]) / dt
+        az = (v[i, 2] - v_prev[i, 2]) / dt + gravity
+        mid0 = euler_prev[i, 0] + 0.5 * _wrap(euler[i, 0] - euler_prev[i, 0])
+        mid1 = euler_prev[i, 1] + 0.5 * _wrap(euler[i, 1] - euler_prev[i, 1])
+        mid2 = euler_prev[i, 2] + 0.5 * _wrap(euler[i, 2] - euler_prev[i, 2])
+        out[i, 0] = _thrust_axis_z_dot(ax, ay, az, mid0, mid1, mid2)
+        px, py, pz = _body_rate(euler_prev[i, 0], euler_prev[i, 1], rate_prev[i, 0], rate_prev[i, 1], rate_prev[i, 2])
+        wx, wy, wz = _body_rate(euler[i, 0], euler[i, 1], rate[i, 0], rate[i, 1], rate[i, 2])
+        out[i, 1] = (wx - px) / dt
+        out[i, 2] = (wy - py) / dt
+        out[i, 3] = (wz - pz) / dt
+        rate_weight[i] = 1.0 / (1.0 + (wx * wx + wy * wy + wz * wz) / (rate_scale * rate_scale))
+
+
+@compiled
+def rls_update(rho, P, resid_var, Bw, cw, sigma, y, u, weight, samples, lam, rho_min, rho_max, p_min, p_max):
+    """One forgetting-RLS sample for every quadrotor, in place (:meth:`.EffectivenessEstimator.update`).
+
+    Per quadrotor, with ``M̃ = w diag(σ)⁻¹ B diag(u)`` and ``e = w (y/σ − c̃ − M̃ ρ̂)``::
+
+        S = λ I + M̃ P M̃ᵀ,  ρ̂ += (M̃P)ᵀ S⁻¹ e,  P ← sym((P − (M̃P)ᵀ S⁻¹ M̃P) / λ),
+
+    then the eigenvalues of P are clipped to ``[p_min, p_max]`` where the trace exceeds
+    ``p_max`` (or always when ``p_min > 0``), the residual variance is updated from the
+    normalised innovation ``eᵀ (I + M̃PM̃ᵀ/(1 + λ))⁻¹ e / 4`` with the running weight of
+    ``samples`` (the count *after* this sample), and ρ̂ is clipped to ``[rho_min, rho_max]``.
+    """
+    n = rho.shape[0]
+    Mw = np.empty((4, 4))
+    MP = np.empty((4, 4))
+    S = np.empty((4, 4))
+    rhs = np.empty((4, 5))
+    e = np.empty(4)
+    ew = max(1.0 - lam, 1.0 / (samples + 1))
+    for q in range(n):
+        w = weight[q]
+        for i in range(4):
+            acc = y[q, i] / sigma[q, i] - cw[q, i]
+            for j in range(4):
+                Mw[i, j] = Bw[q, i, j] * u[q, j]
+                acc -= Mw[i, j] * rho[q, j]
+            e[i] = acc * w
+            for j in range(4):
+                Mw[i, j] *= w
+        for i in range(4):
+            for j in range(4):
+                acc = 0.0
+                for k in range(4):
+                    acc += Mw[i, k] * P[q, k, j]
+                MP[i, j] = acc
+        for i in range(4):
+            for j in range(4):
+                acc = 0.0
+                for k in range(4):
+                    acc += MP[i, k] * Mw[j, k]
+                S[i, j] = acc  # M̃ P M̃ᵀ for now
+        A = S.copy()
+        for i in range(4):
+            A[i, i] += lam
+            for j in range(4):
+                rhs[i, j] = MP[i, j]
+            rhs[i, 4] = e[i]
+        sol = np.linalg.solve(A, rhs)
+        for j in range(4):
+            acc = 0.0
+            for i in range(4):
+                acc += MP[i, j] * sol[i, 4]
+            rho[q, j] += acc
+        Pn = np.empty((4, 4))
+        for i in range(4):
+            for j in range(4):
+                acc = 0.0
+                for k in range(4):
+                    acc += MP[k, i] * sol[k, j]
+                Pn[i, j] = (P[q, i, j] - acc) / lam
+        trace = 0.0
+        for i in range(4):
+            trace += Pn[i, i]
+            for j in range(i + 1, 4):
+                s = 0.5 * (Pn[i, j] + Pn[j, i])
+                Pn[i, j] = s
+                Pn[j, i] = s
+        # the eigenvalue ceiling: λ_max ≤ trace, so nothing can exceed p_max where the trace does not
+        if p_min > 0 or trace > p_max:
+            ev, V = np.linalg.eigh(Pn)
+            for k in range(4):
+                ev[k] = min(max(ev[k], p_min), p_max)
+            for i in range(4):
+                for j in range(4):
+                    acc = 0.0
+                    for k in range(4):
+                        acc += V[i, k] * ev[k] * V[j, k]
+                    Pn[i, j] = acc
+        for i in range(4):
+            for j in range(4):
+                P[q, i, j] = Pn[i, j]
+        # normalised innovation squared against I + M̃PM̃ᵀ/(1 + λ)
+        for i in range(4):
+            for j in range(4):
+                A[i, j] = S[i, j] / (1.0 + lam)
+            A[i, i] += 1.0
+        z = np.linalg.solve(A, e.copy())
+        nis = 0.0
+        for i in range(4):
+            nis += e[i] * z[i]
+        resid_var[q] = (1.0 - ew) * resid_var[q] + ew * (nis / 4.0)
+        for j in range(4):
+            rho[q, j] = min(max(rho[q, j], rho_min), rho_max)
+
+
+@compiled
+def detector_update(flags, below_since, first, t, level, raise_level, clear_level, dwell):
+    """Dwell-and-hysteresis fault flags, in place (:meth:`.FaultDetector.update`).
+
+    A rotor below ``raise_level`` since ``t_b`` is flagged once ``t − t_b ≥ dwell`` (less a
+    round-off allowance of ``1e−9·max(1, dwell)``); a flag clears above ``clear_level``; the
+    first raise time is kept (NaN until then).
+    """
+    tol = dwell - 1e-9 * max(1.0, dwell)
+    n = flags.shape[0]
+    for q in range(n):
+        for j in range(4):
+            x = level[q, j]
+            below = x < raise_level
+            if below:
+                if math.isnan(below_since[q, j]):
+                    below_since[q, j] = t
+            else:
+                below_since[q, j] = np.nan
+            held = below and (t - below_since[q, j] >= tol)
+            if held and not flags[q, j] and math.isnan(first[q, j]):
+                first[q, j] = t
+            flags[q, j] = (flags[q, j] or held) and not (x > clear_level)
+
+
+@compiled
+def csr_matvec(indptr, indices, data, x, out):
+    """``out = A x`` for ``A`` in compressed sparse rows (scipy's ``indptr, indices, data``), in place."""
+    for i in range(indptr.shape[0] - 1):
+        acc = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            acc += data[k] * x[indices[k]]
+        out[i] = acc

@@ -1,0 +1,59 @@
+"""Compiled per-step kernels of the simulator (numba): measurement conversion and the sanity test.
+
+Each replaces a dozen tiny numpy calls on ``(N, 3)``/``(N, 4)`` arrays, whose per-call overhead
+(≈ 1 µs) was the whole cost on small teams.  The maths is that of :mod:`quadsim.sim.rotations`
+and :func:`quadsim.sim.plants.base.surely_sane`, which call these for 2-D inputs; the tests
+check the two paths against each other and against scipy.  Compiled on first use and cached on
+disk (:func:`quadsim.controllers.jit.compiled`): importing this module compiles nothing.
+"""
+
+from __future__ import annotations
+
+import math
+
+from quadsim.controllers.jit import compiled
+
+__all__ = ["quat_to_euler_into", "body_rates_to_euler_rates_into", "all_within"]
+
+
+@compiled
+def quat_to_euler_into(out, quat):
+    """ZYX Euler angles of unit quaternions ``[w, x, y, z]``, ``(N, 3)`` from ``(N, 4)``, in place.
+
+    The same formulas as :func:`quadsim.sim.rotations.quat_to_euler` (pitch argument clipped to [−1, 1]).
+    """
+    for i in range(quat.shape[0]):
+        w, x, y, z = quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3]
+        yy = y * y
+        out[i, 0] = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + yy))
+        s = 2.0 * (w * y - z * x)
+        out[i, 1] = math.asin(min(max(s, -1.0), 1.0))
+        out[i, 2] = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (yy + z * z))
+
+
+@compiled
+def body_rates_to_euler_rates_into(out, euler, omega):
+    """``dΘ = W(Θ)⁻¹ ω_body`` in closed form, ``(N, 3)``, in place (singular at ``cos θ = 0``)."""
+    for i in range(euler.shape[0]):
+        sf, cf = math.sin(euler[i, 0]), math.cos(euler[i, 0])
+        ct = math.cos(euler[i, 1])
+        q, r = omega[i, 1], omega[i, 2]
+        psi_rate = (sf * q + cf * r) / ct
+        out[i, 2] = psi_rate
+        out[i, 0] = omega[i, 0] + math.sin(euler[i, 1]) * psi_rate
+        out[i, 1] = cf * q - sf * r
+
+
+@compiled
+def all_within(p, v, euler, euler_rate, p_lim, v_lim, rate_lim, pitch_lim):
+    """True iff every ``|p|, |v|, |dΘ|`` component is below its limit and every ``|θ|`` below ``pitch_lim``.
+
+    A NaN fails every comparison, so a non-finite state is never "within".
+    """
+    for i in range(p.shape[0]):
+        for k in range(3):
+            if not (abs(p[i, k]) < p_lim and abs(v[i, k]) < v_lim and abs(euler_rate[i, k]) < rate_lim):
+                return False
+        if not abs(euler[i, 1]) < pitch_lim:
+            return False
+    return True

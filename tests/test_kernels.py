@@ -1,0 +1,82 @@
+"""The compiled per-step kernels against the numpy formulas they replace (and scipy).
+
+quadsim.sim.kernels and quadsim.controllers.kernels are numba loops over the team; the
+numpy versions (general shapes) remain for offline use, so each kernel is checked against
+that path on random inputs.  Tolerance: both evaluate the same closed-form expressions in
+float64, in possibly different operation order, so they agree to a few ulps (1e-13 here).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from quadsim.controllers.effectiveness import euler_rate_matrix, measured_outputs
+from quadsim.controllers.kernels import measured_outputs_into
+from scipy.spatial.transform import Rotation
+
+from quadsim.sim.kernels import all_within
+from quadsim.sim.plants.base import PITCH_LIMIT, SANE_BOUNDS, TeamState, first_bad_quad, surely_sane
+from quadsim.sim.rotations import body_rates_to_euler_rates, quat_to_euler
+
+RNG = np.random.default_rng(11)
+
+
+def test_quat_to_euler_kernel_matches_scipy_and_the_numpy_path():
+    quat_xyzw = Rotation.random(64, random_state=3).as_quat()
+    quat = quat_xyzw[:, [3, 0, 1, 2]]
+    fast = quat_to_euler(quat)  # (N, 4): the kernel
+    general = quat_to_euler(quat[None])[0]  # (1, N, 4): the numpy path
+    np.testing.assert_allclose(fast, general, atol=1e-13)
+    ref = Rotation.from_quat(quat_xyzw).as_euler("ZYX")[:, ::-1]
+    np.testing.assert_allclose(fast, ref, atol=1e-12)
+
+
+def test_body_rates_kernel_matches_the_numpy_path_and_inverts_W():
+    euler = RNG.uniform([-1.2, -1.2, -np.pi], [1.2, 1.2, np.pi], (40, 3))
+    omega = RNG.normal(0, 2, (40, 3))
+    fast = body_rates_to_euler_rates(euler, omega)
+    general = body_rates_to_euler_rates(euler[None], omega[None])[0]
+    np.testing.assert_allclose(fast, general, atol=1e-13)
+    np.testing.assert_allclose(np.einsum("nij,nj->ni", euler_rate_matrix(euler), fast), omega, atol=1e-12)
+
+
+@pytest.mark.parametrize("poison", [None, "nan", "position", "pitch"])
+def test_sanity_kernel_agrees_with_the_norm_rule(poison):
+    n = 5
+    state = [RNG.normal(0, 1, (n, 3)) for _ in range(4)]
+    state[2][:, 1] = np.clip(state[2][:, 1], -1.0, 1.0)
+    if poison == "nan":
+        state[1][3, 2] = np.nan
+    elif poison == "position":
+        state[0][2, 0] = 2 * SANE_BOUNDS["max_position"]
+    elif poison == "pitch":
+        state[2][4, 1] = PITCH_LIMIT + 1e-6
+    ts = TeamState(*state)
+    c = 1 / np.sqrt(3)
+    expected = bool(
+        np.abs(ts.p).max() < c * SANE_BOUNDS["max_position"]
+        and np.abs(ts.v).max() < c * SANE_BOUNDS["max_speed"]
+        and np.abs(ts.euler_rate).max() < c * SANE_BOUNDS["max_rate"]
+        and np.abs(ts.euler[:, 1]).max() < PITCH_LIMIT
+    )
+    assert surely_sane(ts, **SANE_BOUNDS) is expected
+    assert expected is (poison is None)
+    if not expected:
+        assert first_bad_quad(ts, **SANE_BOUNDS) is not None
+    # non-contiguous views (columns of a state array) work as well
+    x = np.concatenate(state, axis=1)
+    assert all_within(x[:, 0:3], x[:, 3:6], x[:, 6:9], x[:, 9:12], c * 1e4, c * 1e3, c * 1e3, PITCH_LIMIT) is expected
+
+
+def test_measured_outputs_kernel_matches_the_numpy_function_and_the_rate_weight():
+    n, dt, g, scale = 6, 0.005, 9.81, 4.0
+    v0, v1 = RNG.normal(0, 1, (n, 3)), RNG.normal(0, 1, (n, 3))
+    e0 = RNG.uniform([-0.8, -0.8, -np.pi], [0.8, 0.8, np.pi], (n, 3))
+    e1 = e0 + RNG.normal(0, 0.05, (n, 3))
+    e1[0, 2] = e0[0, 2] + 2 * np.pi - 0.01  # a yaw crossing ±π: the wrap must match
+    r0, r1 = RNG.normal(0, 1, (n, 3)), RNG.normal(0, 1, (n, 3))
+    y, w = np.empty((n, 4)), np.empty(n)
+    measured_outputs_into(y, w, v0, v1, e0, e1, r0, r1, dt, g, scale)
+    np.testing.assert_allclose(y, measured_outputs(v0, v1, e0, e1, r0, r1, dt, g), rtol=1e-12, atol=1e-10)
+    omega = np.einsum("nij,nj->ni", euler_rate_matrix(e1), r1)
+    np.testing.assert_allclose(w, 1 / (1 + (omega**2).sum(axis=1) / scale**2), rtol=1e-13)
