@@ -9,7 +9,22 @@ from __future__ import annotations
 
 import numpy as np
 
+from quadsim.controllers.effectiveness import euler_rate_matrix as body_rate_matrix
+from quadsim.controllers.effectiveness import thrust_axis as thrust_direction
 from quadsim.sim.kernels import body_rates_to_euler_rates_into, quat_to_euler_into
+
+# W(Θ) (ω_body = W(Θ) dΘ) and R(Θ) e3 (the thrust direction of (5) and (17)) are the controllers'
+# own functions: one definition on both sides of the model-free boundary (which only forbids the
+# controllers from importing the simulator)
+__all__ = [
+    "body_rate_matrix",
+    "thrust_direction",
+    "euler_to_matrix",
+    "quat_to_euler",
+    "euler_to_quat",
+    "body_rates_to_euler_rates",
+    "euler_rates_to_body_rates",
+]
 
 
 def euler_to_matrix(euler: np.ndarray) -> np.ndarray:
@@ -29,15 +44,6 @@ def euler_to_matrix(euler: np.ndarray) -> np.ndarray:
     R[..., 2, 1] = ct * sf
     R[..., 2, 2] = ct * cf
     return R
-
-
-def thrust_direction(euler: np.ndarray) -> np.ndarray:
-    """Body z axis in the world, ``R(Θ) e3`` (the vector that (5) and (17) use), ``(..., 3)``."""
-    euler = np.asarray(euler, dtype=float)
-    sf, cf = np.sin(euler[..., 0]), np.cos(euler[..., 0])
-    st, ct = np.sin(euler[..., 1]), np.cos(euler[..., 1])
-    ss, cs = np.sin(euler[..., 2]), np.cos(euler[..., 2])
-    return np.stack([cs * st * cf + ss * sf, ss * st * cf - cs * sf, ct * cf], axis=-1)
 
 
 def quat_to_euler(quat: np.ndarray) -> np.ndarray:
@@ -76,21 +82,6 @@ def euler_to_quat(euler: np.ndarray) -> np.ndarray:
         ],
         axis=-1,
     )
-
-
-def body_rate_matrix(euler: np.ndarray) -> np.ndarray:
-    """``W(Θ)`` with ``ω_body = W(Θ) dΘ`` (docs/paper-notes.md §3), shape ``(..., 3, 3)``."""
-    euler = np.asarray(euler, dtype=float)
-    sf, cf = np.sin(euler[..., 0]), np.cos(euler[..., 0])
-    st, ct = np.sin(euler[..., 1]), np.cos(euler[..., 1])
-    W = np.zeros(euler.shape[:-1] + (3, 3))
-    W[..., 0, 0] = 1.0
-    W[..., 0, 2] = -st
-    W[..., 1, 1] = cf
-    W[..., 1, 2] = sf * ct
-    W[..., 2, 1] = -sf
-    W[..., 2, 2] = cf * ct
-    return W
 
 
 def body_rates_to_euler_rates(euler: np.ndarray, omega_body: np.ndarray) -> np.ndarray:
