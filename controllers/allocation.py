@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .kernels import allocate_into
+
 #: G_m of eq. (4), rotor layout of docs/decisions.md E1.
 G_M = np.array(
     [
@@ -24,7 +26,9 @@ def allocate(u_tau: np.ndarray, u_z: np.ndarray) -> np.ndarray:
     u_tau : (N, 3) attitude inputs ``[u_φ, u_θ, u_ψ]``
     u_z : (N,) collective input
     """
-    return np.concatenate([u_tau, u_z[:, None]], axis=1) @ G_M_INV.T
+    out = np.empty((len(u_z), 4))
+    allocate_into(out, np.ascontiguousarray(u_tau, dtype=float), np.ascontiguousarray(u_z, dtype=float), G_M_INV)
+    return out
 
 
 def virtual_inputs(rotor_cmd: np.ndarray) -> np.ndarray:

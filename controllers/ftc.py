@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .kernels import bound_compensation, signed_compensation
+
 
 def _magnitude(Ru: np.ndarray, per_channel: bool) -> np.ndarray:
     """``‖R u*‖`` per quadrotor ``(N, 1)``, or ``|R u*|`` per input channel ``(N, m)``."""
@@ -114,14 +116,15 @@ class Compensator:
         self.applied = self.u_hat
         if self.config.signed:
             return self._signed_step(u_star, dt)
-        sigma = self.sigma(t)
-        per = self.config.per_channel
-        mag = _magnitude(u_star * self.r_diag, per)  # shared by the law and the estimator
-        u = compensated_input(u_star, self.r_diag, self.u_hat, sigma, per, mag)
-        rate = estimator_rate(u_star, self.r_diag, self.u_hat, sigma, self.config.k_sigma, per, mag)
-        self.u_hat = self.u_hat + dt * rate
-        if self.config.mode == "practical":
-            self.u_hat = np.clip(self.u_hat, 0.0, self.config.u_hat_max)
+        c = self.config
+        # compensated_input and estimator_rate (the maths), in one compiled call for the team
+        u_star = np.ascontiguousarray(u_star, dtype=float)
+        u, u_hat = np.empty_like(u_star), np.empty_like(self.u_hat)
+        clip_max = c.u_hat_max if c.mode == "practical" else -1.0  # projection onto [0, û_max] (practical) or none
+        bound_compensation(
+            u, _columns(u_hat), u_star, self.r_diag, _columns(self.u_hat), self.sigma(t), c.k_sigma, dt, c.per_channel, clip_max
+        )
+        self.u_hat = u_hat
         return u
 
     def _signed_step(self, u_star: np.ndarray, dt: float) -> np.ndarray:
@@ -134,7 +137,13 @@ class Compensator:
         ``|û| ≤ û_max``.
         """
         c = self.config
-        u = u_star + self.u_hat
-        rate = c.k_sigma * (u_star * self.r_diag - c.leak * self.u_hat)
-        self.u_hat = np.clip(self.u_hat + dt * rate, -c.u_hat_max, c.u_hat_max)
+        u_star = np.ascontiguousarray(u_star, dtype=float)
+        u, u_hat = np.empty_like(u_star), np.empty_like(self.u_hat)
+        signed_compensation(u, u_hat, u_star, self.r_diag, self.u_hat, c.k_sigma, c.leak, dt, c.u_hat_max)
+        self.u_hat = u_hat
         return u
+
+
+def _columns(u_hat: np.ndarray) -> np.ndarray:
+    """``û`` as ``(N, k)``: a one-column view of the paper's single estimate per quadrotor."""
+    return u_hat if u_hat.ndim == 2 else u_hat[:, None]

@@ -20,7 +20,16 @@ import numpy as np
 
 from .jit import compiled
 
-__all__ = ["measured_outputs_into", "rls_update", "detector_update", "csr_matvec"]
+__all__ = [
+    "measured_outputs_into",
+    "rls_update",
+    "detector_update",
+    "csr_matvec",
+    "bound_compensation",
+    "signed_compensation",
+    "affine_policy",
+    "allocate_into",
+]
 
 
 @compiled
@@ -202,3 +211,70 @@ def csr_matvec(indptr, indices, data, x, out):
         for k in range(indptr[i], indptr[i + 1]):
             acc += data[k] * x[indices[k]]
         out[i] = acc
+
+
+# --------------------------------------------------------------------------- compensation (14)/(15), (22)/(23)
+
+
+@compiled
+def bound_compensation(out, u_hat_next, u_star, r_diag, u_hat, sigma, k_sigma, dt, per_channel, clip_max):
+    """Law (14)/(22) and one forward-Euler step of estimator (15)/(23), in place.
+
+    ``u = ½ u* + û² R u* / (‖R u*‖ û + σ)``, ``û_next = û + dt (−k_σ σ û + 2 k_σ ‖R u*‖)``,
+    with ``‖·‖`` the 2-norm over the channels, or each channel's magnitude when ``per_channel``
+    (``u_hat`` is then ``(N, m)``, else ``(N, 1)``).  ``û_next`` is projected onto ``[0, clip_max]``
+    when ``clip_max ≥ 0`` (practical mode); pass ``clip_max < 0`` for the paper's unprojected law.
+    """
+    n, m = u_star.shape
+    for i in range(n):
+        norm2 = 0.0
+        for j in range(m):
+            ru = u_star[i, j] * r_diag[j]
+            norm2 += ru * ru
+        for j in range(m):
+            ru = u_star[i, j] * r_diag[j]
+            mag = abs(ru) if per_channel else math.sqrt(norm2)
+            k = j if per_channel else 0
+            h = u_hat[i, k]
+            out[i, j] = 0.5 * u_star[i, j] + h * h / (mag * h + sigma) * ru
+            if per_channel or j == 0:
+                nxt = h + dt * (-k_sigma * sigma * h + 2.0 * k_sigma * mag)
+                if clip_max >= 0.0:
+                    nxt = min(max(nxt, 0.0), clip_max)
+                u_hat_next[i, k] = nxt
+
+
+@compiled
+def signed_compensation(out, u_hat_next, u_star, r_diag, u_hat, k_sigma, leak, dt, u_hat_max):
+    """``u = u* + û``, ``û_next = clip(û + dt k_σ (R u* − λ û), ±û_max)``, in place (the practical signed variant)."""
+    n, m = u_star.shape
+    for i in range(n):
+        for j in range(m):
+            h = u_hat[i, j]
+            out[i, j] = u_star[i, j] + h
+            nxt = h + dt * (k_sigma * (u_star[i, j] * r_diag[j] - leak * h))
+            u_hat_next[i, j] = min(max(nxt, -u_hat_max), u_hat_max)
+
+
+# --------------------------------------------------------------------------- policies and allocation
+
+
+@compiled
+def affine_policy(out, X, lin, const):
+    """``u_i = X_iᵀ L_i + c_i`` for the team, in place: ``X`` (N, n), ``lin`` (N, n, m), ``const`` (N, m)."""
+    n_quads, n = X.shape
+    m = const.shape[1]
+    for i in range(n_quads):
+        for j in range(m):
+            acc = 0.0
+            for k in range(n):
+                acc += X[i, k] * lin[i, k, j]
+            out[i, j] = acc + const[i, j]
+
+
+@compiled
+def allocate_into(out, u_tau, u_z, g_inv):
+    """Rotor commands ``ω̄² = G⁻¹ [u_τ; u_z]`` for the team, eq. (4), in place."""
+    for i in range(u_tau.shape[0]):
+        for r in range(4):
+            out[i, r] = g_inv[r, 0] * u_tau[i, 0] + g_inv[r, 1] * u_tau[i, 1] + g_inv[r, 2] * u_tau[i, 2] + g_inv[r, 3] * u_z[i]

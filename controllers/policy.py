@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from .bases import PolynomialBasis
+from .kernels import affine_policy
 
 
 class PolynomialPolicy:
@@ -38,7 +39,7 @@ class PolynomialPolicy:
             lin = basis.linear_indices() if 1 in basis.degrees else []
             self._lin = np.ascontiguousarray(self.input_map.T @ weights[:, lin, :])  # (N, n, m) on X
             c = basis.constant_index()
-            self._const = weights[:, c, :].copy() if c is not None else np.zeros((weights.shape[0], weights.shape[2]))
+            self._const = np.ascontiguousarray(weights[:, c, :]) if c is not None else np.zeros((weights.shape[0], weights.shape[2]))
 
     @classmethod
     def linear(cls, gain: np.ndarray, offset: np.ndarray | None = None) -> "PolynomialPolicy":
@@ -58,8 +59,11 @@ class PolynomialPolicy:
 
     def __call__(self, X: np.ndarray) -> np.ndarray:
         """``(N, m)`` inputs for states ``X`` shaped ``(N, n)``."""
-        if self._affine:
-            return (X[:, None, :] @ self._lin)[:, 0, :] + self._const
+        if self._affine:  # X_iᵀ L_i + c_i, one compiled call for the team
+            X = np.ascontiguousarray(X, dtype=float)
+            out = np.empty(self._const.shape)
+            affine_policy(out, X, self._lin, self._const)
+            return out
         return np.einsum("nf,nfm->nm", self.basis(X @ self.input_map.T), self.weights)
 
     @property

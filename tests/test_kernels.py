@@ -80,3 +80,53 @@ def test_measured_outputs_kernel_matches_the_numpy_function_and_the_rate_weight(
     np.testing.assert_allclose(y, measured_outputs(v0, v1, e0, e1, r0, r1, dt, g), rtol=1e-12, atol=1e-10)
     omega = np.einsum("nij,nj->ni", euler_rate_matrix(e1), r1)
     np.testing.assert_allclose(w, 1 / (1 + (omega**2).sum(axis=1) / scale**2), rtol=1e-13)
+
+
+@pytest.mark.parametrize(
+    "config",
+    [
+        dict(k_sigma=0.3, u_hat0=0.4),  # the paper's law, one û per quadrotor
+        dict(k_sigma=0.3, u_hat0=0.4, mode="practical", sigma_floor=0.2, u_hat_max=0.45),  # projected
+        dict(k_sigma=0.3, u_hat0=0.4, mode="practical", sigma_floor=0.2, per_channel=True),
+        dict(k_sigma=0.3, u_hat0=0.0, mode="practical", per_channel=True, signed=True, leak=0.5, u_hat_max=0.05),
+    ],
+)
+def test_compensator_step_is_laws_14_15_and_the_signed_variant(config):
+    """Compensator.step (one compiled call) against compensated_input and estimator_rate (numpy, eqs (14)/(15))."""
+    from quadsim.controllers.ftc import Compensator, CompensatorConfig, compensated_input, estimator_rate
+
+    cfg = CompensatorConfig(**config)
+    n, r = 4, np.array([1.0, 2.0, 0.5])
+    comp = Compensator(n, r, cfg)
+    for k in range(20):
+        t, dt = 0.02 * k, 0.02
+        u_star = RNG.normal(0, 1, (n, 3))
+        before = comp.u_hat.copy()
+        u = comp.step(t, u_star, dt)
+        if cfg.signed:
+            expected_u = u_star + before
+            expected_hat = np.clip(before + dt * cfg.k_sigma * (u_star * r - cfg.leak * before), -cfg.u_hat_max, cfg.u_hat_max)
+        else:
+            sigma = comp.sigma(t)
+            expected_u = compensated_input(u_star, r, before, sigma, cfg.per_channel)
+            expected_hat = before + dt * estimator_rate(u_star, r, before, sigma, cfg.k_sigma, cfg.per_channel)
+            if cfg.mode == "practical":
+                expected_hat = np.clip(expected_hat, 0.0, cfg.u_hat_max)
+        np.testing.assert_allclose(u, expected_u, rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(comp.u_hat, expected_hat, rtol=1e-13, atol=1e-15)
+        assert np.array_equal(comp.applied, before)
+    if cfg.mode == "practical" and np.isfinite(cfg.u_hat_max):
+        assert np.abs(comp.u_hat).max() == cfg.u_hat_max  # the projection acted (the case is not vacuous)
+
+
+def test_affine_policy_and_allocation_kernels_are_the_matrix_products():
+    from quadsim.controllers.allocation import G_M, allocate
+    from quadsim.controllers.policy import PolynomialPolicy
+
+    n = 5
+    gain, offset = RNG.normal(0, 1, (n, 3, 12)), RNG.normal(0, 1, (n, 3))
+    X = RNG.normal(0, 1, (n, 12))
+    np.testing.assert_allclose(PolynomialPolicy.linear(gain, offset)(X), offset - np.einsum("nmk,nk->nm", gain, X), rtol=1e-12, atol=1e-13)
+    u_tau, u_z = RNG.normal(0, 1, (n, 3)), RNG.uniform(5, 10, n)
+    w = allocate(u_tau, u_z)
+    np.testing.assert_allclose(w @ G_M.T, np.column_stack([u_tau, u_z]), atol=1e-13)  # G_m ω̄² = [u_τ; u_z], eq. (4)
