@@ -80,7 +80,8 @@ def cmd_compare(args) -> int:
     scenario = _load(args)
     out = _out_dir(args, scenario, "compare")
     report = compare(
-        scenario, _csv(args.controllers), _csv(args.plants), out, progress=not args.quiet, cache=_cache(args), threshold=args.threshold
+        scenario, _csv(args.controllers), _csv(args.plants), out, progress=not args.quiet, cache=_cache(args),
+        threshold=args.threshold, workers=args.workers, scheduler=args.scheduler,
     )
     print(comparison_table(report))
     print(f"outputs in {out}/")
@@ -112,6 +113,8 @@ def cmd_envelope(args) -> int:
         out_dir=out,
         progress=not args.quiet,
         cache=_cache(args),
+        workers=args.workers,
+        scheduler=args.scheduler,
     )
     print(envelope_table(report))
     print(f"outputs in {out}/")
@@ -217,6 +220,18 @@ def build_parser() -> argparse.ArgumentParser:
         sp.set_defaults(func=func)
         return sp
 
+    def parallel_args(sp, what: str, note: str = ""):
+        sp.add_argument(
+            "--workers", type=int, default=None, metavar="N",
+            help=f"worker processes of the embedded Dask cluster, one thread each, flying the {what} "
+            "(default: one per core; 0: in this process, no Dask)",
+        )
+        sp.add_argument(
+            "--scheduler", default=None, metavar="ADDRESS",
+            help="address of a running `dask scheduler` (tcp://host:8786) to use instead of an embedded cluster "
+            f"(--workers ignored){note}",
+        )
+
     def scenario_args(sp, learns: bool = True):
         sp.add_argument("scenario", help="scenario YAML file, or the name of a shipped scenario (see `quadsim scenarios`)")
         sp.add_argument("--out", help="output folder (default: runs/<scenario name>[_<command>] in the working folder)")
@@ -239,7 +254,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp = add("learn", "learn the position and attitude policies from flight data (off-policy IRL)", cmd_learn)
     scenario_args(sp)
 
-    sp = add("compare", "fly several controllers on several plants under the scenario's faults", cmd_compare)
+    sp = add(
+        "compare", "fly several controllers on several plants under the scenario's faults (in parallel on Dask)", cmd_compare
+    )
     scenario_args(sp)
     sp.add_argument(
         "--controllers", default="ftc,ftc_practical,nominal,model_based,realloc,ftc_realloc", help="comma-separated controller names"
@@ -248,8 +265,12 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument(
         "--threshold", type=float, default=0.2, help="a controller holds the formation at or below this worst post-fault RMS [m]"
     )
+    parallel_args(sp, "runs", note="; each run's directory is written by its worker, so the workers must see --out")
 
-    sp = add("envelope", "sweep one rotor's effectiveness: down to which level does each controller hold?", cmd_envelope)
+    sp = add(
+        "envelope", "sweep one rotor's effectiveness: down to which level does each controller hold? (in parallel on Dask)",
+        cmd_envelope,
+    )
     scenario_args(sp)
     sp.add_argument("--controllers", default="ftc,ftc_practical,nominal,realloc", help="comma-separated controller names")
     sp.add_argument("--plants", default=None, help="comma-separated plant names (default: the scenario's plant)")
@@ -259,6 +280,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument(
         "--threshold", type=float, default=0.2, help="a level passes at or below this worst post-fault RMS error [m]"
     )
+    parallel_args(sp, "runs")
 
     sp = add(
         "sweep",
@@ -268,14 +290,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sp.add_argument("sweep", metavar="SWEEP.yaml", help="sweep YAML file, or the name of a shipped sweep (scenarios/sweeps/)")
     sp.add_argument("--out", help="output folder (default: runs/<sweep file stem>_sweep in the working folder)")
-    sp.add_argument(
-        "--workers", type=int, default=None, metavar="N",
-        help="worker processes of the embedded Dask cluster, one thread each (default: one per core; 0: in this process, no Dask)",
-    )
-    sp.add_argument(
-        "--scheduler", default=None, metavar="ADDRESS",
-        help="address of a running `dask scheduler` (tcp://host:8786) to use instead of an embedded cluster (--workers ignored)",
-    )
+    parallel_args(sp, "points")
     sp.add_argument("--quiet", action="store_true", help="no progress bars")
     sp.add_argument("--no-cache", action="store_true", help="learn afresh: neither read nor write the policy cache")
     sp.add_argument(

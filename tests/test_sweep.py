@@ -1,4 +1,5 @@
-"""`quadsim sweep`: the sweep file's schema, point expansion, resumable runs in-process and on Dask.
+"""`quadsim sweep`: the sweep file's schema, point expansion, keys that cover the code, resumable
+runs in-process and on Dask.
 
 Every flown point is a 2 s paper-scenario run with the model's policies (nothing is
 learned); the bookkeeping tests fly a stand-in point function that returns made-up
@@ -7,6 +8,7 @@ metrics at once.  Rows are compared with the timing columns left out.
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import time
@@ -20,10 +22,13 @@ from quadsim.cli import main
 from quadsim.experiments.sweep import (
     TIMING_COLUMNS,
     build_points,
+    code_fingerprint,
+    code_sources,
     expand_points,
     fly_point,
     parse_sweep,
     point_file,
+    point_key,
     read_sweep,
     run_sweep,
 )
@@ -163,6 +168,62 @@ def test_a_whole_faults_list_is_an_axis_value():
     points = build_points(sweep, source, folder)
     assert [[f.model_dump() for f in p.scenario.faults] for p in points] == faults
     assert len({p.key for p in points}) == 2 and all(len(p.key) == 16 for p in points)
+
+
+def _changed(target: Path):
+    """A ``read`` that appends a comment to one file's bytes (the file on disk is left alone)."""
+    return lambda f: f.read_bytes() + (b"\n# changed\n" if f == target else b"")
+
+
+def test_the_key_covers_the_code_and_the_model_files(load_paper):
+    import quadsim.experiments.sweep as engine
+    import quadsim.sim.loop
+    from quadsim.learning.key import model_files
+
+    loop = Path(quadsim.sim.loop.__file__)
+    sources = code_sources()
+    assert loop in sources and Path(engine.__file__) in sources
+    assert {"metrics.py", "formation.py", "irl.py"} <= {f.name for f in sources}  # output, scenario, controllers
+    code = code_fingerprint()
+    assert len(code) == 16 and code_fingerprint() == code
+    assert code_fingerprint(read=_changed(loop)) != code
+    s = load_paper("duration=2", "faults=[]")
+    key = point_key(s, code)
+    assert point_key(s, code_fingerprint(read=_changed(loop))) != key
+    assert point_key(s, code, read=_changed(model_files(s)[0])) != key  # the airframe's MJCF
+    assert point_key(load_paper("duration=3", "faults=[]"), code) != key
+
+
+def test_a_row_of_other_code_is_not_reused(tmp_path, monkeypatch):
+    import quadsim.experiments.sweep as engine
+
+    out, flown = tmp_path / "out", []
+
+    def counting(scenario, policies):
+        flown.append(scenario.faults[0].effectiveness)
+        return fake_metrics(scenario)
+
+    code = code_fingerprint()
+    first = run_sweep(fake_sweep([0.9, 0.5]), out, workers=0, progress=False, figures=False, point_fn=counting)
+    assert flown == [0.9, 0.5] and [r["code"] for r in first["rows"]] == [code, code]
+    # the same code: nothing flown again
+    flown.clear()
+    assert run_sweep(fake_sweep([0.9, 0.5]), out, workers=0, progress=False, figures=False, point_fn=counting)["reused"] == 2
+    assert flown == []
+    # the simulator's code changed (in memory): every point flown again, under new keys; the old rows stay on disk
+    other = code_fingerprint(read=_changed(Path(engine.__file__).parent.parent / "sim" / "loop.py"))
+    monkeypatch.setattr(engine, "code_fingerprint", lambda read=None: other)
+    again = run_sweep(fake_sweep([0.9, 0.5]), out, workers=0, progress=False, figures=False, point_fn=counting)
+    assert flown == [0.9, 0.5] and (again["run_now"], again["reused"]) == (2, 0)
+    assert [r["code"] for r in again["rows"]] == [other, other]
+    assert {r["key"] for r in again["rows"]}.isdisjoint(r["key"] for r in first["rows"])
+    assert all(point_file(out, r["key"]).is_file() for r in first["rows"])
+    # a row whose recorded fingerprint is not the key's (written by hand, say) is flown again too
+    row = again["rows"][1]
+    point_file(out, row["key"]).write_text(json.dumps(dict(row, code=code)))
+    flown.clear()
+    run_sweep(fake_sweep([0.9, 0.5]), out, workers=0, progress=False, figures=False, point_fn=counting)
+    assert flown == [0.5]
 
 
 # --- in-process ------------------------------------------------------------------------------

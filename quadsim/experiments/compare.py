@@ -15,6 +15,7 @@ diverged).  Non-finite values inside a run's metrics follow ``metrics.json`` (``
 from __future__ import annotations
 
 import math
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -25,12 +26,15 @@ from quadsim.experiments.common import (
     DEFAULT_THRESHOLD_M,
     INF_NOTE,
     check_names,
+    check_workers,
     first_fault_time,
+    fly_runs,
     fmt,
     json_ready,
     largest,
     passes,
     plant_policies,
+    run_point,
     variant,
     worst_rms,
 )
@@ -79,9 +83,14 @@ CONTROLLER_STYLES = {"ftc": "-", "ftc_practical": "-", "nominal": "-", "model_ba
 # --- flying ------------------------------------------------------------------------------
 
 
-def _fly(variant_scenario: Scenario, policies: PolicySet | None, out_dir: Path, progress: bool):
-    """Fly one variant and write its run directory; return its report entry and its log."""
-    result = execute(variant_scenario, policies=policies, progress=progress)
+def fly_run(variant_scenario: Scenario, policies: PolicySet | None, out_dir: str | Path) -> tuple[dict[str, Any], dict]:
+    """Fly one variant and write its run directory; return its report entry and its log.
+
+    The point function of :func:`compare` on the sweep engine: it runs where the run flies
+    (a worker), so ``out_dir`` must be reachable from there.
+    """
+    out_dir = Path(out_dir)
+    result = execute(variant_scenario, policies=policies)
     run_dir = out_dir / "runs" / f"{variant_scenario.plant}_{variant_scenario.controller.name}"
     metrics = write_outputs(variant_scenario, result, run_dir)
     t_s = first_fault_time(variant_scenario)
@@ -310,17 +319,29 @@ def compare(
     progress: bool = False,
     cache: CacheSettings | None = None,
     threshold: float = DEFAULT_THRESHOLD_M,
+    workers: int | None = 0,
+    scheduler: str | None = None,
 ) -> dict[str, Any]:
     """Fly every controller on every plant; write run directories, ``comparison.json/.md`` and figures.
+
+    The runs fly on the sweep engine (:func:`quadsim.experiments.sweep.dispatch`), each
+    writing its own run directory; the policies are resolved here, once per plant.  The
+    numbers do not depend on ``workers``.
 
     Parameters
     ----------
     scenario : the experiment; its ``plant`` and ``controller.name`` are replaced per run
-    controllers : names among ftc, ftc_practical, nominal, model_based (repeats ignored)
+    controllers : names among ftc, ftc_practical, nominal, model_based, realloc, ftc_realloc, or
+        plug-ins (repeats ignored)
     plants : names among mujoco, paper (repeats ignored)
     out_dir : DIR; runs go to ``DIR/runs/<plant>_<controller>/``
     progress : show progress bars
     cache : where learned policies are cached (default: :class:`~quadsim.learning.cache.CacheSettings`)
+    threshold : a run holds the formation at or below this worst post-fault RMS [m]
+    workers : worker processes of an embedded Dask cluster (one thread each); None: one per
+        core; 0: in this process, no Dask
+    scheduler : address of a running ``dask scheduler`` (``tcp://host:8786``) instead; its
+        workers write the run directories, so they must see ``out_dir``
 
     Returns
     -------
@@ -335,21 +356,32 @@ def compare(
     Raises
     ------
     ScenarioError
-        For an unknown controller or plant, before anything is written.
+        For an unknown controller or plant or a negative ``workers``, before anything is
+        written; for an unreachable scheduler.
     """
     controllers, plants = check_names(scenario, controllers, plants)
+    check_workers(scenario, workers)
     out_dir = Path(out_dir)
     t_s = first_fault_time(scenario)
+    points, policies = [], []
+    for plant in plants:
+        by_controller = plant_policies(scenario, plant, controllers, progress, cache)
+        for controller in controllers:
+            points.append(run_point(len(points), variant(scenario, plant, controller), {"plant": plant, "controller": controller}))
+            policies.append(by_controller[controller])
+    flown = fly_runs(
+        points, partial(fly_run, out_dir=str(out_dir.resolve())), policies, workers, scheduler, progress, name="compare"
+    )
     runs, figures = [], []
     for plant in plants:
-        policies = plant_policies(scenario, plant, controllers, progress, cache)
         logs, diverged = {}, set()
-        for controller in controllers:
-            run = variant(scenario, plant, controller)
-            entry, logs[controller] = _fly(run, policies[controller], out_dir, progress)
+        for point, (entry, log) in zip(points, flown):
+            if point.values["plant"] != plant:
+                continue
             runs.append(entry)
+            logs[entry["controller"]] = log
             if entry["metrics"]["diverged"]:
-                diverged.add(controller)
+                diverged.add(entry["controller"])
         figures += [str(p.relative_to(out_dir)) for p in _plant_figures(plant, logs, diverged, t_s, out_dir, threshold)]
     report = {
         "scenario": scenario.name,

@@ -22,24 +22,25 @@ from quadsim.experiments.common import (
     DEFAULT_THRESHOLD_M,
     INF_NOTE,
     check_names,
+    check_workers,
     first_fault_time,
+    fly_runs,
     fmt,
     json_ready,
     largest,
     passes,
     plant_policies,
+    run_point,
     variant,
     worst_rms,
 )
 from quadsim.experiments.compare import controller_colour, controller_style
+from quadsim.experiments.sweep import fly_point
 from quadsim.output.atomic import write_json
 from quadsim.output.figures import save  # also selects the Agg backend
-from quadsim.output.metrics import compute_metrics
-from quadsim.progress import Progress
 from quadsim.scenario import Scenario, ScenarioError
 from quadsim.sim.airframe import Airframe
 from quadsim.sim.feasibility import lowest_attainable_effectiveness
-from quadsim.sim.run import execute
 
 if TYPE_CHECKING:
     from quadsim.learning.cache import CacheSettings
@@ -92,10 +93,8 @@ def check_sweep(scenario: Scenario, quad: int, rotor: int, levels: list[float], 
     return sorted(set(levels), reverse=True)
 
 
-def _record(scenario: Scenario, policies, level: float, threshold: float) -> dict[str, Any]:
-    """Fly one level (no outputs written) and summarise it."""
-    result = execute(scenario, policies=policies)
-    m = compute_metrics(scenario, result)
+def _record(scenario: Scenario, m: dict[str, Any], level: float, threshold: float) -> dict[str, Any]:
+    """Summarise one level from its metrics (``metrics.json``'s, of a run with no outputs written)."""
     worst = worst_rms(m)
     return {
         "plant": scenario.plant,
@@ -177,8 +176,14 @@ def envelope(
     out_dir: Path | None = None,
     progress: bool = False,
     cache: CacheSettings | None = None,
+    workers: int | None = 0,
+    scheduler: str | None = None,
 ) -> dict[str, Any]:
     """Sweep the effectiveness of one rotor for every plant and controller; write envelope.json/.png.
+
+    The runs fly on the sweep engine (:func:`quadsim.experiments.sweep.dispatch`) with its
+    point function (:func:`quadsim.experiments.sweep.fly_point`); the policies are resolved
+    here, once per plant.  The numbers do not depend on ``workers``.
 
     Parameters
     ----------
@@ -189,6 +194,10 @@ def envelope(
     threshold : a level passes with worst post-fault RMS below this [m]
     out_dir : DIR (default ``runs/<scenario name>_envelope``)
     progress : show a progress bar over the sweep
+    cache : where learned policies are cached (default: :class:`~quadsim.learning.cache.CacheSettings`)
+    workers : worker processes of an embedded Dask cluster (one thread each); None: one per
+        core; 0: in this process, no Dask
+    scheduler : address of a running ``dask scheduler`` (``tcp://host:8786``) instead
 
     Returns
     -------
@@ -202,10 +211,12 @@ def envelope(
     Raises
     ------
     ScenarioError
-        For bad names, rotor, levels or threshold, before anything is flown or written.
+        For bad names, rotor, levels, threshold or workers, before anything is flown or
+        written; for an unreachable scheduler.
     """
     controllers, plants = check_names(scenario, controllers, plants)
     levels = check_sweep(scenario, quad, rotor, list(DEFAULT_LEVELS if levels is None else levels), threshold)
+    check_workers(scenario, workers)
     t_s = sweep_fault_time(scenario)
     out_dir = Path("runs") / f"{scenario.name}_envelope" if out_dir is None else Path(out_dir)
 
@@ -213,15 +224,15 @@ def envelope(
         fault = {"quad": quad, "rotor": rotor, "effectiveness": level, "time": t_s}
         return variant(scenario, plant, controller, [fault])
 
-    runs = []
-    total = len(plants) * len(controllers) * len(levels)
-    with Progress(total, "envelope", "run", enabled=progress, leave=True) as bar:
-        for plant in plants:
-            policies = plant_policies(scenario, plant, controllers, progress, cache)
-            for controller in controllers:
-                for level in levels:
-                    runs.append(_record(faulted(plant, controller, level), policies[controller], level, threshold))
-                    bar.update()
+    points, policies = [], []
+    for plant in plants:
+        by_controller = plant_policies(scenario, plant, controllers, progress, cache)
+        for controller in controllers:
+            for level in levels:
+                points.append(run_point(len(points), faulted(plant, controller, level), {"effectiveness": level}))
+                policies.append(by_controller[controller])
+    metrics = fly_runs(points, fly_point, policies, workers, scheduler, progress, name="envelope")
+    runs = [_record(p.scenario, m, p.values["effectiveness"], threshold) for p, m in zip(points, metrics)]
     report = {
         "scenario": scenario.name,
         "quad": quad,

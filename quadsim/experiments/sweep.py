@@ -19,7 +19,10 @@ Cartesian product of the axes is the base scenario with its overrides, flown onc
 
 Any ``--set`` path works, and a value may be any YAML (a whole ``faults`` list).  Each
 point's key is the SHA-256 (first 16 hex digits) of its resolved scenario (JSON, sorted
-keys).  Outputs in ``OUT/``:
+keys), the code fingerprint (:func:`code_fingerprint`: the sources of the simulator, the
+controllers, learning, the scenario schema, the metrics and this module) and the bytes of
+its model files: a row made by other code or another airframe file is never reused.
+Outputs in ``OUT/``:
 
 - ``points/<key>.json``: one row per point, written whole as soon as the point is done.
   A re-run skips every point whose file exists (a failed point is tried again), so an
@@ -34,12 +37,16 @@ A row holds ``index`` (position in the sweep), ``key``, ``status`` (``ok``, ``di
 or ``failed``), one column per swept path (lists and mappings as JSON text), every field
 of ``metrics.json`` (a per-quadrotor list ``x`` also as ``worst_x`` (the largest) and
 ``mean_x``; ``fault_feasibility`` and ``fault_detection`` summarised and as JSON text;
-the simulation's own ``wall_time_s`` as ``sim_wall_time_s``), then ``wall_time_s`` (the
-point, all tries), ``attempts`` and ``error`` (the traceback's last line of a failed point).
+the simulation's own ``wall_time_s`` as ``sim_wall_time_s``), then ``code`` (the code
+fingerprint), ``wall_time_s`` (the point, all tries), ``attempts`` and ``error`` (the
+traceback's last line of a failed point).
 
 Learned policies are resolved in the driver, once per learning configuration
 (:func:`quadsim.learning.key.learning_key`, through the cache), before any point is
 dispatched, and handed to the workers; no worker learns.
+
+The engine, :func:`dispatch`, runs a task per point in this process or on Dask (an embedded
+``LocalCluster`` or a running scheduler); ``compare`` and ``envelope`` fly their runs on it too.
 """
 
 from __future__ import annotations
@@ -55,6 +62,7 @@ import time
 import traceback
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, Union
 
@@ -98,6 +106,9 @@ TIMING_COLUMNS = ("wall_time_s", "sim_wall_time_s", "real_time_factor")
 DEFAULT_RETRIES = 2
 PATH_PATTERN = r"^[A-Za-z0-9_]+(\.[A-Za-z0-9_]+)*$"
 SHIPPED_SWEEPS = "sweeps"
+#: packages whose code a point's numbers come from (with this module, which makes the rows):
+#: a change in any of them gives every point a new key, so no row of other code is reused
+CODE_PACKAGES = ("quadsim.sim", "quadsim.controllers", "quadsim.learning", "quadsim.scenario", "quadsim.output")
 
 
 # --- the sweep file -------------------------------------------------------------------------
@@ -327,6 +338,8 @@ class Point:
     origins: list[str] = field(default_factory=list)
     scenario: Scenario | None = None
     key: str = ""
+    #: the code fingerprint the key was made with (:func:`code_fingerprint`)
+    code: str = ""
 
 
 def yaml_value(value: Any) -> str:
@@ -395,6 +408,40 @@ def scenario_key(scenario: Scenario) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+def code_sources() -> list[Path]:
+    """The source files whose code makes a point's numbers and its row: every module of
+    :data:`CODE_PACKAGES` and this one, sorted."""
+    import importlib
+
+    files: set[Path] = {Path(__file__)}
+    for name in CODE_PACKAGES:
+        for folder in importlib.import_module(name).__path__:
+            files.update(Path(folder).rglob("*.py"))
+    return sorted(files)
+
+
+def code_fingerprint(read: Callable[[Path], bytes] = Path.read_bytes) -> str:
+    """SHA-256 (first 16 hex digits) of :func:`code_sources` (names and contents).
+
+    ``read`` reads a file's bytes (a test passes one that changes a file without touching the disk).
+    """
+    from quadsim.learning.key import digest
+
+    return digest(code_sources(), read)[:16]
+
+
+def point_key(scenario: Scenario, code: str, read: Callable[[Path], bytes] = Path.read_bytes) -> str:
+    """A point's key: SHA-256 (first 16 hex digits) of its resolved scenario, the code fingerprint
+    (:func:`code_fingerprint`) and the bytes of the model files it is composed from."""
+    from quadsim.learning.key import digest, model_files
+
+    text = json.dumps(
+        {"scenario": scenario.resolved(), "code": code, "models": digest(model_files(scenario), read)},
+        sort_keys=True, separators=(",", ":"),
+    )
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
 def _base_path(base: str, folder: Path) -> str | Path:
     candidate = folder / base
     return candidate if candidate.is_file() else base
@@ -409,8 +456,12 @@ def _culprit(field: str, point: Point) -> str | None:
     return None
 
 
-def build_points(sweep: Sweep, source: str, folder: Path, axes: list[AxisInfo] | None = None) -> list[Point]:
-    """Every point with its validated scenario and key.
+def build_points(
+    sweep: Sweep, source: str, folder: Path, axes: list[AxisInfo] | None = None, code: str | None = None
+) -> list[Point]:
+    """Every point with its validated scenario, its key (:func:`point_key`) and the code fingerprint.
+
+    ``code`` is the fingerprint to key the points with (default :func:`code_fingerprint`).
 
     Raises
     ------
@@ -422,6 +473,7 @@ def build_points(sweep: Sweep, source: str, folder: Path, axes: list[AxisInfo] |
 
     base = _base_path(sweep.base, folder)
     points = expand_points(sweep, axes)
+    code = code_fingerprint() if code is None else code
     for p in points:
         try:
             p.scenario = load_scenario(base, p.overrides)
@@ -431,7 +483,7 @@ def build_points(sweep: Sweep, source: str, folder: Path, axes: list[AxisInfo] |
                 raise ScenarioError(source, "base", str(exc)) from None
             what = ", ".join(f"{k}={value_label(v, 40)}" for k, v in p.values.items()) or "the fixed overrides"
             raise ScenarioError(source, origin, f"point {p.index} ({what}): {exc.field}: {exc.message}") from None
-        p.key = scenario_key(p.scenario)
+        p.key, p.code = point_key(p.scenario, code), code
     return points
 
 
@@ -534,17 +586,17 @@ def evaluate_point(
         row = _head(point, "diverged" if metrics.get("diverged") else "ok")
         row.update(flatten_metrics(metrics))
         row.update(_head(point, row["status"]))  # the point's own columns win over a metric of the same name
-        row.update(wall_time_s=time.perf_counter() - start, attempts=attempt, error=None)
+        row.update(code=point.code, wall_time_s=time.perf_counter() - start, attempts=attempt, error=None)
         return row
     row = _head(point, "failed")
-    row.update(wall_time_s=time.perf_counter() - start, attempts=retries + 1, error=error, traceback=trace)
+    row.update(code=point.code, wall_time_s=time.perf_counter() - start, attempts=retries + 1, error=error, traceback=trace)
     return row
 
 
 def _failed_row(point: Point, exc: BaseException) -> dict[str, Any]:
     """The row of a point whose task was lost (its worker kept dying, or Dask gave up)."""
     row = _head(point, "failed")
-    row.update(wall_time_s=None, attempts=None, error=f"{type(exc).__name__}: {exc}", traceback=None)
+    row.update(code=point.code, wall_time_s=None, attempts=None, error=f"{type(exc).__name__}: {exc}", traceback=None)
     return row
 
 
@@ -640,12 +692,71 @@ def _start_client(workers: int | None, scheduler: str | None, n_pending: int):
     return client, cluster
 
 
-def _run_in_process(jobs, policies_of, point_fn, retries, record) -> None:
-    for p in jobs:
-        record(p, evaluate_point({"point": p}, policies_of(p), point_fn, retries))
+def call_point(
+    payload: dict[str, Any], policies: PolicySet | None, point_fn: Callable[[Scenario, PolicySet | None], Any] | None = None
+) -> Any:
+    """A task that flies one point with ``point_fn`` (default :func:`fly_point`) and returns what it returns.
+
+    Unlike :func:`evaluate_point` it neither retries nor records a failure: an exception reaches
+    the driver (``compare`` and ``envelope`` stop on it, as a sequential loop would).
+    """
+    return (fly_point if point_fn is None else point_fn)(payload["point"].scenario, policies)
 
 
-def _run_on_dask(jobs, groups, by_point, point_fn, retries, record, workers, scheduler, clock) -> None:
+def dispatch(
+    jobs: list[Point],
+    task: Callable[[dict[str, Any], PolicySet | None], Any],
+    record: Callable[[Point, Any], None],
+    groups: dict[str, PolicySet] | None = None,
+    by_point: dict[int, str | None] | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    *,
+    retries: int = 0,
+    lost: Callable[[Point, BaseException], Any] | None = None,
+    clock: dict[str, float] | None = None,
+    name: str = "sweep",
+) -> None:
+    """The sweep engine: run ``task({"point": p}, policies)`` for every job, in this process or on Dask.
+
+    Parameters
+    ----------
+    jobs : the points, each with its scenario
+    task : ``(payload, policies) -> result``, importable by the workers (:func:`evaluate_point`
+        for a sweep's rows, :func:`call_point` for a point function's own result)
+    record : ``(point, result)``, called in the driver as each point finishes (completion order on Dask)
+    groups : policy sets by group name, resolved in the driver; each is sent to the workers once
+    by_point : point index → its group, or None for a point that resolves its own (model) policies
+    workers : worker processes of an embedded ``LocalCluster`` (one thread each); None: one per
+        core (at most one per job); 0: in this process, no Dask
+    scheduler : address of a running ``dask scheduler`` (``workers`` is then ignored)
+    retries : Dask's retries of a task that raises
+    lost : ``(point, exception) -> result`` for a task that raised or was lost (a worker kept
+        dying); None: the exception is raised in the driver
+    clock : gets ``ready`` (``time.perf_counter()`` once the cluster is up and the policies sent)
+    name : the prefix of the Dask task keys
+
+    Raises
+    ------
+    ScenarioError
+        For an unreachable scheduler.
+    """
+    groups, by_point = groups or {}, by_point or {}
+    clock = {} if clock is None else clock
+
+    def policies_of(p: Point):
+        group = by_point.get(p.index)
+        return None if group is None else groups[group]
+
+    if workers == 0 and scheduler is None:
+        clock["ready"] = time.perf_counter()
+        for p in jobs:
+            record(p, task({"point": p}, policies_of(p)))
+        return
+    _dispatch_on_dask(jobs, task, record, groups, by_point, workers, scheduler, retries, lost, clock, name)
+
+
+def _dispatch_on_dask(jobs, task, record, groups, by_point, workers, scheduler, retries, lost, clock, name) -> None:
     import logging
     import uuid
 
@@ -667,21 +778,23 @@ def _run_on_dask(jobs, groups, by_point, point_fn, retries, record, workers, sch
         clock["ready"] = time.perf_counter()
         run = uuid.uuid4().hex[:8]
         for p in jobs:
-            group = by_point[p.index]
+            group = by_point.get(p.index)
             fut = client.submit(
-                evaluate_point, {"point": p}, None if group is None else shared[group], point_fn, retries,
-                key=f"sweep-{run}-{p.index}-{p.key}", pure=False, retries=retries,
+                task, {"point": p}, None if group is None else shared[group],
+                key=f"{name}-{run}-{p.index}-{p.key}", pure=False, retries=retries,
             )
             futures[fut] = p
         for fut in as_completed(list(futures)):
             p = futures.pop(fut)
             try:
-                row = fut.result()
-            except Exception as exc:  # noqa: BLE001 - a lost task (KilledWorker, …) fails its point only
-                row = _failed_row(p, exc)
+                result = fut.result()
+            except Exception as exc:  # a lost task (KilledWorker, …) fails its point only, if `lost` says how
+                if lost is None:
+                    raise
+                result = lost(p, exc)
             # let go of the result at once: a worker that dies later must not make Dask fly this point again
             fut.release()
-            record(p, row)
+            record(p, result)
     finally:
         try:
             client.cancel([f for f in futures if not f.done()])
@@ -746,7 +859,7 @@ def run_sweep(
     todo = []
     for key, p in unique.items():
         row = _read_row(point_file(out_dir, key)) if point_file(out_dir, key).is_file() else None
-        if row is None or row.get("status") == "failed":
+        if row is None or row.get("status") == "failed" or row.get("code") != p.code:
             todo.append(p)
     groups, by_point = policy_groups(todo, progress=progress, cache=cache)
 
@@ -761,13 +874,12 @@ def run_sweep(
             bar.update()
 
         try:
-            if not todo:
-                pass
-            elif workers == 0 and scheduler is None:
-                policies_of = lambda p: None if by_point[p.index] is None else groups[by_point[p.index]]
-                _run_in_process(todo, policies_of, point_fn, sweep.retries, record)
-            else:
-                _run_on_dask(todo, groups, by_point, point_fn, sweep.retries, record, workers, scheduler, clock)
+            if todo:
+                task = partial(evaluate_point, point_fn=point_fn, retries=sweep.retries)
+                dispatch(
+                    todo, task, record, groups, by_point, workers, scheduler,
+                    retries=sweep.retries, lost=_failed_row, clock=clock, name="sweep",
+                )
         except KeyboardInterrupt:
             interrupted = True
     end = time.perf_counter()
