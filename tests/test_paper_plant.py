@@ -24,6 +24,7 @@ from quadsim.sim.rotations import body_rate_matrix, euler_to_matrix, thrust_dire
 
 AIRFRAME = Airframe.from_mjcf("models/paper_quad/paper_quad.xml")
 MODELS = ("constant", "exact")
+BACKENDS = ("numba", "numpy")
 E3 = np.array([0.0, 0.0, 1.0])
 
 
@@ -40,9 +41,9 @@ def at_rest(n, euler=None):
     return TeamState(zero.copy(), zero.copy(), zero.copy() if euler is None else np.array(euler, float), zero.copy())
 
 
-def flown(model, timestep, state, commands, duration, faults=None):
+def flown(model, timestep, state, commands, duration, faults=None, backend="numba"):
     """The state after holding ``commands`` for ``duration`` seconds from ``state``."""
-    plant = PaperPlant(state.n_quads, AIRFRAME, timestep, faults=faults, attitude_model=model)
+    plant = PaperPlant(state.n_quads, AIRFRAME, timestep, faults=faults, attitude_model=model, backend=backend)
     plant.reset(state)
     plant.step(commands, int(round(duration / timestep)))
     return plant.measure()
@@ -70,6 +71,11 @@ def manoeuvre_state(n=1):
 def test_unknown_attitude_model_is_refused():
     with pytest.raises(ValueError, match="constant.*exact"):
         PaperPlant(1, AIRFRAME, 1e-3, attitude_model="quaternion")
+
+
+def test_unknown_backend_is_refused():
+    with pytest.raises(ValueError, match="numba.*numpy"):
+        PaperPlant(1, AIRFRAME, 1e-3, backend="jax")
 
 
 @pytest.mark.parametrize("model", MODELS)
@@ -143,8 +149,9 @@ def test_fault_removes_what_eq_8_says(model):
     np.testing.assert_allclose(stacked(after)[1], 0.0, atol=1e-12)
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("model", MODELS)
-def test_rk4_is_fourth_order(model):
+def test_rk4_is_fourth_order(model, backend):
     """Halving the step divides the error (against a run at 1/8 of the step) by ~2⁴ = 16.
 
     Asymptotically the ratio is 16·(1 − 16⁻²·…) ≈ 16; 10–22 leaves room for the
@@ -153,8 +160,8 @@ def test_rk4_is_fourth_order(model):
     commands = commands_for([0.02, -0.015, 0.01], 11.0)
     state = manoeuvre_state()
     h = 0.01
-    reference = stacked(flown(model, h / 8, state, commands, 0.5))
-    errors = [np.abs(stacked(flown(model, step, state, commands, 0.5)) - reference).max() for step in (h, h / 2)]
+    reference = stacked(flown(model, h / 8, state, commands, 0.5, backend=backend))
+    errors = [np.abs(stacked(flown(model, step, state, commands, 0.5, backend=backend)) - reference).max() for step in (h, h / 2)]
     assert errors[1] > 1e-12
     assert 10.0 < errors[0] / errors[1] < 22.0
 
@@ -205,18 +212,20 @@ def rigid_body_flight(state, commands, duration):
     return y[0:3], y[3:6], y[6:15].reshape(3, 3), y[15:18]
 
 
-def test_exact_model_is_the_rigid_body():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_exact_model_is_the_rigid_body(backend):
     """The exact-J(Θ) plant flies the rigid body of Euler's equations; the constant one does not.
 
     RK4 at 1 ms errs by ~1e-13 on this manoeuvre (test above: 1e-10 at 5 ms, ×1/625),
-    the reference by ~1e-12; 1e-9 bounds both.
+    the reference by ~1e-12; 1e-9 bounds both.  Both backends: the numba kernel solves
+    ``J(Θ) Θ̈ = …`` in closed form, the numpy reference by LU.
     """
     state = manoeuvre_state()
     commands = commands_for([0.02, -0.015, 0.01], 11.0)
     T = 0.5
     p, v, R, omega = rigid_body_flight(state, commands, T)
     for model, close in (("exact", True), ("constant", False)):
-        end = flown(model, 1e-3, state, commands, T)
+        end = flown(model, 1e-3, state, commands, T, backend=backend)
         got = np.concatenate([end.p[0], end.v[0], euler_to_matrix(end.euler[0]).ravel()])
         got = np.concatenate([got, body_rate_matrix(end.euler[0]) @ end.euler_rate[0]])
         gap = np.abs(got - np.concatenate([p, v, R.ravel(), omega])).max()
@@ -268,16 +277,24 @@ def test_commands_of_the_wrong_shape_are_refused():
 
 
 def test_measure_returns_copies():
-    plant = PaperPlant(1, AIRFRAME, 1e-3)
-    plant.reset(at_rest(1))
-    plant.measure().p[:] = 1.0
-    assert np.all(plant.measure().p == 0.0)
+    """Writing to a measurement changes neither the plant nor the other arrays; each is C-contiguous."""
+    state = manoeuvre_state(3)
+    plant = PaperPlant(3, AIRFRAME, 1e-3)
+    plant.reset(state)
+    m = plant.measure()
+    m.p[:] = 1.0
+    again = plant.measure()
+    for got, want in zip((again.p, again.v, again.euler, again.euler_rate), (state.p, state.v, state.euler, state.euler_rate)):
+        np.testing.assert_array_equal(got, want)
+        assert got.shape == (3, 3) and got.flags["C_CONTIGUOUS"]
+    np.testing.assert_array_equal(m.v, state.v)
 
 
-def test_check_flags_the_bad_quadrotor():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_check_flags_the_bad_quadrotor(backend):
     """A non-finite position propagates silently; check() names the quad and the time."""
     state = at_rest(4)
-    plant = PaperPlant(4, AIRFRAME, 1e-3)
+    plant = PaperPlant(4, AIRFRAME, 1e-3, backend=backend)
     plant.reset(state)
     assert plant.check() is None
     state.p[2, 0] = np.nan

@@ -13,6 +13,11 @@ which is eqs (7)-(8) with the uncertainties ``u_Δ`` substituted.  The dynamics 
 
 or, with ``attitude_model="exact"``, the full Euler-angle rigid body of
 docs/paper-notes.md §7, ``J(Θ) Θ̈ + C(Θ, dΘ) dΘ = Wᵀ τ_body``, ``τ_body = diag(k_t k_w, k_t k_w, l_τ) u_τ``.
+
+Two backends integrate the same equations: ``"numba"`` (the default) calls the fused,
+allocation-free kernels of :mod:`quadsim.sim.plants.paper_kernels`; ``"numpy"`` is the
+vectorised reference below (``_derivative``), kept for the tests, which hold the two to
+1e-12 (``tests/test_paper_kernels.py``).
 """
 
 from __future__ import annotations
@@ -21,14 +26,15 @@ import numpy as np
 
 from quadsim.sim.airframe import G_M, Airframe
 from quadsim.sim.faults import FaultSchedule
-from quadsim.sim.plants.base import SANE_BOUNDS, Divergence, Plant, TeamState, first_bad_quad
+from quadsim.sim.plants import paper_kernels
+from quadsim.sim.plants.base import PITCH_LIMIT, SANE_BOUNDS, Divergence, Plant, TeamState, first_bad_quad, surely_sane
 from quadsim.sim.plants.coriolis import coriolis_force_trig
 from quadsim.sim.rotations import body_rate_matrix
 
 #: Values accepted by ``PaperPlant(attitude_model=...)``.
 ATTITUDE_MODELS = ("constant", "exact")
-
-#: Bounds beyond which :meth:`PaperPlant.check` declares the state untrustworthy.
+#: Values accepted by ``PaperPlant(backend=...)``: the numba kernels, or the numpy reference.
+BACKENDS = ("numba", "numpy")
 
 
 class PaperPlant(Plant):
@@ -42,11 +48,13 @@ class PaperPlant(Plant):
     faults : rotor loss-of-effectiveness schedule (healthy if None)
     attitude_model : ``"constant"`` (the paper's constant ``J_Θ = diag(inertia)``, E15)
         or ``"exact"`` (``J(Θ) = Wᵀ I W``, docs/paper-notes.md §7)
+    backend : ``"numba"`` (fused RK4 kernels, compiled on the first step) or ``"numpy"``
+        (the vectorised reference); they agree to round-off
 
     Raises
     ------
     ValueError
-        If ``attitude_model`` is not one of :data:`ATTITUDE_MODELS`.
+        If ``attitude_model`` is not one of :data:`ATTITUDE_MODELS` or ``backend`` not one of :data:`BACKENDS`.
     """
 
     name = "paper"
@@ -58,12 +66,16 @@ class PaperPlant(Plant):
         timestep: float,
         faults: FaultSchedule | None = None,
         attitude_model: str = "constant",
+        backend: str = "numba",
     ):
         if attitude_model not in ATTITUDE_MODELS:
             raise ValueError(f"attitude_model must be one of {ATTITUDE_MODELS}, got {attitude_model!r}")
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
         super().__init__(n_quads, timestep, faults)
         self.airframe = airframe
         self.attitude_model = attitude_model
+        self.backend = backend
         self._moments = tuple(float(i) for i in airframe.inertia)
         self._inertia = np.array(self._moments)
         self._inv_inertia = 1.0 / self._inertia
@@ -75,10 +87,18 @@ class PaperPlant(Plant):
         self._rotational = self._rotational_constant if attitude_model == "constant" else self._rotational_exact
         self._x = np.zeros((self.n_quads, 12))
         self._set_effectiveness(self.effectiveness)
+        if backend == "numba":  # compiled (or loaded from numba's cache) on the first step, not here
+            self._params = paper_kernels.pack_params(
+                self.timestep, self._b_p, self._gravity, self._moments, self._input_gain, airframe.rotor_range
+            )
+            self._exact = attitude_model == "exact"
+            self._commands = np.zeros((self.n_quads, 4))
+            self._work = np.zeros((paper_kernels.WORK_ROWS, 12))
 
     # --- Plant interface ------------------------------------------------------------
     def _reset_state(self, state: TeamState) -> None:
-        self._x = np.concatenate([state.p, state.v, state.euler, state.euler_rate], axis=1).astype(float)
+        # a fresh C-contiguous float64 array: the one layout the numba kernels are compiled for
+        self._x = np.ascontiguousarray(np.concatenate([state.p, state.v, state.euler, state.euler_rate], axis=1), dtype=float)
 
     def _set_effectiveness(self, eff: np.ndarray) -> None:
         """Store ``K_ρ`` (eq. (8)) as the effective allocation ``G_m K_ρ``, ``(N, 4, 4)``."""
@@ -88,6 +108,14 @@ class PaperPlant(Plant):
         """Integrate ``n_steps`` RK4 steps with the rotor commands held."""
         if commands.shape != (self.n_quads, 4):
             raise ValueError(f"commands must be shaped ({self.n_quads}, 4), got {commands.shape}")
+        if self.backend == "numba":
+            self._commands[...] = commands  # C-contiguous float64 whatever the caller passed
+            paper_kernels.rk4_advance(self._x, self._allocation, self._commands, self._params, n_steps, self._exact, self._work)
+        else:
+            self._advance_numpy(commands, n_steps)
+
+    def _advance_numpy(self, commands: np.ndarray, n_steps: int) -> None:
+        """The numpy reference: ``n_steps`` RK4 steps of :meth:`_derivative`, commands held."""
         thrust_acc, input_acc = self._held_inputs(commands)
         h = self.timestep
         x = self._x
@@ -100,11 +128,26 @@ class PaperPlant(Plant):
         self._x = x
 
     def measure(self) -> TeamState:
-        """Measured ``p, ṗ, Θ (ZYX), dΘ`` (copies), each ``(N, 3)``."""
-        return self._state_view().copy()
+        """Measured ``p, ṗ, Θ (ZYX), dΘ`` (copies), each ``(N, 3)`` and C-contiguous.
+
+        One copy of the state, reordered ``(4, N, 3)``, whose four blocks are the arrays.
+        """
+        block = self._x.reshape(self.n_quads, 4, 3).transpose(1, 0, 2).copy()
+        return TeamState(block[0], block[1], block[2], block[3])
 
     def check(self) -> Divergence | None:
-        """A :class:`Divergence` for the first quadrotor with a non-finite or runaway state."""
+        """A :class:`Divergence` for the first quadrotor with a non-finite or runaway state.
+
+        A cheap sufficient test first (the numba kernel, or :func:`surely_sane`); only when
+        it fails does :func:`first_bad_quad`, the one definition (D9), decide and explain.
+        """
+        if self.backend == "numba":
+            bounds = SANE_BOUNDS
+            unsure = paper_kernels.first_unsure_quad(self._x, bounds["max_position"], bounds["max_speed"], bounds["max_rate"], PITCH_LIMIT)
+            if unsure < 0:
+                return None
+        elif surely_sane(self._state_view(), **SANE_BOUNDS):
+            return None
         bad = first_bad_quad(self._state_view(), **SANE_BOUNDS)
         return None if bad is None else Divergence(self.time, bad[0], bad[1])
 
