@@ -20,10 +20,11 @@ from typing import Callable
 
 import numpy as np
 
-from .allocation import allocate
+from .allocation import G_M_INV, allocate
 from .attitude_reference import exact_attitude_reference, limit_thrust_vector, paper_attitude_reference
 from .effectiveness import EffectivenessEstimator, FaultDetector
 from .fault_allocation import allocate_with_effectiveness
+from .formation_kernels import BOUND, NO_COMPENSATION, SIGNED, attitude_chain, effectiveness_chain, position_chain
 from .ftc import Compensator, CompensatorConfig
 from .kernels import measured_outputs_into
 from .observer import DistributedObserver, ObserverIntegrator
@@ -118,9 +119,14 @@ class FormationController:
 
     ``measurement`` has attributes ``p, v, euler, euler_rate``, each ``(N, 3)``.
     After each step, ``self.signals`` holds the internals a log records.
+
+    ``fused``: run each loop as one compiled chain (:mod:`.formation_kernels`) where the
+    configuration allows it — affine policies, no exploration input, no reference override —
+    and the numpy reference path otherwise (``fused=False``: always the reference path).
+    Both give the same commands to round-off (``tests/test_formation_kernels.py``).
     """
 
-    def __init__(self, config: FormationConfig, observer: DistributedObserver):
+    def __init__(self, config: FormationConfig, observer: DistributedObserver, fused: bool = True):
         if config.gravity not in ("feedforward", "literal"):
             raise ValueError(f"gravity must be 'feedforward' or 'literal', got {config.gravity!r}")
         if config.attitude_reference not in ("exact", "paper"):
@@ -130,6 +136,13 @@ class FormationController:
         self.n = observer.n
         self.position_period = config.attitude_period * config.position_every
         self._integrator = ObserverIntegrator(observer, config.attitude_period)
+        self.fused = bool(
+            fused
+            and getattr(config.position_policy, "_affine", False)
+            and getattr(config.attitude_policy, "_affine", False)
+            and config.position_exploration is None
+            and config.reference_override is None
+        )
         self.reset()
 
     def reset(self, zeta0: np.ndarray | None = None) -> None:
@@ -152,6 +165,8 @@ class FormationController:
         self._no_estimate = np.zeros((n, 1))
         self.limited = np.zeros(n, dtype=bool)
         self._reset_effectiveness()
+        if self.fused:
+            self._prepare_fused()
 
     def _reset_effectiveness(self) -> None:
         e = self.config.effectiveness
@@ -178,6 +193,8 @@ class FormationController:
 
     # --- position subsystem ----------------------------------------------------------
     def _position_step(self, t: float, meas) -> None:
+        if self.fused:
+            return self._position_step_fused(t, meas)
         c = self.config
         X_p = np.concatenate([meas.p, meas.v, self.zeta], axis=1)
         u_star = c.position_policy(X_p)
@@ -214,6 +231,8 @@ class FormationController:
 
     # --- attitude subsystem ----------------------------------------------------------
     def _attitude_step(self, t: float, meas) -> np.ndarray:
+        if self.fused:
+            return self._attitude_step_fused(t, meas)
         c = self.config
         euler = angles_near(meas.euler, self.euler_ref)
         X_att = np.concatenate([euler, meas.euler_rate, self.euler_ref, self.euler_ref_rate], axis=1)
@@ -248,6 +267,124 @@ class FormationController:
         self._applied = np.clip(commands, lo, hi)
         return commands
 
+    # --- the same two loops as compiled chains (.formation_kernels) ----------------------
+    def _prepare_fused(self) -> None:
+        """Constant arguments of the compiled chains and the buffers they keep state in."""
+        c, n = self.config, self.n
+        low, high = c.thrust_range if c.thrust_range is not None else (0.0, np.inf)
+        max_tilt = np.pi / 2 - 1e-9 if c.max_tilt is None else c.max_tilt
+        # the limit's constants exactly as limit_thrust_vector computes them
+        self._limit_args = (
+            c.max_tilt is not None or c.thrust_range is not None,
+            float(low * np.cos(max_tilt)), float(high), float(np.tan(max_tilt)), float(high),
+        )  # fmt: skip
+        slew = c.max_tilt_rate is not None
+        self._ref_args = (
+            c.attitude_reference == "exact", float(c.yaw_reference), slew,
+            float(c.max_tilt_rate * self.position_period) if slew else 0.0,
+        )  # fmt: skip
+        self._hover = np.ascontiguousarray(c.hover_command, dtype=float)
+        self._hover_ff_c = np.ascontiguousarray(self._hover_ff, dtype=float)
+        self._none_hat, self._none_r = np.zeros((n, 1)), np.ones(3)
+        self._stacked = np.ones(6 * n + 7)  # [ς; x_p0; 1] of the exact observer step
+        self.euler_ref = np.ascontiguousarray(self.euler_ref)
+        e = c.effectiveness
+        if e is not None:
+            self._prev_v, self._prev_euler, self._prev_rate = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+            self._applied_buf = np.empty((n, 4))
+            self._exact_level = np.zeros(n, dtype=int)
+            est, det = self.estimator, self.detector
+            self._est_args = (est.lam, est.rho_min, est.rho_max, est.p_min, est.p_max)
+            self._det_args = (det.raise_level, det.clear_level, det.dwell)
+
+    def _compensation_args(self, comp: Compensator | None, t: float, dt: float):
+        """``(kind, r_diag, û (N, k), û_next (N, k), σ(t), k_σ, leak, dt, per_channel, clip_max, û_max)`` and ``û_next``.
+
+        ``comp`` takes the step as :meth:`.Compensator.step` would: ``applied`` is the estimate now used,
+        ``u_hat`` the (new) array the chain writes the next estimate into.
+        """
+        if comp is None:
+            return (NO_COMPENSATION, self._none_r, self._none_hat, self._none_hat, 1.0, 0.0, 0.0, dt, False, -1.0, 0.0)
+        k = comp.config
+        u_hat = comp.u_hat
+        nxt = np.empty_like(u_hat)
+        comp.applied, comp.u_hat = u_hat, nxt
+        cols, cols_next = (u_hat, nxt) if u_hat.ndim == 2 else (u_hat[:, None], nxt[:, None])
+        if k.signed:
+            return (SIGNED, comp.r_diag, cols, cols_next, 1.0, float(k.k_sigma), float(k.leak), dt, True, -1.0, float(k.u_hat_max))
+        clip_max = float(k.u_hat_max) if k.mode == "practical" else -1.0
+        return (BOUND, comp.r_diag, cols, cols_next, comp.sigma(t), float(k.k_sigma), 0.0, dt, bool(k.per_channel), clip_max, 0.0)
+
+    def _position_step_fused(self, t: float, meas) -> None:
+        """:meth:`_position_step` as one compiled call (:func:`.formation_kernels.position_chain`)."""
+        c, n = self.config, self.n
+        kind, r_diag, u_hat, u_hat_next, sigma, k_sigma, leak, dt, per_channel, clip_max, u_hat_max = self._compensation_args(
+            self.pos_comp, t, self.position_period
+        )
+        u_p, u_z, rate, limited = np.empty((n, 3)), np.empty(n), np.empty((n, 3)), np.empty(n, dtype=bool)
+        euler_ref = self.euler_ref.copy()  # the last step's Θ_r in, the new one out
+        position_chain(
+            u_p, u_z, euler_ref, rate, u_hat_next, limited,
+            _f(meas.p), _f(meas.v), _f(self.zeta), _f(meas.euler),
+            c.position_policy._lin, c.position_policy._const, self._hover, self._hover_ff_c, c.gravity == "feedforward",
+            kind, r_diag, u_hat, sigma, k_sigma, leak, dt, per_channel, clip_max, u_hat_max,
+            *self._limit_args, *self._ref_args, self.k == 0, self.position_period,
+        )  # fmt: skip
+        if self._limit_args[0]:
+            self.limited = limited
+        self.euler_ref, self.euler_ref_rate, self.u_p, self.u_z = euler_ref, rate, u_p, u_z
+
+    def _attitude_step_fused(self, t: float, meas) -> np.ndarray:
+        """:meth:`_attitude_step` (and :meth:`_allocate_with_estimate`) as one or two compiled calls."""
+        c, n = self.config, self.n
+        kind, r_diag, u_hat, u_hat_next, sigma, k_sigma, leak, dt, per_channel, clip_max, u_hat_max = self._compensation_args(
+            self.att_comp, t, c.attitude_period
+        )
+        u_tau, commands = np.empty((n, 3)), np.empty((n, 4))
+        euler, rate = _f(meas.euler), _f(meas.euler_rate)
+        e = c.effectiveness
+        attitude_chain(
+            u_tau, commands, euler, rate, self.euler_ref, self.euler_ref_rate,
+            c.attitude_policy._lin, c.attitude_policy._const,
+            kind, r_diag, u_hat, u_hat_next, sigma, k_sigma, leak, dt, per_channel, clip_max, u_hat_max,
+            e is None, self.u_z, G_M_INV,
+        )  # fmt: skip
+        self.u_tau = u_tau
+        if e is None:
+            return commands
+        est, det = self.estimator, self.detector
+        have_previous = self._previous is not None
+        if have_previous:
+            est.samples += 1
+        lo, hi = float(e.rotor_range[0]), float(e.rotor_range[1])
+        attained = effectiveness_chain(
+            commands, self._applied_buf, self._outputs, self._weight, self._prev_v, self._prev_euler, self._prev_rate,
+            have_previous, _f(meas.v), euler, rate, c.attitude_period, float(e.gravity), float(e.rate_scale),
+            est.rho, est.P, est.resid_var, est._Bw, est._cw, est.sigma, est.samples, *self._est_args,
+            float(e.confidence_sigmas), det._flags, det._below_since, det._first, float(t), *self._det_args,
+            bool(e.reallocate), u_tau, self.u_z, G_M_INV, lo, hi,
+        )  # fmt: skip
+        self._previous = (self._prev_v, self._prev_euler, self._prev_rate)
+        self._applied = self._applied_buf
+        if attained:
+            self.allocation_level = self._exact_level
+            return commands
+        v = np.concatenate([u_tau, self.u_z[:, None]], axis=1)
+        commands, self.allocation_level, _ = allocate_with_effectiveness(v, est.rho, lo, hi)
+        self._applied[:] = np.clip(commands, lo, hi)
+        return commands
+
+    def _observe(self, leader_state: np.ndarray) -> np.ndarray:
+        """``ς`` one attitude period on (:meth:`.ObserverIntegrator.step`), the stacked state kept in a buffer."""
+        integ = self._integrator
+        T = getattr(integ, "_transition", None)
+        if not (self.fused and isinstance(T, np.ndarray)):
+            return integ.step(self.zeta, leader_state)
+        z, m = self._stacked, 6 * self.n
+        z[:m] = self.zeta.reshape(m)
+        z[m:-1] = leader_state
+        return (T @ z).reshape(self.n, 6)  # a new array: the signals of this step keep the ς they used
+
     def _per_channel(self, comp: Compensator | None) -> np.ndarray:
         """Estimator state per input channel, (N, 3) — or (N, 1) for the paper's single û,
         which broadcasts to every channel."""
@@ -275,9 +412,14 @@ class FormationController:
             self.signals["fault_detected"] = self.detector.flags
             self.signals["allocation_level"] = self.allocation_level
         if self.config.reference_override is None:
-            self.zeta = self._integrator.step(self.zeta, leader_state)
+            self.zeta = self._observe(leader_state)
         self.k += 1
         return commands
+
+
+def _f(a) -> np.ndarray:
+    """``a`` as a float64 array for the compiled chains (any strides: they index, they do not copy)."""
+    return a if type(a) is np.ndarray and a.dtype == np.float64 else np.asarray(a, dtype=float)
 
 
 def _c(a: np.ndarray, copy: bool = False) -> np.ndarray:

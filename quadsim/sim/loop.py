@@ -94,6 +94,10 @@ def simulate(
     return RunResult(log=log, divergence=divergence, wall_time=wall)
 
 
+#: Signals copied into the log field of the same name (``zeta`` goes to ``observer_error``).
+_SIGNAL_FIELDS = LOGGED_SIGNALS[1:] + OPTIONAL_SIGNALS
+
+
 def _record(log, k, t, meas, commands, signals, x0, delta_bar, effectiveness) -> None:
     """One sample: only copies (what can be derived is derived after the loop)."""
     log["t"][k] = t
@@ -101,9 +105,11 @@ def _record(log, k, t, meas, commands, signals, x0, delta_bar, effectiveness) ->
     log["euler"][k], log["euler_rate"][k] = meas.euler, meas.euler_rate
     log["rotor_cmd"][k] = commands
     log["leader"][k] = x0
-    if "zeta" in signals:  # ς for now; turned into x̃ by derive_references (NaN for a controller without one)
-        log["observer_error"][k] = signals["zeta"]
+    zeta = signals.get("zeta")
+    if zeta is not None:  # ς for now; turned into x̃ by derive_references (NaN for a controller without one)
+        log["observer_error"][k] = zeta
     log["effectiveness"][k] = effectiveness
-    for key in LOGGED_SIGNALS[1:] + OPTIONAL_SIGNALS:
-        if key in signals:
-            log[key][k] = signals[key]
+    for key in _SIGNAL_FIELDS:
+        value = signals.get(key)
+        if value is not None:
+            log[key][k] = value

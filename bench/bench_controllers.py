@@ -1,0 +1,105 @@
+"""Per-controller speed of the paper scenario against a bare ``mj_step`` of the same model, one process.
+
+For each controller (``ftc``, ``ftc_practical``, ``realloc``, ``model_based``, ``nominal``) and
+plant (MuJoCo, the paper's model), the 20 s paper scenario with its faults is flown with the
+compiled chains (``fused``) and with the numpy reference path (``reference``); the real-time
+factor is simulated seconds per wall second of the loop (a run that diverges counts the
+seconds it flew).  The bare loop is ``mj_step`` alone on the scenario's composed team
+(:func:`quadsim.sim.team.build_team`) at hover commands, measured in the same run, so the
+ratio closed/bare is what the closed loop costs on top of the physics on this machine.
+Best of ``--repeats`` (the machine may be shared and noisy).
+
+Usage: ``python bench/bench_controllers.py [--repeats 3] [--duration 20]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from quadsim.scenario import load_scenario  # noqa: E402
+from quadsim.sim import build  # noqa: E402
+from quadsim.sim.run import execute, resolve_policies  # noqa: E402
+from quadsim.sim.team import build_team  # noqa: E402
+
+CONTROLLERS = ("ftc", "ftc_practical", "realloc", "model_based", "nominal")
+
+
+def machine() -> str:
+    cpu = platform.processor() or "unknown CPU"
+    try:
+        with open("/proc/cpuinfo") as fh:
+            cpu = next(line.split(":", 1)[1].strip() for line in fh if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, MuJoCo {mujoco.__version__}"
+
+
+def bare_rate(scenario, seconds: float, repeats: int) -> float:
+    """Simulated seconds per wall second of ``mj_step`` alone on the scenario's team at hover commands."""
+    ph = scenario.physics
+    forces = build.rotor_forces(scenario)
+    team = build_team(scenario.airframe_path, scenario.n_quads, ph.timestep, ph.contacts, ph.integrator, actuators=not forces)
+    steps = int(round(seconds / ph.timestep))
+    best = np.inf
+    for _ in range(repeats):
+        data = mujoco.MjData(team.model)
+        if forces:
+            bodies = team.rotor_wrench()[0]
+            hover = team.model.body_subtreemass[team.body_ids] * -team.model.opt.gravity[2]
+            start = time.perf_counter()
+            for _ in range(steps):
+                data.xfrc_applied[bodies, 2] = hover
+                mujoco.mj_step(team.model, data)
+        else:
+            data.ctrl[:] = 9.81 / 4
+            start = time.perf_counter()
+            for _ in range(steps):  # one call per step, as the plant makes them
+                mujoco.mj_step(team.model, data)
+        best = min(best, time.perf_counter() - start)
+    return seconds / best
+
+
+def closed_rate(scenario, policies, fused: bool, repeats: int) -> tuple[float, bool]:
+    """Best real-time factor of ``repeats`` runs, and whether the run diverged."""
+    best, diverged = 0.0, False
+    for _ in range(repeats):
+        controller = build.build_controller(scenario, policies)
+        controller.fused = fused and controller.fused
+        result = execute(scenario, policies=policies, controller=controller)
+        flown = float(result.log["t"][-1])
+        best, diverged = max(best, flown / result.wall_time), result.diverged
+    return best, diverged
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--duration", type=float, default=20.0)
+    ap.add_argument("--controllers", default=",".join(CONTROLLERS))
+    args = ap.parse_args()
+    print(f"machine: {machine()}")
+    base = load_scenario("scenarios/paper_triangle.yaml", [f"duration={args.duration}"])
+    bare = bare_rate(base, 5.0, args.repeats)
+    print(f"bare mj_step, paper team N={base.n_quads}, {1 / base.physics.timestep:.0f} Hz: {bare:.1f}x real time")
+    print(f"{'plant':<7} {'controller':<14} {'reference':>10} {'fused':>8} {'speed-up':>9} {'closed/bare':>12}  note")
+    for plant in ("mujoco", "paper"):
+        for name in args.controllers.split(","):
+            sc = load_scenario("scenarios/paper_triangle.yaml", [f"plant={plant}", f"controller.name={name}", f"duration={args.duration}"])
+            policies = resolve_policies(sc)
+            execute(sc.model_copy(update={"duration": 0.1}), policies=policies)  # compile / load the kernels
+            ref, _ = closed_rate(sc, policies, False, args.repeats)
+            fused, diverged = closed_rate(sc, policies, True, args.repeats)
+            note = "diverges after the faults (rate over the seconds flown)" if diverged else ""
+            print(f"{plant:<7} {name:<14} {ref:>9.1f}x {fused:>7.1f}x {fused / ref:>8.2f}x {bare / fused:>11.2f}x  {note}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
