@@ -82,6 +82,38 @@ def measured_outputs_into(out, rate_weight, v_prev, v, euler_prev, euler, rate_p
         rate_weight[i] = 1.0 / (1.0 + (wx * wx + wy * wy + wz * wz) / (rate_scale * rate_scale))
 
 
+
+@compiled
+def _solve_small(A, B):
+    """Solve ``A X = B`` in place (``B`` becomes ``X``) by Gaussian elimination with partial pivoting.
+
+    For the 4 × 4 systems of one RLS sample: LAPACK's ``gesv`` does the same elimination, but
+    through a call whose overhead is several times the arithmetic.  ``A`` is overwritten.
+    """
+    n, k = B.shape
+    for c in range(n):
+        p = c
+        for r in range(c + 1, n):
+            if abs(A[r, c]) > abs(A[p, c]):
+                p = r
+        if p != c:
+            for j in range(n):
+                A[c, j], A[p, j] = A[p, j], A[c, j]
+            for j in range(k):
+                B[c, j], B[p, j] = B[p, j], B[c, j]
+        for r in range(c + 1, n):
+            f = A[r, c] / A[c, c]
+            for j in range(c + 1, n):
+                A[r, j] -= f * A[c, j]
+            for j in range(k):
+                B[r, j] -= f * B[c, j]
+    for c in range(n - 1, -1, -1):
+        for j in range(k):
+            acc = B[c, j]
+            for r in range(c + 1, n):
+                acc -= A[c, r] * B[r, j]
+            B[c, j] = acc / A[c, c]
+
 @compiled
 def rls_update(rho, P, resid_var, Bw, cw, sigma, y, u, weight, samples, lam, rho_min, rho_max, p_min, p_max):
     """One forgetting-RLS sample for every quadrotor, in place (:meth:`.EffectivenessEstimator.update`).
@@ -130,7 +162,8 @@ def rls_update(rho, P, resid_var, Bw, cw, sigma, y, u, weight, samples, lam, rho
             for j in range(4):
                 rhs[i, j] = MP[i, j]
             rhs[i, 4] = e[i]
-        sol = np.linalg.solve(A, rhs)
+        _solve_small(A, rhs)
+        sol = rhs
         for j in range(4):
             acc = 0.0
             for i in range(4):
@@ -169,10 +202,13 @@ def rls_update(rho, P, resid_var, Bw, cw, sigma, y, u, weight, samples, lam, rho
             for j in range(4):
                 A[i, j] = S[i, j] / (1.0 + lam)
             A[i, i] += 1.0
-        z = np.linalg.solve(A, e.copy())
+        z = np.empty((4, 1))
+        for i in range(4):
+            z[i, 0] = e[i]
+        _solve_small(A, z)
         nis = 0.0
         for i in range(4):
-            nis += e[i] * z[i]
+            nis += e[i] * z[i, 0]
         resid_var[q] = (1.0 - ew) * resid_var[q] + ew * (nis / 4.0)
         for j in range(4):
             rho[q, j] = min(max(rho[q, j], rho_min), rho_max)
