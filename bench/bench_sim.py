@@ -17,6 +17,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from quadsim.scenario import load_scenario, parse_scenario  # noqa: E402
+from quadsim.sim.build import rotor_forces  # noqa: E402
 from quadsim.sim.run import execute  # noqa: E402
 from quadsim.sim.team import build_team  # noqa: E402
 
@@ -50,14 +51,26 @@ def ring_scenario(n: int, duration: float) -> dict:
     }
 
 
-def bare_step_rate(n: int, timestep: float, seconds: float) -> float:
-    """Simulated seconds per wall second of ``mj_step`` alone (hover commands, same model)."""
-    team = build_team("models/paper_quad/paper_quad.xml", n, timestep)
+def bare_step_rate(n: int, timestep: float, seconds: float, forces: bool = False) -> float:
+    """Simulated seconds per wall second of ``mj_step`` alone on the plant's model, hover commands.
+
+    ``forces``: the team compiled without rotor actuators (``physics.actuation: forces``), the
+    hover force written into ``xfrc_applied`` from numpy before every step, as the plant does.
+    """
+    team = build_team("models/paper_quad/paper_quad.xml", n, timestep, actuators=not forces)
     data = mujoco.MjData(team.model)
-    data.ctrl[:] = 9.81 / 4
     steps = int(seconds / timestep)
+    if not forces:
+        data.ctrl[:] = 9.81 / 4
+        start = time.perf_counter()
+        mujoco.mj_step(team.model, data, nstep=steps)
+        return seconds / (time.perf_counter() - start)
+    bodies = team.rotor_wrench()[0]
+    hover = team.model.body_subtreemass[team.body_ids] * -team.model.opt.gravity[2]
     start = time.perf_counter()
-    mujoco.mj_step(team.model, data, nstep=steps)
+    for _ in range(steps):
+        data.xfrc_applied[bodies, 2] = hover
+        mujoco.mj_step(team.model, data)
     return seconds / (time.perf_counter() - start)
 
 
@@ -89,7 +102,7 @@ def main() -> None:
     ]
     for label, sc in cases:
         rtf = closed_loop_rate(sc, args.repeats)
-        bare = bare_step_rate(sc.n_quads, sc.physics.timestep, 10.0)
+        bare = bare_step_rate(sc.n_quads, sc.physics.timestep, 10.0, forces=rotor_forces(sc))
         rows.append((label, sc.physics.timestep, rtf, bare, bare / rtf))
     paper_plant = load_scenario(
         "scenarios/paper_triangle.yaml", ["controller.policy=model", "plant=paper", "controller.name=model_based", "faults=[]"]

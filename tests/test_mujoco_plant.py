@@ -3,6 +3,8 @@
 Numbers on the left of each assertion are read from MuJoCo (``qacc``, ``qfrc_actuator``,
 ``xmat``, ``mj_objectVelocity``, warnings); the numbers on the right come from the paper's numbers
 (docs/paper-notes.md §3–4, allocation (4)) or from the model's own mass, gravity and gains.
+Tests taking ``any_team3`` run on both rotor paths: the site actuators, and the team compiled
+without them with the rotors as ``xfrc_applied`` forces (tests/test_rotor_forces.py compares the two).
 """
 
 from pathlib import Path
@@ -35,7 +37,9 @@ def hover_per_rotor(team, i=0):
     """m g / (4 k_w) from the compiled model's own numbers."""
     m = team.model
     mass = m.body_subtreemass[team.body_ids[i]]
-    k_w = m.actuator_gainprm[team.actuator_ids[i], 0]
+    k_w = team.rotors.gain[i]
+    if team.actuated:
+        np.testing.assert_array_equal(k_w, m.actuator_gainprm[team.actuator_ids[i], 0])
     assert np.all(k_w == k_w[0])
     return mass * -m.opt.gravity[2] / (4 * k_w[0])
 
@@ -54,11 +58,23 @@ def team3():
     return build_team(AIRFRAME, 3)
 
 
+@pytest.fixture(scope="module")
+def team3_forces():
+    return build_team(AIRFRAME, 3, actuators=False)
+
+
+@pytest.fixture(params=["actuators", "forces"])
+def any_team3(request, team3, team3_forces):
+    """The team of three with its rotor actuators, and compiled without them (rotor forces)."""
+    return team3 if request.param == "actuators" else team3_forces
+
+
 def test_allocation_is_eq4():
     np.testing.assert_array_equal(G_M, EQ4)
 
 
-def test_hover_statics_every_quad(team3):
+def test_hover_statics_every_quad(any_team3):
+    team3 = any_team3
     plant = MujocoPlant(team3)
     p0 = np.array([[2.25, 2.25, 1.0], [-2.25, 3.38, 0.0], [0.0, -3.38, 0.5]])
     yaw = np.array([[0, 0, 0.0], [0, 0, 0.7], [0, 0, -2.0]])
@@ -77,8 +93,9 @@ def test_hover_statics_every_quad(team3):
     np.testing.assert_allclose(m.euler_rate, 0, atol=1e-10)
 
 
-def test_hover_is_not_trivially_still(team3):
+def test_hover_is_not_trivially_still(any_team3):
     """Positive control: 1 % more thrust on one quad moves it by ½·0.0981·1² ≈ 4.9 cm in 1 s."""
+    team3 = any_team3
     plant = MujocoPlant(team3)
     plant.reset(rest(3))
     cmd = np.full((3, 4), hover_per_rotor(team3))
@@ -115,9 +132,9 @@ def test_actuator_layout_gives_b_tau_u(team3, euler):
     np.testing.assert_allclose(qacc[:, :3], np.broadcast_to(Re3 * u_z - [0, 0, 9.81], (3, 3)), atol=1e-12)
 
 
-def test_positive_yaw_command_gives_positive_yaw_acceleration(team3):
+def test_positive_yaw_command_gives_positive_yaw_acceleration(any_team3):
     """The sign trap of docs/mujoco-notes.md: u_ψ > 0 must yaw the vehicle positively (about +z)."""
-    plant = MujocoPlant(team3)
+    plant = MujocoPlant(any_team3)
     plant.reset(rest(3))
     cmd = np.linalg.solve(EQ4, [0.0, 0.0, 0.1, 9.81])
     plant.step(np.tile(cmd, (3, 1)), 20)
@@ -161,8 +178,9 @@ def test_fault_scales_thrust_and_yaw_torque():
     np.testing.assert_allclose(qf_all[0], qh_all[0], atol=0)  # the other quadrotor is untouched
 
 
-def test_fault_takes_effect_at_its_own_physics_step():
-    team_a, team_b = build_team(AIRFRAME, 1), build_team(AIRFRAME, 1)
+@pytest.mark.parametrize("actuators", [True, False], ids=["actuators", "forces"])
+def test_fault_takes_effect_at_its_own_physics_step(actuators):
+    team_a, team_b = build_team(AIRFRAME, 1, actuators=actuators), build_team(AIRFRAME, 1)
     plant = MujocoPlant(team_a, FaultSchedule(1, [Fault(0, 0, 0.5, 0.012)]))
     plant.reset(rest(1))
     cmd = np.array([[2.6, 2.4, 2.5, 2.45]])
@@ -175,11 +193,17 @@ def test_fault_takes_effect_at_its_own_physics_step():
     mujoco.mj_step(m, d, nstep=12)
     m.actuator_gainprm[team_b.actuator_ids[0, 0], 0] *= 0.5
     mujoco.mj_step(m, d, nstep=8)
-    np.testing.assert_array_equal(plant.data.qpos, d.qpos)
-    np.testing.assert_array_equal(plant.data.qvel, d.qvel)
+    # the actuators: bit for bit; the rotor forces: to rounding (~1e-16 per step; a fault one
+    # step early or late would differ by ~1e-6 m/s)
+    tol = 0.0 if actuators else 1e-13
+    np.testing.assert_allclose(plant.data.qpos, d.qpos, rtol=0, atol=tol)
+    np.testing.assert_allclose(plant.data.qvel, d.qvel, rtol=0, atol=tol)
     # a reset restores the healthy gain
     plant.reset(rest(1))
-    assert plant.model.actuator_gainprm[team_a.actuator_ids[0, 0], 0] == 1.0
+    if actuators:
+        assert plant.model.actuator_gainprm[team_a.actuator_ids[0, 0], 0] == 1.0
+    else:
+        np.testing.assert_array_equal(plant.rotors._params[2], team_a.rotors.gain)
 
 
 def test_measure_round_trip_and_mujoco_kinematics(team3):
@@ -248,8 +272,8 @@ def test_no_contacts_between_quads_by_default():
         assert (plant.data.ncon > 0) == bool(expect)
 
 
-def test_nan_command_names_the_quad(team3):
-    plant = MujocoPlant(team3)
+def test_nan_command_names_the_quad(any_team3):
+    plant = MujocoPlant(any_team3)
     plant.reset(rest(3))
     cmd = np.full((3, 4), 9.81 / 4)
     plant.step(cmd, 5)
@@ -270,7 +294,8 @@ def test_bad_acceleration_reset_is_reported(team3):
     assert div is not None and "BADQACC" in div.message and div.quad == 2
 
 
-def test_bad_velocity_reset_is_reported(team3):
+def test_bad_velocity_reset_is_reported(any_team3):
+    team3 = any_team3
     plant = MujocoPlant(team3)
     plant.reset(rest(3))
     plant.data.qvel[team3.qvel_adr[1] + 1] = 1e11
@@ -279,8 +304,8 @@ def test_bad_velocity_reset_is_reported(team3):
     assert div is not None and "BADQVEL" in div.message
 
 
-def test_time_going_back_is_reported(team3):
-    plant = MujocoPlant(team3)
+def test_time_going_back_is_reported(any_team3):
+    plant = MujocoPlant(any_team3)
     plant.reset(rest(3))
     plant.step(np.full((3, 4), 9.81 / 4), 50)
     assert plant.check() is None

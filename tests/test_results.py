@@ -33,7 +33,8 @@ def paper_faults(tmp_path_factory):
     """metrics per (plant, controller) of the compare under the paper's faults (0.1, 0.3, 0.1 at 4 s)."""
     scenario = load_scenario("paper_triangle")
     out = tmp_path_factory.mktemp("compare")
-    report = compare(scenario, list(CONTROLLERS), list(PLANTS), out)
+    # two Dask workers (the sweep engine gives the numbers of the sequential loop exactly, test_sweep_engine.py)
+    report = compare(scenario, list(CONTROLLERS), list(PLANTS), out, workers=2)
     return {(r["plant"], r["controller"]): r["metrics"] for r in report["runs"]}
 
 

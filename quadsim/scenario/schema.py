@@ -97,6 +97,13 @@ class Physics(_Strict):
         "constant", description="paper plant: constant J_Θ as in (1) (paper) or exact J(Θ) = WᵀIW"
     )
     effects: Effects = Effects()
+    actuation: Literal["auto", "actuators", "forces"] = Field(
+        "auto",
+        description="how the rotors act (MuJoCo plant): `actuators` the airframe's site actuators; `forces` the same "
+        "thrust and yaw torque written into xfrc_applied, the actuators compiled out (equal to rounding, far cheaper "
+        "for large teams; Euler or implicit integrators only); `auto` forces from 5 quadrotors up "
+        "(quadsim.sim.build.FORCES_FROM_N), unless RK4",
+    )
 
 
 class Rates(_Strict):

@@ -51,7 +51,8 @@ def build_plant(scenario: Scenario, with_faults: bool = True, plant: str | None 
         from quadsim.sim.plants.mujoco_plant import MujocoPlant
         from quadsim.sim.team import build_team
 
-        team = build_team(scenario.airframe_path, scenario.n_quads, ph.timestep, ph.contacts, ph.integrator)
+        forces = rotor_forces(scenario)
+        team = build_team(scenario.airframe_path, scenario.n_quads, ph.timestep, ph.contacts, ph.integrator, actuators=not forces)
         effects = ph.effects
         if learning:
             effects = effects.model_copy(
@@ -64,6 +65,24 @@ def build_plant(scenario: Scenario, with_faults: bool = True, plant: str | None 
         airframe = Airframe.from_mjcf(scenario.airframe_path)
         return PaperPlant(scenario.n_quads, airframe, ph.timestep, faults, attitude_model=ph.paper_attitude_model)
     raise ValueError(f"unknown plant {kind!r}")
+
+
+#: from this team size up, ``physics.actuation: auto`` applies the rotors as forces (docs/benchmarks.md, large teams)
+FORCES_FROM_N = 5
+
+
+def rotor_forces(scenario: Scenario) -> bool:
+    """Whether the MuJoCo plant applies the rotors as ``xfrc_applied`` forces (``physics.actuation``).
+
+    ``auto`` does from :data:`FORCES_FROM_N` quadrotors up, where that is faster than the site
+    actuators, unless the integrator is RK4 (its stages would need the forces re-evaluated).
+    """
+    ph = scenario.physics
+    if ph.actuation == "forces" and ph.integrator == "RK4":
+        raise ScenarioError(scenario.name, "physics.actuation", "forces need the Euler or an implicit integrator, not RK4")
+    if ph.actuation == "auto":
+        return scenario.n_quads >= FORCES_FROM_N and ph.integrator != "RK4"
+    return ph.actuation == "forces"
 
 
 def build_observer(scenario: Scenario) -> DistributedObserver:

@@ -1,13 +1,21 @@
-"""Compose a team: one airframe attached N times under ``quad{i}/`` prefixes (dm_control mjcf).
+"""Compose a team: one airframe N times under ``quad{i}/`` prefixes (dm_control mjcf).
 
 Each airframe is attached to a frame in the arena and the *frame* gets the free joint
 (a free joint must sit at the top level).  The airframe file's own free joint, which
 lets it fly alone in ``python -m mujoco.viewer``, is removed before attaching.  Every
 index the simulation needs is looked up by name here, once.
+
+dm_control composes the arena with **one** copy under ``quad0/`` (prefixes, default classes
+scoped to the copy, the frame with the free joint), and that copy's MJCF is then replicated
+with ``quad0/`` renamed ``quad{i}/``, because ``mjcf`` costs about 60 ms per attached copy and
+more as the model grows (N = 100: 6 s; replicated: 0.2 s).  The result is the MJCF that
+attaching N times gives, element for element (``tests/test_team_build.py``).
 """
 
 from __future__ import annotations
 
+import re
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,6 +25,7 @@ from dm_control import mjcf  # noqa: E402
 
 from quadsim import resources  # noqa: E402
 from quadsim.sim import names  # noqa: E402
+from quadsim.sim.plants.rotor_forces import RotorActuators, rotor_wrench_map  # noqa: E402
 
 
 @dataclass
@@ -26,13 +35,17 @@ class Team:
     Attributes
     ----------
     model : the compiled ``MjModel``
-    xml : the composed MJCF text (written to ``team.xml`` by a run)
+    xml : the composed MJCF text, always with the rotor actuators (written to ``team.xml`` by a run)
     n_quads : N
     body_ids : (N,) id of each airframe's free body (the attachment frame)
     qpos_adr : (N,) start of each free joint in ``qpos`` (7 numbers: pos, quat wxyz)
     qvel_adr : (N,) start of each free joint in ``qvel`` (6 numbers: world lin. vel., body ang. vel.)
-    actuator_ids : (N, 4) thrust actuators, rotor order 1..4
+    actuator_ids : (N, 4) thrust actuators, rotor order 1..4 (-1 where ``model`` has none)
     rotor_geom_ids : (N, 4) visual rotor discs (rendering colours them)
+    rotors : the rotor actuators' parameters, ``(N, 4, …)``, read from a compiled model that has them
+    rotor_site_ids : (N, 4) the rotor sites the actuators act on
+    actuated : whether ``model`` holds the rotor actuators; False: compiled without them, for
+        :class:`~quadsim.sim.plants.rotor_forces.RotorForces` (``physics.actuation: forces``)
     """
 
     model: mujoco.MjModel
@@ -43,6 +56,9 @@ class Team:
     qvel_adr: np.ndarray
     actuator_ids: np.ndarray
     rotor_geom_ids: np.ndarray
+    rotors: RotorActuators
+    rotor_site_ids: np.ndarray
+    actuated: bool = True
 
     @property
     def qpos_index(self) -> np.ndarray:
@@ -54,6 +70,20 @@ class Team:
         """(N, 6) indices of each quadrotor's free-joint velocities in ``qvel``."""
         return self.qvel_adr[:, None] + np.arange(6)
 
+    def rotor_wrench(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(bodies (N,), wrench (N, 4, 6))`` of :func:`~quadsim.sim.plants.rotor_forces.rotor_wrench_map`."""
+        return rotor_wrench_map(self.model, self.rotor_site_ids, self.rotors.gear)
+
+
+def _arena(timestep: float, contacts: bool, integrator: str) -> mjcf.RootElement:
+    """The arena alone, with the team's options."""
+    arena = mjcf.from_path(str(resources.arena_path()))
+    arena.model = "team"
+    arena.option.timestep = timestep
+    arena.option.integrator = integrator
+    arena.option.flag.contact = "enable" if contacts else "disable"
+    return arena
+
 
 def compose_team_mjcf(
     airframe_path: str | Path,
@@ -62,14 +92,10 @@ def compose_team_mjcf(
     contacts: bool = False,
     integrator: str = "Euler",
 ) -> mjcf.RootElement:
-    """The arena with ``n_quads`` copies of the airframe under ``quad{i}/``."""
+    """The arena with ``n_quads`` copies of the airframe under ``quad{i}/``, each attached by dm_control."""
     if n_quads < 1:
         raise ValueError("a team needs at least one quadrotor")
-    arena = mjcf.from_path(str(resources.arena_path()))
-    arena.model = "team"
-    arena.option.timestep = timestep
-    arena.option.integrator = integrator
-    arena.option.flag.contact = "enable" if contacts else "disable"
+    arena = _arena(timestep, contacts, integrator)
     for i in range(n_quads):
         quad = mjcf.from_path(str(airframe_path))
         quad.model = names.quad_prefix(i).rstrip("/")
@@ -84,8 +110,74 @@ def compose_team_mjcf(
     return arena
 
 
-def index_team(model: mujoco.MjModel, xml: str) -> Team:
-    """Look up every index a team simulation needs, by name."""
+_FIRST = names.quad_prefix(0)
+_MARK = "quadsim-copies"
+_REFERENCE = re.compile('="' + re.escape(_FIRST))  # an attribute value that starts with quad0/
+
+
+def _text(element: ET.Element) -> str:
+    """The element's MJCF without its tail, to compare elements by."""
+    tail, element.tail = element.tail, None
+    text = ET.tostring(element, encoding="unicode")
+    element.tail = tail
+    return text
+
+
+def replicate_team_xml(xml: str, arena_xml: str, n_quads: int, drop_actuators: frozenset[str] = frozenset()) -> str:
+    """The MJCF of a team of one (``quad0/``) with its quadrotor repeated as ``quad0/ … quad{N-1}/``.
+
+    In every section (``default``, ``asset``, ``worldbody``, ``actuator``, …) the top-level
+    elements that the arena alone does not have are quadrotor 1's; they move to the end of the
+    section, ``n_quads`` times, with every attribute value that starts with ``quad0/`` renamed
+    (a reference inside a list of names would not be).  That is where, and how, dm_control's
+    attach puts them.
+
+    Parameters
+    ----------
+    xml : a team of one, from :func:`compose_team_mjcf`
+    arena_xml : the arena alone, written by dm_control with the same options
+    n_quads : N
+    drop_actuators : names (in ``quad0/``) of actuators to leave out of the copies
+    """
+    root = ET.fromstring(xml)
+    arena = {section.tag: [_text(c) for c in section] for section in ET.fromstring(arena_xml)}
+    if root.find("keyframe") is not None:
+        raise ValueError("a team cannot be replicated from an airframe with keyframes")
+    fragments = []
+    for section in root:
+        theirs = list(arena.get(section.tag, []))
+        owned = []
+        for child in section:
+            text = _text(child)
+            if text in theirs:
+                theirs.remove(text)
+            else:
+                owned.append(child)
+        if not owned:
+            continue
+        for child in owned:
+            section.remove(child)
+        kept = [c for c in owned if not (section.tag == "actuator" and c.get("name") in drop_actuators)]
+        ET.SubElement(section, _MARK, {"i": str(len(fragments))})
+        fragments.append("".join(ET.tostring(c, encoding="unicode") for c in kept))
+    text = ET.tostring(root, encoding="unicode")
+    for j, fragment in enumerate(fragments):
+        copies = "".join(_REFERENCE.sub('="' + names.quad_prefix(i), fragment) for i in range(n_quads))
+        text = text.replace(f'<{_MARK} i="{j}" />', copies)
+    return text
+
+
+def _rotor_actuator_ids(model: mujoco.MjModel, n: int) -> np.ndarray:
+    """(n, 4) ids of the rotor actuators ``quad{i}/thrust1..4``."""
+    return np.array([[model.actuator(names.quad_prefix(i) + names.thrust_actuator(k)).id for k in range(4)] for i in range(n)])
+
+
+def index_team(model: mujoco.MjModel, xml: str, rotors: RotorActuators | None = None, site_names: list[str] | None = None) -> Team:
+    """Look up every index a team simulation needs, by name.
+
+    A model without the rotor actuators needs ``rotors`` (read from one that has them) and
+    ``site_names``, the rotor sites within one airframe (``rotor1..4``).
+    """
     n = 0
     while True:
         try:
@@ -99,12 +191,15 @@ def index_team(model: mujoco.MjModel, xml: str) -> Team:
     jnt = model.body_jntadr[body_ids]
     if (jnt < 0).any() or (model.jnt_type[jnt] != mujoco.mjtJoint.mjJNT_FREE).any():
         raise ValueError("each quad{i}/ frame must carry one free joint")
-    act = np.array(
-        [[model.actuator(names.quad_prefix(i) + names.thrust_actuator(k)).id for k in range(4)] for i in range(n)]
-    )
-    geoms = np.array(
-        [[model.geom(names.quad_prefix(i) + names.rotor_geom(k)).id for k in range(4)] for i in range(n)]
-    )
+    geoms = np.array([[model.geom(names.quad_prefix(i) + names.rotor_geom(k)).id for k in range(4)] for i in range(n)])
+    actuated = rotors is None
+    if actuated:
+        act = _rotor_actuator_ids(model, n)
+        rotors = RotorActuators.from_model(model, act)
+        sites = model.actuator_trnid[act, 0]
+    else:
+        act = np.full((n, 4), -1)
+        sites = np.array([[model.site(names.quad_prefix(i) + s).id for s in site_names] for i in range(n)])
     return Team(
         model=model,
         xml=xml,
@@ -114,6 +209,9 @@ def index_team(model: mujoco.MjModel, xml: str) -> Team:
         qvel_adr=model.jnt_dofadr[jnt].astype(int),
         actuator_ids=act,
         rotor_geom_ids=geoms,
+        rotors=rotors,
+        rotor_site_ids=sites,
+        actuated=actuated,
     )
 
 
@@ -123,12 +221,30 @@ def build_team(
     timestep: float = 0.001,
     contacts: bool = False,
     integrator: str = "Euler",
+    actuators: bool = True,
 ) -> Team:
-    """Compose, compile and index a team of ``n_quads`` copies of one airframe."""
-    root = compose_team_mjcf(airframe_path, n_quads, timestep, contacts, integrator)
-    xml = root.to_xml_string()
-    model = mujoco.MjModel.from_xml_string(xml, root.get_assets())
-    return index_team(model, xml)
+    """Compose, compile and index a team of ``n_quads`` copies of one airframe.
+
+    Parameters
+    ----------
+    actuators : compile the rotor actuators into the model (default); False compiles it
+        without them, for rotor forces through ``xfrc_applied``.  ``Team.xml`` has them either
+        way, and their parameters are then read from the compiled team of one.
+    """
+    if n_quads < 1:
+        raise ValueError("a team needs at least one quadrotor")
+    root = compose_team_mjcf(airframe_path, 1, timestep, contacts, integrator)
+    one_xml, assets = root.to_xml_string(), root.get_assets()
+    arena_xml = _arena(timestep, contacts, integrator).to_xml_string()
+    xml = replicate_team_xml(one_xml, arena_xml, n_quads)
+    if actuators:
+        return index_team(mujoco.MjModel.from_xml_string(xml, assets), xml)
+    one = mujoco.MjModel.from_xml_string(one_xml, assets)
+    act = _rotor_actuator_ids(one, 1)
+    rotor_names = frozenset(mujoco.mj_id2name(one, mujoco.mjtObj.mjOBJ_ACTUATOR, int(a)) for a in act[0])
+    model = mujoco.MjModel.from_xml_string(replicate_team_xml(one_xml, arena_xml, n_quads, rotor_names), assets)
+    site_names = [mujoco.mj_id2name(one, mujoco.mjtObj.mjOBJ_SITE, int(s))[len(_FIRST) :] for s in one.actuator_trnid[act[0], 0]]
+    return index_team(model, xml, RotorActuators.from_model(one, act, check=True).tiled(n_quads), site_names)
 
 
 def load_team_xml(path: str | Path) -> Team:

@@ -5,6 +5,12 @@ Measurements are converted once, here, from MuJoCo's free-joint coordinates
 to the paper's ``p, ṗ, Θ (ZYX), dΘ``.  A fault scales the actuator's gain, which
 scales thrust and yaw drag torque together.  Any MuJoCo warning stops the run:
 ``mjWARN_BADQACC`` silently resets the state, so the time is checked as well.
+
+The rotors act in one of two ways, chosen when the team is built (``Team.actuated``,
+scenario ``physics.actuation``): as the model's site actuators (``ctrl``, ``mj_step``), or,
+for a team compiled without them, as the same forces written into ``xfrc_applied`` between
+``mj_step1`` and ``mj_step2`` (:class:`~quadsim.sim.plants.rotor_forces.RotorForces`), which
+spares MuJoCo a Jacobian over all degrees of freedom per actuator (docs/mujoco-notes.md).
 """
 
 from __future__ import annotations
@@ -14,14 +20,21 @@ import numpy as np
 
 from quadsim.sim.faults import FaultSchedule
 from quadsim.sim.plants.base import SANE_BOUNDS, Divergence, Plant, TeamState, first_bad_quad, surely_sane
+from quadsim.sim.plants.rotor_forces import RotorForces
 from quadsim.sim.rotations import body_rates_to_euler_rates, euler_rates_to_body_rates, euler_to_quat, quat_to_euler
 from quadsim.sim.team import Team
 
 _WARNING_NAMES = {int(w): name for name, w in mujoco.mjtWarning.__members__.items() if name != "mjNWARNING"}
 
 
+#: integrators that evaluate the forces once per step, so ``xfrc_applied`` set after ``mj_step1`` is exact
+SINGLE_STAGE = (mujoco.mjtIntegrator.mjINT_EULER, mujoco.mjtIntegrator.mjINT_IMPLICIT, mujoco.mjtIntegrator.mjINT_IMPLICITFAST)
+
+
 class MujocoPlant(Plant):
-    """A :class:`~quadsim.team.Team` stepped by ``mj_step``, ``nstep`` at a time."""
+    """A :class:`~quadsim.team.Team` stepped by ``mj_step``, ``nstep`` at a time (rotor actuators),
+    or by ``mj_step1``/``mj_step2`` with the rotor forces in ``xfrc_applied`` (a team without them).
+    """
 
     name = "mujoco"
 
@@ -33,14 +46,21 @@ class MujocoPlant(Plant):
         self._qpos = team.qpos_index
         self._qvel = team.qvel_index
         self._act = team.actuator_ids.ravel()
-        self._gain0 = self.model.actuator_gainprm[self._act, 0].copy()
+        self._gain0 = team.rotors.gain.ravel().copy()
+        self.rotors: RotorForces | None = None  # the rotor forces, for a team without rotor actuators
+        if not team.actuated:
+            if self.model.opt.integrator not in SINGLE_STAGE:
+                raise ValueError("rotor forces through xfrc_applied need the Euler or an implicit integrator (RK4 re-evaluates forces)")
+            bodies, wrench = team.rotor_wrench()
+            self.rotors = RotorForces(team.rotors, bodies, wrench, self.data)
         # dof and actuator index → quadrotor, for naming the culprit of a warning
         self._dof_owner = np.full(self.model.nv, -1)
         self._dof_owner[self._qvel.ravel()] = np.repeat(np.arange(self.n_quads), 6)
         self._qpos_owner = np.full(self.model.nq, -1)
         self._qpos_owner[self._qpos.ravel()] = np.repeat(np.arange(self.n_quads), 7)
         self._act_owner = np.full(self.model.nu, -1)
-        self._act_owner[self._act] = np.repeat(np.arange(self.n_quads), 4)
+        if team.actuated:
+            self._act_owner[self._act] = np.repeat(np.arange(self.n_quads), 4)
         self.effects = effects
         self._fidelity = None if effects is None or not effects.any() else FidelityEffects(self, effects, rng)
 
@@ -52,6 +72,8 @@ class MujocoPlant(Plant):
         self.data.qvel[self._qvel[:, 3:]] = euler_rates_to_body_rates(state.euler, state.euler_rate)
         mujoco.mj_forward(self.model, self.data)
         self._measured: tuple[int, TeamState] | None = None
+        if self.rotors is not None:
+            self.rotors.reset()
         if self._fidelity is not None:
             self._fidelity.reset(self.measure())
 
@@ -59,9 +81,38 @@ class MujocoPlant(Plant):
         if self._fidelity is not None and self._fidelity.per_step:
             self._fidelity.advance(commands, n_steps)
         else:
-            self.data.ctrl[self._act] = commands.ravel()
-            mujoco.mj_step(self.model, self.data, nstep=n_steps)
+            self._command(commands)
+            self._physics_steps(n_steps)
         self._measured = None
+
+    def _command(self, commands: np.ndarray) -> None:
+        """Rotor commands (N, 4) for the next physics steps: ``ctrl``, or the rotor forces'."""
+        if self.rotors is None:
+            self.data.ctrl[self._act] = commands.ravel()
+        else:
+            self.rotors.command(commands)
+
+    def _physics_steps(self, n_steps: int, wrench: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        """``n_steps`` physics steps; ``wrench`` (world-frame force, torque about the COM, each (N, 3))
+        goes into ``xfrc_applied`` of the airframe bodies as well (one step at a time then)."""
+        m, d = self.model, self.data
+        if self.rotors is None:
+            if wrench is not None:
+                d.xfrc_applied[self._fidelity.bodies, :3] = wrench[0]
+                d.xfrc_applied[self._fidelity.bodies, 3:] = wrench[1]
+            mujoco.mj_step(m, d, nstep=n_steps)
+            return
+        for _ in range(n_steps):
+            mujoco.mj_step1(m, d)
+            self.rotors.apply(wrench)
+            mujoco.mj_step2(m, d)
+
+    def _unlimit_rotors(self) -> None:
+        """No clipping of the rotor commands to the actuators' ``ctrlrange`` (``physics.effects.saturation: false``)."""
+        if self.rotors is None:
+            self.model.actuator_ctrllimited[self._act] = 0
+        else:
+            self.rotors.unlimit()
 
     def sense(self) -> TeamState:
         """What the flight computer sees: :meth:`measure`, with the noise and delay of the effects."""
@@ -70,7 +121,10 @@ class MujocoPlant(Plant):
         return self._fidelity.sense(self.measure())
 
     def _set_effectiveness(self, eff: np.ndarray) -> None:
-        self.model.actuator_gainprm[self._act, 0] = self._gain0 * eff.ravel()
+        if self.rotors is None:
+            self.model.actuator_gainprm[self._act, 0] = self._gain0 * eff.ravel()
+        else:
+            self.rotors.set_effectiveness(eff)
 
     def measure(self) -> TeamState:
         if self._measured is not None:
@@ -99,8 +153,15 @@ class MujocoPlant(Plant):
                 return Divergence(self.time, owner, f"MuJoCo warning {name}{extra}")
         return None
 
+    def _bad_rotor_command(self) -> Divergence | None:
+        """The rotor forces' counterpart of ``mjWARN_BADCTRL`` (they zero every rotor, as MuJoCo does)."""
+        if self.rotors is None or self.rotors.bad_ctrl is None:
+            return None
+        quad = self.rotors.bad_ctrl // 4
+        return Divergence(self.time, quad, "rotor command NaN or beyond mjMAXVAL (mjWARN_BADCTRL of the actuators): rotors off")
+
     def check(self) -> Divergence | None:
-        found = self._warning()
+        found = self._warning() or self._bad_rotor_command()
         if found is not None:
             return found
         if abs(self.data.time - self.time) > 0.5 * self.timestep:
@@ -115,10 +176,12 @@ class MujocoPlant(Plant):
 class FidelityEffects:
     """Motor lag, drag, wind and sensor noise on a :class:`MujocoPlant` (scenario ``physics.effects``).
 
-    Per physics step: the commands pass through the motor lag into ``ctrl``; the drag of the
-    rotors and of the body, against the airspeed (ground velocity minus the wind), goes into
-    ``xfrc_applied`` of each airframe body (world frame, about its centre of mass); then one
-    ``mj_step``.  Per control step, :meth:`sense` adds the measurement noise and delay.
+    Per physics step: the commands pass through the motor lag into ``ctrl`` (or the rotor
+    forces); the drag of the rotors and of the body, against the airspeed (ground velocity
+    minus the wind), goes into ``xfrc_applied`` of each airframe body (world frame, about its
+    centre of mass; added to the rotor forces); then one physics step.  The drag reads the
+    orientation MuJoCo last computed, that of the step before.  Per control step,
+    :meth:`sense` adds the measurement noise and delay.
     The random effects draw from their own generators, split from the scenario's seed.
     """
 
@@ -134,6 +197,8 @@ class FidelityEffects:
         body0 = self.bodies[0]
         sites = [model.site(quad_prefix(0) + rotor_site(k)).id for k in range(4)]
         self.rotor_pos = model.site_pos[sites] - model.body_ipos[body0]  # body frame, about the COM
+        if plant.rotors is not None and not np.array_equal(plant.rotors.bodies, self.bodies):
+            raise ValueError("the drag and the rotor forces must act on the same bodies")
         self.per_step = effects.per_step()
         self.lag = fx.MotorLag(effects.motor_lag.time_constant, h, n) if effects.motor_lag.enabled else None
         w = effects.wind
@@ -149,7 +214,7 @@ class FidelityEffects:
                 n, noise_rng, nz.position_std, nz.velocity_std, nz.euler_std, nz.euler_rate_std, delay=nz.delay_steps
             )
         if not effects.saturation:
-            model.actuator_ctrllimited[plant._act] = 0
+            plant._unlimit_rotors()
 
     def reset(self, state: TeamState) -> None:
         if self.lag is not None:  # start at hover, so the vehicle does not sag while the rotors spin up
@@ -167,31 +232,32 @@ class FidelityEffects:
         return mass * float(-model.opt.gravity[2]) / (4.0 * gain)
 
     def advance(self, commands: np.ndarray, n_steps: int) -> None:
+        plant = self.plant
+        for _ in range(n_steps):
+            plant._command(commands if self.lag is None else self.lag.step(commands))
+            plant._physics_steps(1, self._drag())
+
+    def _drag(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """World-frame drag force and torque about the COM (N, 3) each, None without drag; steps the wind."""
         from quadsim.sim import effects as fx
 
-        plant, data, spec = self.plant, self.plant.data, self.spec
-        qvel = plant._qvel
-        for _ in range(n_steps):
-            applied = commands if self.lag is None else self.lag.step(commands)
-            data.ctrl[plant._act] = applied.ravel()
-            d = spec.drag
-            if d.rotor_coefficient > 0 or d.body_coefficient > 0:
-                v = data.qvel[qvel[:, :3]]
-                v_air = v if self.wind is None else v - self.wind.step()
-                R = data.xmat[self.bodies].reshape(-1, 3, 3)
-                force = np.zeros_like(v)
-                torque = np.zeros_like(v)
-                if d.rotor_coefficient > 0:
-                    f, t = fx.rotor_drag(R, v_air, self.rotor_pos, d.rotor_coefficient, omega=data.qvel[qvel[:, 3:]])
-                    force, torque = force + f, torque + t
-                if d.body_coefficient > 0:
-                    f, _ = fx.parasitic_drag(v_air, d.body_coefficient)
-                    force = force + f
-                data.xfrc_applied[self.bodies, :3] = force
-                data.xfrc_applied[self.bodies, 3:] = torque
-            elif self.wind is not None:
+        data, d, qvel = self.plant.data, self.spec.drag, self.plant._qvel
+        if not (d.rotor_coefficient > 0 or d.body_coefficient > 0):
+            if self.wind is not None:
                 self.wind.step()  # no drag: the wind has nothing to push on, but its clock runs
-            mujoco.mj_step(plant.model, data)
+            return None
+        v = data.qvel[qvel[:, :3]]
+        v_air = v if self.wind is None else v - self.wind.step()
+        R = data.xmat[self.bodies].reshape(-1, 3, 3)
+        force = np.zeros_like(v)
+        torque = np.zeros_like(v)
+        if d.rotor_coefficient > 0:
+            f, t = fx.rotor_drag(R, v_air, self.rotor_pos, d.rotor_coefficient, omega=data.qvel[qvel[:, 3:]])
+            force, torque = force + f, torque + t
+        if d.body_coefficient > 0:
+            f, _ = fx.parasitic_drag(v_air, d.body_coefficient)
+            force = force + f
+        return force, torque
 
     def sense(self, state: TeamState) -> TeamState:
         p, v, euler, rate = self.noise(state.p, state.v, state.euler, state.euler_rate)
