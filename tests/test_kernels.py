@@ -130,3 +130,25 @@ def test_affine_policy_and_allocation_kernels_are_the_matrix_products():
     u_tau, u_z = RNG.normal(0, 1, (n, 3)), RNG.uniform(5, 10, n)
     w = allocate(u_tau, u_z)
     np.testing.assert_allclose(w @ G_M.T, np.column_stack([u_tau, u_z]), atol=1e-13)  # G_m ω̄² = [u_τ; u_z], eq. (4)
+
+
+def test_free_joint_state_kernel_reads_each_joint_and_converts_it():
+    """MujocoPlant.measure's kernel against indexing qpos/qvel by hand and the numpy conversions."""
+    from quadsim.sim.kernels import free_joints_to_state
+
+    n = 4
+    qpos_adr, qvel_adr = np.array([2, 9, 16, 30]), np.array([1, 7, 13, 25])
+    qpos, qvel = RNG.normal(0, 1, 40), RNG.normal(0, 1, 40)
+    quat = RNG.normal(0, 1, (n, 4))
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    for i, a in enumerate(qpos_adr):
+        qpos[a + 3 : a + 7] = quat[i]
+    out = [np.empty((n, 3)) for _ in range(4)]
+    free_joints_to_state(*out, qpos, qvel, qpos_adr, qvel_adr)
+    q = qpos[qpos_adr[:, None] + np.arange(7)]
+    w = qvel[qvel_adr[:, None] + np.arange(6)]
+    euler = quat_to_euler(q[None, :, 3:])[0]  # the numpy path
+    np.testing.assert_array_equal(out[0], q[:, :3])
+    np.testing.assert_array_equal(out[1], w[:, :3])
+    np.testing.assert_allclose(out[2], euler, atol=1e-13)
+    np.testing.assert_allclose(out[3], body_rates_to_euler_rates(euler[None], w[None, :, 3:])[0], atol=1e-12)

@@ -11,9 +11,11 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from quadsim.controllers.jit import compiled
 
-__all__ = ["quat_to_euler_into", "body_rates_to_euler_rates_into", "all_within"]
+__all__ = ["quat_to_euler_into", "body_rates_to_euler_rates_into", "all_within", "free_joints_to_state"]
 
 
 @compiled
@@ -57,3 +59,26 @@ def all_within(p, v, euler, euler_rate, p_lim, v_lim, rate_lim, pitch_lim):
         if not abs(euler[i, 1]) < pitch_lim:
             return False
     return True
+
+
+@compiled
+def free_joints_to_state(p, v, euler, euler_rate, qpos, qvel, qpos_adr, qvel_adr):
+    """The paper's ``p, ṗ, Θ (ZYX), dΘ`` of N free joints, each ``(N, 3)``, in place.
+
+    ``qpos[a:a+7]`` is position and quaternion ``[w, x, y, z]``, ``qvel[b:b+6]`` world linear
+    and body angular velocity (MuJoCo's free joint); the conversions are
+    :func:`quat_to_euler_into` and :func:`body_rates_to_euler_rates_into`.
+    """
+    n = qpos_adr.shape[0]
+    quat = np.empty((n, 4))
+    omega = np.empty((n, 3))
+    for i in range(n):
+        a, b = qpos_adr[i], qvel_adr[i]
+        for k in range(3):
+            p[i, k] = qpos[a + k]
+            v[i, k] = qvel[b + k]
+            omega[i, k] = qvel[b + 3 + k]
+        for k in range(4):
+            quat[i, k] = qpos[a + 3 + k]
+    quat_to_euler_into(euler, quat)
+    body_rates_to_euler_rates_into(euler_rate, euler, omega)

@@ -19,9 +19,10 @@ import mujoco
 import numpy as np
 
 from quadsim.sim.faults import FaultSchedule
+from quadsim.sim.kernels import free_joints_to_state
 from quadsim.sim.plants.base import SANE_BOUNDS, Divergence, Plant, TeamState, first_bad_quad, surely_sane
 from quadsim.sim.plants.rotor_forces import RotorForces
-from quadsim.sim.rotations import body_rates_to_euler_rates, euler_rates_to_body_rates, euler_to_quat, quat_to_euler
+from quadsim.sim.rotations import euler_rates_to_body_rates, euler_to_quat
 from quadsim.sim.team import Team
 
 _WARNING_NAMES = {int(w): name for name, w in mujoco.mjtWarning.__members__.items() if name != "mjNWARNING"}
@@ -45,6 +46,8 @@ class MujocoPlant(Plant):
         self.data = mujoco.MjData(self.model)
         self._qpos = team.qpos_index
         self._qvel = team.qvel_index
+        self._qpos_adr = np.ascontiguousarray(team.qpos_adr, dtype=np.int64)
+        self._qvel_adr = np.ascontiguousarray(team.qvel_adr, dtype=np.int64)
         self._act = team.actuator_ids.ravel()
         self._gain0 = team.rotors.gain.ravel().copy()
         self.rotors: RotorForces | None = None  # the rotor forces, for a team without rotor actuators
@@ -129,11 +132,13 @@ class MujocoPlant(Plant):
     def measure(self) -> TeamState:
         if self._measured is not None:
             return self._measured
-        q = self.data.qpos[self._qpos]
-        w = self.data.qvel[self._qvel]
-        euler = quat_to_euler(q[:, 3:])
-        self._measured = TeamState(q[:, :3], w[:, :3], euler, body_rates_to_euler_rates(euler, w[:, 3:]))
-        return self._measured
+        n = self.n_quads
+        state = TeamState(np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)))
+        # quat_to_euler and body_rates_to_euler_rates of the free joints, in one compiled call
+        d = self.data
+        free_joints_to_state(state.p, state.v, state.euler, state.euler_rate, d.qpos, d.qvel, self._qpos_adr, self._qvel_adr)
+        self._measured = state
+        return state
 
     def _warning(self) -> Divergence | None:
         if not self.data.warning.number.any():
