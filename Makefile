@@ -37,10 +37,15 @@ test: $(STAMP) lint
 wheel-check:
 	bash .ci/wheel_check
 
+# `make bench CRAZYFLOW=1` also times crazyflow 0.4 beside quadsim (in its own venv, .cache/crazyflow-venv)
 bench: $(STAMP)
 	$(PY) bench/bench_sim.py
+	$(PY) bench/bench_controllers.py
+	$(PY) bench/bench_paper_plant.py --no-numpy-loop
+	$(PY) bench/bench_teams.py $(if $(CRAZYFLOW),--with-crazyflow,)
 	$(PY) bench/bench_learn.py
 	$(PY) bench/bench_render.py
+	$(PY) bench/bench_sweep.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .ruff_cache .cache build dist *.egg-info
