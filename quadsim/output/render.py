@@ -42,6 +42,10 @@ QUALITIES = ("fast", "high")
 TRAIL_SECONDS = 2.0
 TRAIL_POINTS = 21  # opaque capsules between them: translucent ones cost a third of the frame rate on llvmpipe
 FAULT_RGBA = np.array([0.9, 0.05, 0.05, 1.0], dtype=np.float32)
+#: Fault events listed on a frame; more are summed up in one line.
+MAX_FAULT_LINES = 4
+#: Teams up to this size label every quadrotor; larger ones only the faulty ones.
+MAX_LABELLED = 12
 LEADER_RGBA = np.array([0.05, 0.05, 0.05, 0.45])
 SLOT_ALPHA = 0.35
 PALETTE = QUAD_RGB  # one colour per quadrotor, the figures' (red is kept for faulty rotors)
@@ -475,16 +479,16 @@ class RunRenderer:
         """Frame ``k`` with the time, fault events and quadrotor labels: (height, width, 3) uint8."""
         pixels = self.render_scene(k)
         lines = [(f"t = {self.times[k]:.2f} s", (255, 255, 255))]
-        for _, i, j in self._onsets:
-            if self._effectiveness[k, i, j] < 1.0:
-                percent = 100.0 * self._effectiveness[k, i, j]
-                lines.append((f"FAULT q{i + 1} rotor {j + 1} {self._overlay.arrow} {percent:.0f} %", (255, 90, 90)))
+        active = [(i, j) for _, i, j in self._onsets if self._effectiveness[k, i, j] < 1.0]
+        for i, j in active[:MAX_FAULT_LINES]:
+            percent = 100.0 * self._effectiveness[k, i, j]
+            lines.append((f"FAULT q{i + 1} rotor {j + 1} {self._overlay.arrow} {percent:.0f} %", (255, 90, 90)))
+        if len(active) > MAX_FAULT_LINES:
+            lines.append((f"... and {len(active) - MAX_FAULT_LINES} more faulty rotors (red)", (255, 90, 90)))
         xy = self.project(self._p[k])
-        labels = [
-            (f"q{i + 1}", xy[i], tuple(int(c) for c in 255 * self._colours[i]))
-            for i in range(self.team.n_quads)
-            if np.all(np.isfinite(xy[i]))
-        ]
+        # a large team labels only its faulty quadrotors: a hundred names would hide the grid
+        named = range(self.team.n_quads) if self.team.n_quads <= MAX_LABELLED else sorted({i for i, _ in active})
+        labels = [(f"q{i + 1}", xy[i], tuple(int(c) for c in 255 * self._colours[i])) for i in named if np.all(np.isfinite(xy[i]))]
         leader = self.project(self._leader[k][None])[0]
         if np.all(np.isfinite(leader)):
             labels.append(("leader", leader, (230, 230, 230)))

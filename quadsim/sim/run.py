@@ -160,7 +160,7 @@ def summary_table(metrics: dict[str, Any]) -> str:
     lines = [
         f"{m['scenario']}  plant={m['plant']}  controller={m['controller']}  policy={m['policy']}",
         f"simulated {m['simulated_s']:.2f} of {m['duration_s']:.2f} s in {m['wall_time_s']:.2f} s"
-        + (f" ({m['real_time_factor']:.0f}x real time)" if m["real_time_factor"] else ""),
+        + (f" ({m['real_time_factor']:.3g}x real time)" if m["real_time_factor"] else ""),
     ]
     if m["diverged"]:
         who = f"quadrotor {m['diverged_quad']}" if m["diverged_quad"] else "the team"
