@@ -16,13 +16,13 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import time
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
+from common import machine  # noqa: E402
 
 from quadsim.scenario import load_scenario  # noqa: E402
 from quadsim.sim import build  # noqa: E402
@@ -32,14 +32,6 @@ from quadsim.sim.team import build_team  # noqa: E402
 CONTROLLERS = ("ftc", "ftc_practical", "realloc", "model_based", "nominal")
 
 
-def machine() -> str:
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        with open("/proc/cpuinfo") as fh:
-            cpu = next(line.split(":", 1)[1].strip() for line in fh if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, MuJoCo {mujoco.__version__}"
 
 
 def bare_rate(scenario, seconds: float, repeats: int) -> float:

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import time
 from pathlib import Path
 
@@ -22,6 +21,7 @@ REPO = Path(__file__).resolve().parents[1]
 os.environ.setdefault("QUADSIM_CACHE_DIR", str(REPO / ".cache" / "policies"))  # the learned policies the tests share
 
 import numpy as np  # noqa: E402
+from common import machine  # noqa: E402
 
 from quadsim.scenario import load_scenario  # noqa: E402
 from quadsim.sim import build  # noqa: E402
@@ -35,16 +35,6 @@ HOLD = 5  # physics steps per attitude step: 1 kHz / 200 Hz
 CONTROLLERS = ("model_based", "ftc", "ftc_practical", "realloc")
 
 
-def machine() -> str:
-    import numba
-
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        with open("/proc/cpuinfo") as fh:
-            cpu = next(line.split(":", 1)[1].strip() for line in fh if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}, numba {numba.__version__}"
 
 
 def flying_plant(n: int, model: str, backend: str) -> tuple[PaperPlant, TeamState, np.ndarray]:

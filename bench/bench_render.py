@@ -17,13 +17,13 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import platform  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
+from common import machine  # noqa: E402
 
 from quadsim.output import video  # noqa: E402
 from quadsim.output.render import RunLog, RunRenderer, render_run  # noqa: E402
@@ -65,18 +65,6 @@ def synthetic_run(run_dir: Path) -> Path:
     return run_dir
 
 
-def machine() -> str:
-    """CPU model and core count from /proc/cpuinfo, the OS, and the load (other work skews the figures)."""
-    model = "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
-    return f"{model}, {os.cpu_count()} cores, {platform.system()} {platform.release()}; load average {load}"
 
 
 def gl_renderer(model: mujoco.MjModel) -> str:

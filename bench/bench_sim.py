@@ -8,28 +8,17 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import time
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
+from common import closed_loop_rate, machine  # noqa: E402
 
 from quadsim.scenario import load_scenario, parse_scenario  # noqa: E402
 from quadsim.sim.build import rotor_forces  # noqa: E402
-from quadsim.sim.run import execute  # noqa: E402
 from quadsim.sim.team import build_team  # noqa: E402
-
-
-def machine() -> str:
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        with open("/proc/cpuinfo") as fh:
-            cpu = next(line.split(":", 1)[1].strip() for line in fh if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, MuJoCo {mujoco.__version__}"
 
 
 def ring_scenario(n: int, duration: float) -> dict:
@@ -74,14 +63,6 @@ def bare_step_rate(n: int, timestep: float, seconds: float, forces: bool = False
     return seconds / (time.perf_counter() - start)
 
 
-def closed_loop_rate(scenario, repeats: int) -> float:
-    best = np.inf
-    for _ in range(repeats):
-        result = execute(scenario)
-        if result.diverged:
-            raise SystemExit(f"{scenario.name}: the benchmark run diverged ({result.divergence})")
-        best = min(best, result.wall_time)
-    return scenario.duration / best
 
 
 def main() -> None:

@@ -38,13 +38,13 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
-from bench_sim import bare_step_rate, machine, ring_scenario  # noqa: E402
+from bench_sim import bare_step_rate, ring_scenario  # noqa: E402
+from common import closed_loop_rate, machine  # noqa: E402
 
 from quadsim.scenario import parse_scenario  # noqa: E402
 from quadsim.sim.build import FORCES_FROM_N, rotor_forces  # noqa: E402
 from quadsim.sim.plants.base import TeamState  # noqa: E402
 from quadsim.sim.plants.mujoco_plant import MujocoPlant  # noqa: E402
-from quadsim.sim.run import execute  # noqa: E402
 from quadsim.sim.team import build_team, compose_team_mjcf  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
@@ -123,14 +123,6 @@ def duration_for(n: int) -> float:
     return 10.0 if n <= 30 else 4.0 if n <= 100 else 2.0
 
 
-def closed_loop_rate(scenario, repeats: int) -> float:
-    best = np.inf
-    for _ in range(repeats):
-        result = execute(scenario)
-        if result.diverged:
-            raise SystemExit(f"{scenario.name}: the benchmark run diverged ({result.divergence})")
-        best = min(best, result.wall_time)
-    return scenario.duration / best
 
 
 def build_time(n: int, actuators: bool, repeats: int = 3) -> float:
