@@ -251,13 +251,13 @@ class FormationController:
             # y of eq. (y = B diag(ρ) ω² + c) and the weight 1/(1 + |ω|²/rate_scale²), one compiled call
             y, weight = self._outputs, self._weight
             measured_outputs_into(
-                y, weight, v0, _c(meas.v), euler0, _c(meas.euler), rate0, _c(meas.euler_rate),
+                y, weight, v0, _f(meas.v), euler0, _f(meas.euler), rate0, _f(meas.euler_rate),
                 self.config.attitude_period, e.gravity, e.rate_scale,
             )  # fmt: skip
             rho = self.estimator.update(y, self._applied, weight)
             # flag on an upper confidence bound: a dip the data do not yet support raises nothing
             self.detector.update(t, rho + e.confidence_sigmas * self.estimator.confidence)
-        self._previous = (_c(meas.v, copy=True), _c(meas.euler, copy=True), _c(meas.euler_rate, copy=True))
+        self._previous = (np.array(meas.v, dtype=float), np.array(meas.euler, dtype=float), np.array(meas.euler_rate, dtype=float))
         lo, hi = e.rotor_range
         if e.reallocate:
             v = np.concatenate([u_tau, self.u_z[:, None]], axis=1)
@@ -286,7 +286,6 @@ class FormationController:
         self._hover = np.ascontiguousarray(c.hover_command, dtype=float)
         self._hover_ff_c = np.ascontiguousarray(self._hover_ff, dtype=float)
         self._none_hat, self._none_r = np.zeros((n, 1)), np.ones(3)
-        self._stacked = np.ones(6 * n + 7)  # [ς; x_p0; 1] of the exact observer step
         self.euler_ref = np.ascontiguousarray(self.euler_ref)
         e = c.effectiveness
         if e is not None:
@@ -374,17 +373,6 @@ class FormationController:
         self._applied[:] = np.clip(commands, lo, hi)
         return commands
 
-    def _observe(self, leader_state: np.ndarray) -> np.ndarray:
-        """``ς`` one attitude period on (:meth:`.ObserverIntegrator.step`), the stacked state kept in a buffer."""
-        integ = self._integrator
-        T = getattr(integ, "_transition", None)
-        if not (self.fused and isinstance(T, np.ndarray)):
-            return integ.step(self.zeta, leader_state)
-        z, m = self._stacked, 6 * self.n
-        z[:m] = self.zeta.reshape(m)
-        z[m:-1] = leader_state
-        return (T @ z).reshape(self.n, 6)  # a new array: the signals of this step keep the ς they used
-
     def _per_channel(self, comp: Compensator | None) -> np.ndarray:
         """Estimator state per input channel, (N, 3) — or (N, 1) for the paper's single û,
         which broadcasts to every channel."""
@@ -412,7 +400,7 @@ class FormationController:
             self.signals["fault_detected"] = self.detector.flags
             self.signals["allocation_level"] = self.allocation_level
         if self.config.reference_override is None:
-            self.zeta = self._observe(leader_state)
+            self.zeta = self._integrator.step(self.zeta, leader_state)
         self.k += 1
         return commands
 
@@ -420,8 +408,3 @@ class FormationController:
 def _f(a) -> np.ndarray:
     """``a`` as a float64 array for the compiled chains (any strides: they index, they do not copy)."""
     return a if type(a) is np.ndarray and a.dtype == np.float64 else np.asarray(a, dtype=float)
-
-
-def _c(a: np.ndarray, copy: bool = False) -> np.ndarray:
-    """``a`` as a C-contiguous float array (the compiled kernels' layout); a copy when asked."""
-    return np.array(a, dtype=float, order="C", copy=True) if copy else np.ascontiguousarray(a, dtype=float)

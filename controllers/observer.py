@@ -82,6 +82,7 @@ class ObserverIntegrator:
         self.observer, self.period, self.method = observer, period, method
         if method == "exact":
             self._transition = self._exact_transition()
+            self._stacked = np.ones(6 * observer.n + 7)  # [ς; x_p0; 1], filled each step
         else:
             self.substeps = observer.stable_substeps(period)
             self.h = period / self.substeps
@@ -118,8 +119,10 @@ class ObserverIntegrator:
     def step(self, zeta: np.ndarray, leader_state: np.ndarray) -> np.ndarray:
         """Advance ``ς`` (N, 6) by one period from a leader state at the period's start."""
         if self.method == "exact":
-            z = np.concatenate([zeta.ravel(), leader_state, (1.0,)])
-            return self._apply_transition(z).reshape(zeta.shape)
+            z, m = self._stacked, zeta.size
+            z[:m] = zeta.reshape(m)
+            z[m:-1] = leader_state
+            return self._apply_transition(z).reshape(zeta.shape)  # a new array: a logged ς is never overwritten
         f, h = self.observer.derivative, self.h
         x0 = np.asarray(leader_state, dtype=float)
         for _ in range(self.substeps):

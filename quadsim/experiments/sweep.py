@@ -1153,12 +1153,18 @@ def heatmap_figure(axes: list[AxisInfo], points: list[Point], rows: list[dict], 
             ax.text(j, i, f"{data[i, j]:.2g}", ha="center", va="center", fontsize=7, color="white" if dark else "black")
     if norm is not None:
         fig.colorbar(im, ax=ax, label="worst post-fault RMS [m]")
-    ax.set_xticks(range(len(xlabels)), xlabels, rotation=45 if len(xlabels) > 4 else 0, ha="right" if len(xlabels) > 4 else "center")
+    _label_grid(ax, xlabels, ylabels, xlab, ylab)
+    ax.set_title("Worst post-fault RMS (×: diverged, !: failed)", fontsize=10)
+    return save(fig, path)
+
+
+def _label_grid(ax, xlabels: list[str], ylabels: list[str], xlab: str, ylab: str) -> None:
+    """Ticks and axis names of a map over two axes (long value lists slanted)."""
+    slant = len(xlabels) > 4
+    ax.set_xticks(range(len(xlabels)), xlabels, rotation=45 if slant else 0, ha="right" if slant else "center")
     ax.set_yticks(range(len(ylabels)), ylabels)
     ax.set_xlabel(xlab)
     ax.set_ylabel(ylab)
-    ax.set_title("Worst post-fault RMS (×: diverged, !: failed)", fontsize=10)
-    return save(fig, path)
 
 
 def _group_axis(axes: list[AxisInfo]) -> int | None:
@@ -1237,10 +1243,7 @@ def divergence_figure(axes: list[AxisInfo], points: list[Point], rows: list[dict
         ax.text(j, i, text, ha="center", va="center", fontsize=7, color="white" if dark else "black")
     im = ax.imshow(np.ma.masked_invalid(frac), cmap="Reds", vmin=0.0, vmax=1.0, aspect="auto", origin="upper")
     fig.colorbar(im, ax=ax, label="fraction diverged")
-    ax.set_xticks(range(len(xlabels)), xlabels, rotation=45 if len(xlabels) > 4 else 0, ha="right" if len(xlabels) > 4 else "center")
-    ax.set_yticks(range(len(ylabels)), ylabels)
-    ax.set_xlabel(xlab)
-    ax.set_ylabel(ylab)
+    _label_grid(ax, xlabels, ylabels, xlab, ylab)
     ax.set_title("Diverged points (diverged/finished, earliest time; !: a point failed)", fontsize=10)
     return save(fig, path)
 

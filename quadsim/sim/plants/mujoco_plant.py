@@ -74,7 +74,7 @@ class MujocoPlant(Plant):
         self.data.qvel[self._qvel[:, :3]] = state.v
         self.data.qvel[self._qvel[:, 3:]] = euler_rates_to_body_rates(state.euler, state.euler_rate)
         mujoco.mj_forward(self.model, self.data)
-        self._measured: tuple[int, TeamState] | None = None
+        self._measured: TeamState | None = None
         if self.rotors is not None:
             self.rotors.reset()
         if self._fidelity is not None:
