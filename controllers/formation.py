@@ -268,106 +268,123 @@ class FormationController:
         return commands
 
     # --- the same two loops as compiled chains (.formation_kernels) ----------------------
+    # Each chain's argument list is built once (constants, and the state buffers the chains update
+    # in place); a step sets only the entries that change: numba's per-argument cost is then all
+    # that remains of the call's overhead.
     def _prepare_fused(self) -> None:
-        """Constant arguments of the compiled chains and the buffers they keep state in."""
+        """The argument lists of the compiled chains, and the buffers they keep state in."""
         c, n = self.config, self.n
         low, high = c.thrust_range if c.thrust_range is not None else (0.0, np.inf)
         max_tilt = np.pi / 2 - 1e-9 if c.max_tilt is None else c.max_tilt
         # the limit's constants exactly as limit_thrust_vector computes them
-        self._limit_args = (
+        limit_args = (
             c.max_tilt is not None or c.thrust_range is not None,
             float(low * np.cos(max_tilt)), float(high), float(np.tan(max_tilt)), float(high),
         )  # fmt: skip
+        self._limits = limit_args[0]
         slew = c.max_tilt_rate is not None
-        self._ref_args = (
+        ref_args = (
             c.attitude_reference == "exact", float(c.yaw_reference), slew,
             float(c.max_tilt_rate * self.position_period) if slew else 0.0,
         )  # fmt: skip
-        self._hover = np.ascontiguousarray(c.hover_command, dtype=float)
-        self._hover_ff_c = np.ascontiguousarray(self._hover_ff, dtype=float)
-        self._none_hat, self._none_r = np.zeros((n, 1)), np.ones(3)
         self.euler_ref = np.ascontiguousarray(self.euler_ref)
         e = c.effectiveness
-        if e is not None:
-            self._prev_v, self._prev_euler, self._prev_rate = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
-            self._applied_buf = np.empty((n, 4))
-            self._exact_level = np.zeros(n, dtype=int)
-            est, det = self.estimator, self.detector
-            self._est_args = (est.lam, est.rho_min, est.rho_max, est.p_min, est.p_max)
-            self._det_args = (det.raise_level, det.clear_level, det.dwell)
+        position_comp = self._compensation_constants(self.pos_comp, self.position_period)  # its û_next goes first
+        # position_chain: outputs 0–5, measurements 6, 7, 9, ς 8, û 17, σ 18, first step 34 (set per step)
+        self._pos_args = [
+            None, None, None, None, None, None, None, None, None, None,
+            c.position_policy._lin, c.position_policy._const, np.ascontiguousarray(c.hover_command, dtype=float),
+            np.ascontiguousarray(self._hover_ff, dtype=float), c.gravity == "feedforward",
+            *position_comp[:3], *position_comp[4:], *limit_args, *ref_args, True, self.position_period,
+        ]  # fmt: skip
+        # attitude_chain: outputs 0, 1, measurements 2, 3, Θ_r 4, dΘ_r 5, û 10, 11, σ 12, u_z 20 (set per step)
+        self._att_args = [
+            None, None, None, None, None, None, c.attitude_policy._lin, c.attitude_policy._const,
+            *self._compensation_constants(self.att_comp, c.attitude_period), e is None, None, G_M_INV,
+        ]  # fmt: skip
+        self._eff_args = None
+        if e is None:
+            return
+        self._prev_v, self._prev_euler, self._prev_rate = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+        self._applied_buf = np.empty((n, 4))
+        self._exact_level = np.zeros(n, dtype=int)
+        est, det = self.estimator, self.detector
+        # effectiveness_chain: commands 0, have_previous 7, measurements 8–10, samples 20, t 30, u_τ 35, u_z 36 (per step)
+        self._eff_args = [
+            None, self._applied_buf, self._outputs, self._weight, self._prev_v, self._prev_euler, self._prev_rate,
+            False, None, None, None, c.attitude_period, float(e.gravity), float(e.rate_scale),
+            est.rho, est.P, est.resid_var, est._Bw, est._cw, est.sigma, 0,
+            est.lam, est.rho_min, est.rho_max, est.p_min, est.p_max, float(e.confidence_sigmas),
+            det._flags, det._below_since, det._first, 0.0, det.raise_level, det.clear_level, det.dwell,
+            bool(e.reallocate), None, None, G_M_INV, float(e.rotor_range[0]), float(e.rotor_range[1]),
+        ]  # fmt: skip
 
-    def _compensation_args(self, comp: Compensator | None, t: float, dt: float):
-        """``(kind, r_diag, û (N, k), û_next (N, k), σ(t), k_σ, leak, dt, per_channel, clip_max, û_max)`` and ``û_next``.
-
-        ``comp`` takes the step as :meth:`.Compensator.step` would: ``applied`` is the estimate now used,
-        ``u_hat`` the (new) array the chain writes the next estimate into.
-        """
+    def _compensation_constants(self, comp: Compensator | None, dt: float) -> tuple:
+        """``(kind, r_diag, û, û_next, σ, k_σ, leak, dt, per_channel, clip_max, û_max)`` of a chain;
+        ``û``, ``û_next`` and ``σ`` are placeholders that :meth:`_estimate_step` gives each step."""
         if comp is None:
-            return (NO_COMPENSATION, self._none_r, self._none_hat, self._none_hat, 1.0, 0.0, 0.0, dt, False, -1.0, 0.0)
+            none_hat = np.zeros((self.n, 1))
+            return (NO_COMPENSATION, np.ones(3), none_hat, none_hat, 1.0, 0.0, 0.0, dt, False, -1.0, 0.0)
         k = comp.config
+        if k.signed:
+            return (SIGNED, comp.r_diag, None, None, 1.0, float(k.k_sigma), float(k.leak), dt, True, -1.0, float(k.u_hat_max))
+        clip_max = float(k.u_hat_max) if k.mode == "practical" else -1.0
+        return (BOUND, comp.r_diag, None, None, 1.0, float(k.k_sigma), 0.0, dt, bool(k.per_channel), clip_max, 0.0)
+
+    @staticmethod
+    def _estimate_step(comp: Compensator, t: float) -> tuple[np.ndarray, np.ndarray, float]:
+        """``(û (N, k), û_next (N, k), σ(t))`` for a chain, taking the step as :meth:`.Compensator.step` would:
+        ``applied`` becomes the estimate now used, ``u_hat`` the (new) array the chain writes the next one into."""
         u_hat = comp.u_hat
         nxt = np.empty_like(u_hat)
         comp.applied, comp.u_hat = u_hat, nxt
-        cols, cols_next = (u_hat, nxt) if u_hat.ndim == 2 else (u_hat[:, None], nxt[:, None])
-        if k.signed:
-            return (SIGNED, comp.r_diag, cols, cols_next, 1.0, float(k.k_sigma), float(k.leak), dt, True, -1.0, float(k.u_hat_max))
-        clip_max = float(k.u_hat_max) if k.mode == "practical" else -1.0
-        return (BOUND, comp.r_diag, cols, cols_next, comp.sigma(t), float(k.k_sigma), 0.0, dt, bool(k.per_channel), clip_max, 0.0)
+        sigma = 1.0 if comp.config.signed else comp.sigma(t)
+        return (u_hat, nxt, sigma) if u_hat.ndim == 2 else (u_hat[:, None], nxt[:, None], sigma)
 
     def _position_step_fused(self, t: float, meas) -> None:
         """:meth:`_position_step` as one compiled call (:func:`.formation_kernels.position_chain`)."""
-        c, n = self.config, self.n
-        kind, r_diag, u_hat, u_hat_next, sigma, k_sigma, leak, dt, per_channel, clip_max, u_hat_max = self._compensation_args(
-            self.pos_comp, t, self.position_period
-        )
+        n, a = self.n, self._pos_args
         u_p, u_z, rate, limited = np.empty((n, 3)), np.empty(n), np.empty((n, 3)), np.empty(n, dtype=bool)
         euler_ref = self.euler_ref.copy()  # the last step's Θ_r in, the new one out
-        position_chain(
-            u_p, u_z, euler_ref, rate, u_hat_next, limited,
-            _f(meas.p), _f(meas.v), _f(self.zeta), _f(meas.euler),
-            c.position_policy._lin, c.position_policy._const, self._hover, self._hover_ff_c, c.gravity == "feedforward",
-            kind, r_diag, u_hat, sigma, k_sigma, leak, dt, per_channel, clip_max, u_hat_max,
-            *self._limit_args, *self._ref_args, self.k == 0, self.position_period,
-        )  # fmt: skip
-        if self._limit_args[0]:
+        a[0], a[1], a[2], a[3], a[5] = u_p, u_z, euler_ref, rate, limited
+        a[6], a[7], a[8], a[9] = _f(meas.p), _f(meas.v), _f(self.zeta), _f(meas.euler)
+        if self.pos_comp is None:
+            a[4] = a[17]  # nothing is written into it
+        else:
+            a[17], a[4], a[18] = self._estimate_step(self.pos_comp, t)
+        a[34] = self.k == 0
+        position_chain(*a)
+        if self._limits:
             self.limited = limited
         self.euler_ref, self.euler_ref_rate, self.u_p, self.u_z = euler_ref, rate, u_p, u_z
 
     def _attitude_step_fused(self, t: float, meas) -> np.ndarray:
         """:meth:`_attitude_step` (and :meth:`_allocate_with_estimate`) as one or two compiled calls."""
-        c, n = self.config, self.n
-        kind, r_diag, u_hat, u_hat_next, sigma, k_sigma, leak, dt, per_channel, clip_max, u_hat_max = self._compensation_args(
-            self.att_comp, t, c.attitude_period
-        )
+        n, a = self.n, self._att_args
         u_tau, commands = np.empty((n, 3)), np.empty((n, 4))
         euler, rate = _f(meas.euler), _f(meas.euler_rate)
-        e = c.effectiveness
-        attitude_chain(
-            u_tau, commands, euler, rate, self.euler_ref, self.euler_ref_rate,
-            c.attitude_policy._lin, c.attitude_policy._const,
-            kind, r_diag, u_hat, u_hat_next, sigma, k_sigma, leak, dt, per_channel, clip_max, u_hat_max,
-            e is None, self.u_z, G_M_INV,
-        )  # fmt: skip
+        a[0], a[1], a[2], a[3], a[4], a[5], a[20] = u_tau, commands, euler, rate, self.euler_ref, self.euler_ref_rate, self.u_z
+        if self.att_comp is not None:
+            a[10], a[11], a[12] = self._estimate_step(self.att_comp, t)
+        attitude_chain(*a)
         self.u_tau = u_tau
-        if e is None:
+        b = self._eff_args
+        if b is None:
             return commands
-        est, det = self.estimator, self.detector
+        est = self.estimator
         have_previous = self._previous is not None
         if have_previous:
             est.samples += 1
-        lo, hi = float(e.rotor_range[0]), float(e.rotor_range[1])
-        attained = effectiveness_chain(
-            commands, self._applied_buf, self._outputs, self._weight, self._prev_v, self._prev_euler, self._prev_rate,
-            have_previous, _f(meas.v), euler, rate, c.attitude_period, float(e.gravity), float(e.rate_scale),
-            est.rho, est.P, est.resid_var, est._Bw, est._cw, est.sigma, est.samples, *self._est_args,
-            float(e.confidence_sigmas), det._flags, det._below_since, det._first, float(t), *self._det_args,
-            bool(e.reallocate), u_tau, self.u_z, G_M_INV, lo, hi,
+        b[0], b[7], b[8], b[9], b[10], b[20], b[30], b[35], b[36] = (
+            commands, have_previous, _f(meas.v), euler, rate, est.samples, float(t), u_tau, self.u_z,
         )  # fmt: skip
+        attained = effectiveness_chain(*b)
         self._previous = (self._prev_v, self._prev_euler, self._prev_rate)
         self._applied = self._applied_buf
         if attained:
             self.allocation_level = self._exact_level
             return commands
+        lo, hi = b[38], b[39]
         v = np.concatenate([u_tau, self.u_z[:, None]], axis=1)
         commands, self.allocation_level, _ = allocate_with_effectiveness(v, est.rho, lo, hi)
         self._applied[:] = np.clip(commands, lo, hi)

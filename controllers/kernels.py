@@ -241,12 +241,50 @@ def detector_update(flags, below_since, first, t, level, raise_level, clear_leve
 
 @compiled
 def csr_matvec(indptr, indices, data, x, out):
-    """``out = A x`` for ``A`` in compressed sparse rows (scipy's ``indptr, indices, data``), in place."""
+    """``out = A x`` for ``A`` in compressed sparse rows (scipy's ``indptr, indices, data``), in place.
+
+    Each row sums in the order of its entries, as scipy's product does.  The column index is
+    cast to unsigned, which spares numba's check for a negative (wrap-around) index on every
+    entry: half the time of the plain loop.
+    """
+    start = np.int64(indptr[0])
     for i in range(indptr.shape[0] - 1):
+        stop = np.int64(indptr[i + 1])
         acc = 0.0
-        for k in range(indptr[i], indptr[i + 1]):
-            acc += data[k] * x[indices[k]]
+        for k in range(start, stop):
+            acc += data[k] * x[np.uint64(indices[k])]
         out[i] = acc
+        start = stop
+
+
+@compiled
+def _stack_observer_input(stacked, zeta, leader):
+    """``stacked[:6N] = ς`` (row by row), ``stacked[6N:6N+6] = x_p0``; the last entry (the 1) is left as it is."""
+    n = zeta.shape[0]
+    for i in range(n):
+        for j in range(6):
+            stacked[6 * i + j] = zeta[i, j]
+    for j in range(6):
+        stacked[6 * n + j] = leader[j]
+
+
+@compiled
+def observer_dense_step(transition, stacked, zeta, leader):
+    """One exact observer period: ``T [ς; x_p0; 1]`` as a new ``(N, 6)`` array (``stacked`` is the work buffer).
+
+    The product is BLAS's ``gemv`` (``np.dot``), as numpy's ``T @ z`` is.
+    """
+    _stack_observer_input(stacked, zeta, leader)
+    return np.dot(transition, stacked).reshape((zeta.shape[0], 6))
+
+
+@compiled
+def observer_sparse_step(indptr, indices, data, stacked, zeta, leader):
+    """:func:`observer_dense_step` for a transition in compressed sparse rows (:func:`csr_matvec`)."""
+    _stack_observer_input(stacked, zeta, leader)
+    out = np.empty(indptr.shape[0] - 1)
+    csr_matvec(indptr, indices, data, stacked, out)
+    return out.reshape((zeta.shape[0], 6))
 
 
 # --------------------------------------------------------------------------- compensation (14)/(15), (22)/(23)

@@ -15,7 +15,7 @@ import numpy as np
 from scipy.linalg import expm
 from scipy.sparse import csr_array
 
-from .kernels import csr_matvec
+from .kernels import observer_dense_step, observer_sparse_step
 
 #: Entries of the exact transition below this fraction of its largest are dropped (see
 #: :meth:`ObserverIntegrator._exact_transition`): far below float64 resolution of any product.
@@ -108,21 +108,13 @@ class ObserverIntegrator:
         T[small] = 0.0
         return csr_array(T)
 
-    def _apply_transition(self, z: np.ndarray) -> np.ndarray:
-        T = self._transition
-        if isinstance(T, np.ndarray):
-            return T @ z
-        out = np.empty(T.shape[0])
-        csr_matvec(T.indptr, T.indices, T.data, z, out)  # one compiled call (scipy's product has ~0.1 ms of overhead)
-        return out
-
     def step(self, zeta: np.ndarray, leader_state: np.ndarray) -> np.ndarray:
         """Advance ``ς`` (N, 6) by one period from a leader state at the period's start."""
-        if self.method == "exact":
-            z, m = self._stacked, zeta.size
-            z[:m] = zeta.reshape(m)
-            z[m:-1] = leader_state
-            return self._apply_transition(z).reshape(zeta.shape)  # a new array: a logged ς is never overwritten
+        if self.method == "exact":  # one compiled call; a new array: a logged ς is never overwritten
+            T, z = self._transition, self._stacked
+            if isinstance(T, np.ndarray):
+                return observer_dense_step(T, z, _f64(zeta), _f64(leader_state))
+            return observer_sparse_step(T.indptr, T.indices, T.data, z, _f64(zeta), _f64(leader_state))
         f, h = self.observer.derivative, self.h
         x0 = np.asarray(leader_state, dtype=float)
         for _ in range(self.substeps):
@@ -134,3 +126,8 @@ class ObserverIntegrator:
             zeta = zeta + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
             x0 = x1
         return zeta
+
+
+def _f64(a) -> np.ndarray:
+    """``a`` as a float64 array (no copy when it is one already)."""
+    return a if type(a) is np.ndarray and a.dtype == np.float64 else np.asarray(a, dtype=float)

@@ -152,3 +152,55 @@ def test_free_joint_state_kernel_reads_each_joint_and_converts_it():
     np.testing.assert_array_equal(out[1], w[:, :3])
     np.testing.assert_allclose(out[2], euler, atol=1e-13)
     np.testing.assert_allclose(out[3], body_rates_to_euler_rates(euler[None], w[None, :, 3:])[0], atol=1e-12)
+
+
+def test_screened_free_joints_measures_as_before_and_screens_warnings_and_bounds():
+    """The plant's one call per step: the same state as free_joints_to_state, True only with no
+    MuJoCo warning counted and every component within surely_sane's limits."""
+    from quadsim.sim.kernels import free_joints_to_state, screened_free_joints
+    from quadsim.sim.plants.base import screen_limits
+
+    n = 3
+    qpos_adr, qvel_adr = np.array([0, 7, 14]), np.array([0, 6, 12])
+    qpos, qvel = RNG.normal(0, 1, 21), RNG.normal(0, 1, 18)
+    for a in qpos_adr:
+        qpos[a + 3 : a + 7] = [1.0, 0.0, 0.0, 0.0]
+    want = [np.empty((n, 3)) for _ in range(4)]
+    free_joints_to_state(*want, qpos, qvel, qpos_adr, qvel_adr)
+    limits = screen_limits(**SANE_BOUNDS)
+    warnings = np.zeros(8, dtype=np.int32)
+
+    def screen(qp, qv, w):
+        out = [np.empty((n, 3)) for _ in range(4)]
+        ok = screened_free_joints(*out, qp, qv, qpos_adr, qvel_adr, w, *limits)
+        return ok, out
+
+    ok, got = screen(qpos, qvel, warnings)
+    assert ok is True
+    for a, b in zip(got, want):
+        np.testing.assert_array_equal(a, b)
+    assert surely_sane(TeamState(*got), **SANE_BOUNDS)
+    warnings[5] = 1
+    assert screen(qpos, qvel, warnings)[0] is False
+    warnings[5] = 0
+    far = qpos.copy()
+    far[7] = 1e4  # quadrotor 2 beyond the position bound
+    assert screen(far, qvel, warnings)[0] is False
+    fast = qvel.copy()
+    fast[13] = np.nan
+    assert screen(qpos, fast, warnings)[0] is False
+
+
+@pytest.mark.parametrize("n, density", [(7, 0.4), (60, 0.05)])
+def test_csr_product_kernel_equals_scipys(n, density):
+    """Row sums in scipy's order, so the compiled product equals scipy's to the last bit (empty rows too)."""
+    from quadsim.controllers.kernels import csr_matvec
+    from scipy.sparse import random as sparse_random
+
+    A = sparse_random(n, n + 5, density=density, format="csr", random_state=4)
+    A = A.tocsr()
+    A.data = RNG.normal(0, 1, A.nnz)
+    x = RNG.normal(0, 1, n + 5)
+    out = np.empty(n)
+    csr_matvec(A.indptr, A.indices, A.data, x, out)
+    np.testing.assert_array_equal(out, A @ x)

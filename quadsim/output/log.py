@@ -47,19 +47,24 @@ LOG_FIELDS = {
 }
 
 
+def sample_shapes(n: int) -> dict[str, tuple[int, ...]]:
+    """The shape of one sample of every array of :data:`LOG_FIELDS`, for ``n`` quadrotors."""
+    shapes = {
+        "t": (),
+        "leader": (6,),
+        "rotor_cmd": (n, 4),
+        "effectiveness": (n, 4),
+        "observer_error": (n, 6),
+        "effectiveness_estimate": (n, 4),
+        "fault_detected": (n, 4),
+        "allocation_level": (n,),
+    }
+    return {k: shapes.get(k, (n, 3)) for k in LOG_FIELDS}
+
+
 def new_log(n_samples: int, n: int) -> dict[str, np.ndarray]:
     """An empty log of ``n_samples`` samples for ``n`` quadrotors (NaN until recorded)."""
-    shapes = {
-        "t": (n_samples,),
-        "leader": (n_samples, 6),
-        "rotor_cmd": (n_samples, n, 4),
-        "effectiveness": (n_samples, n, 4),
-        "observer_error": (n_samples, n, 6),
-        "effectiveness_estimate": (n_samples, n, 4),
-        "fault_detected": (n_samples, n, 4),
-        "allocation_level": (n_samples, n),
-    }
-    return {k: np.full(shapes.get(k, (n_samples, n, 3)), np.nan) for k in LOG_FIELDS}
+    return {k: np.full((n_samples, *shape), np.nan) for k, shape in sample_shapes(n).items()}
 
 
 def derive_references(log, delta_bar) -> None:

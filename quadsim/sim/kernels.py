@@ -15,7 +15,9 @@ import numpy as np
 
 from quadsim.controllers.jit import compiled
 
-__all__ = ["quat_to_euler_into", "body_rates_to_euler_rates_into", "all_within", "free_joints_to_state"]
+__all__ = [
+    "quat_to_euler_into", "body_rates_to_euler_rates_into", "all_within", "free_joints_to_state", "screened_free_joints",
+]  # fmt: skip
 
 
 @compiled
@@ -82,3 +84,16 @@ def free_joints_to_state(p, v, euler, euler_rate, qpos, qvel, qpos_adr, qvel_adr
             quat[i, k] = qpos[a + 3 + k]
     quat_to_euler_into(euler, quat)
     body_rates_to_euler_rates_into(euler_rate, euler, omega)
+
+
+@compiled
+def screened_free_joints(p, v, euler, euler_rate, qpos, qvel, qpos_adr, qvel_adr, warnings, p_lim, v_lim, rate_lim, pitch_lim):
+    """:func:`free_joints_to_state` in place, and True iff no MuJoCo warning was counted
+    (``warnings``, ``mjData.warning.number``) and :func:`all_within` holds: the plant's
+    per-step screen in the call that measures (False sends it to the exact, slow test).
+    """
+    free_joints_to_state(p, v, euler, euler_rate, qpos, qvel, qpos_adr, qvel_adr)
+    for i in range(warnings.shape[0]):
+        if warnings[i] != 0:
+            return False
+    return all_within(p, v, euler, euler_rate, p_lim, v_lim, rate_lim, pitch_lim)

@@ -13,12 +13,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadsim.output.log import derive_references, new_log
+from quadsim.output.log import derive_references
 from quadsim.progress import Progress
-from quadsim.sim.controller import LOGGED_SIGNALS, OPTIONAL_SIGNALS, Controller
+from quadsim.sim.controller import Controller
 from quadsim.sim.leader import Leader
 from quadsim.sim.plants.base import Divergence, Plant, TeamState
 from quadsim.sim.plugins import checked_commands
+from quadsim.sim.recorder import LogRecorder
 
 
 @dataclass
@@ -59,7 +60,7 @@ def simulate(
     """
     n_steps = int(round(duration / attitude_period))
     n = initial_state.n_quads
-    log = new_log(n_steps + 1, n)
+    recorder = LogRecorder(n_steps + 1, n)
     times = np.arange(n_steps + 1) * attitude_period
     leader_states = leader.states(times, attitude_period)
     delta_bar = np.concatenate([offsets, np.zeros_like(offsets)], axis=1)
@@ -75,7 +76,7 @@ def simulate(
         # the last sample too gets its own commands (what the controller would apply next), so
         # no row of the log repeats another's controls
         commands = checked_commands(controller_name, controller.step(times[k], plant.sense(), x0), n, times[k])
-        _record(log, k, times[k], meas, commands, getattr(controller, "signals", {}), x0, delta_bar, plant.effectiveness)
+        recorder.record(k, times[k], meas, commands, getattr(controller, "signals", {}), x0, plant.effectiveness)
         if k == n_steps:
             break
         plant.step(commands, steps_per_attitude)
@@ -87,29 +88,8 @@ def simulate(
     bar.update(k - bar.n)
     bar.close()
     wall = time.perf_counter() - start
-    if divergence is not None:
-        # the state after the failing step is not trustworthy: the log ends before it
-        log = {key: arr[: k + 1] for key, arr in log.items()}
+    # the state after a failing step is not trustworthy: the log of a diverged run ends before it
+    samples = k + 1 if divergence is not None else n_steps + 1
+    log = {key: np.ascontiguousarray(arr[:samples]) for key, arr in recorder.log.items()}  # each field its own array
     derive_references(log, delta_bar)
     return RunResult(log=log, divergence=divergence, wall_time=wall)
-
-
-#: Signals copied into the log field of the same name (``zeta`` goes to ``observer_error``).
-_SIGNAL_FIELDS = LOGGED_SIGNALS[1:] + OPTIONAL_SIGNALS
-
-
-def _record(log, k, t, meas, commands, signals, x0, delta_bar, effectiveness) -> None:
-    """One sample: only copies (what can be derived is derived after the loop)."""
-    log["t"][k] = t
-    log["p"][k], log["v"][k] = meas.p, meas.v
-    log["euler"][k], log["euler_rate"][k] = meas.euler, meas.euler_rate
-    log["rotor_cmd"][k] = commands
-    log["leader"][k] = x0
-    zeta = signals.get("zeta")
-    if zeta is not None:  # ς for now; turned into x̃ by derive_references (NaN for a controller without one)
-        log["observer_error"][k] = zeta
-    log["effectiveness"][k] = effectiveness
-    for key in _SIGNAL_FIELDS:
-        value = signals.get(key)
-        if value is not None:
-            log[key][k] = value

@@ -15,6 +15,7 @@ folder included, so ``examples.pd_controller:PDFormation`` works from a checkout
 from __future__ import annotations
 
 import importlib
+import math
 import os
 import re
 import sys
@@ -137,6 +138,9 @@ class ControllerError(ScenarioError):
 
 def checked_commands(name: str, commands: Any, n: int, t: float) -> np.ndarray:
     """The controller's output as an (N, 4) float array, or a :class:`ControllerError` naming it."""
+    if type(commands) is np.ndarray and commands.dtype == np.float64 and commands.shape == (n, 4):
+        if math.isfinite(commands.sum()):  # every entry finite (one reduction); else the exact test below
+            return commands
     try:
         arr = np.asarray(commands, dtype=float)
     except (TypeError, ValueError):

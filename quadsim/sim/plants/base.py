@@ -93,6 +93,10 @@ class Plant(ABC):
         Fault events that fall inside the window take effect at their own physics step.
         """
         commands = np.asarray(commands, dtype=float)
+        if self.steps + n_steps < self._next_event:  # no fault event in the window (the usual case)
+            self._advance(commands, n_steps)
+            self.steps += n_steps
+            return
         remaining = int(n_steps)
         while remaining > 0:
             i = bisect.bisect_right(self._event_steps, self.steps)
@@ -105,6 +109,8 @@ class Plant(ABC):
                 self._apply_due_faults()
 
     def _apply_due_faults(self) -> None:
+        i = bisect.bisect_right(self._event_steps, self.steps)
+        self._next_event = self._event_steps[i] if i < len(self._event_steps) else np.inf
         eff = self.faults.effectiveness_at_step(self.steps, self.timestep)
         if not np.array_equal(eff, self.effectiveness):
             self.effectiveness = eff
@@ -154,9 +160,14 @@ def surely_sane(state: TeamState, max_position: float, max_speed: float, max_rat
     passes a state the norm rule (the one definition, D9 of docs/decisions.md) would stop;
     when it fails, :func:`first_bad_quad` decides.
     """
-    c = 1.0 / np.sqrt(3.0)
     arrays = [np.ascontiguousarray(a, dtype=float) for a in (state.p, state.v, state.euler, state.euler_rate)]
-    return bool(all_within(*arrays, c * max_position, c * max_speed, c * max_rate, PITCH_LIMIT))
+    return bool(all_within(*arrays, *screen_limits(max_position, max_speed, max_rate)))
+
+
+def screen_limits(max_position: float, max_speed: float, max_rate: float) -> tuple[float, float, float, float]:
+    """The component limits of :func:`surely_sane`: each norm bound over √3, and :data:`PITCH_LIMIT`."""
+    c = 1.0 / np.sqrt(3.0)
+    return c * max_position, c * max_speed, c * max_rate, PITCH_LIMIT
 
 
 def first_bad_quad(state: TeamState, max_position: float, max_speed: float, max_rate: float) -> tuple[int, str] | None:

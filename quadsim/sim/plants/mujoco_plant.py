@@ -19,8 +19,8 @@ import mujoco
 import numpy as np
 
 from quadsim.sim.faults import FaultSchedule
-from quadsim.sim.kernels import free_joints_to_state
-from quadsim.sim.plants.base import SANE_BOUNDS, Divergence, Plant, TeamState, first_bad_quad, surely_sane
+from quadsim.sim.kernels import screened_free_joints
+from quadsim.sim.plants.base import SANE_BOUNDS, Divergence, Plant, TeamState, first_bad_quad, screen_limits
 from quadsim.sim.plants.rotor_forces import RotorForces
 from quadsim.sim.rotations import euler_rates_to_body_rates, euler_to_quat
 from quadsim.sim.team import Team
@@ -49,6 +49,12 @@ class MujocoPlant(Plant):
         self._qpos_adr = np.ascontiguousarray(team.qpos_adr, dtype=np.int64)
         self._qvel_adr = np.ascontiguousarray(team.qvel_adr, dtype=np.int64)
         self._act = team.actuator_ids.ravel()
+        # where the rotors are the model's only actuators, in team order, ctrl is written whole (an (N, 4) view)
+        whole = team.actuated and np.array_equal(self._act, np.arange(self.model.nu))
+        self._ctrl_rows = self.data.ctrl.reshape(self.n_quads, 4) if whole else None
+        self._warnings = self.data.warning.number  # a view: the counts MuJoCo keeps, read each step
+        self._screen = screen_limits(**SANE_BOUNDS)
+        self._screened = False
         self._gain0 = team.rotors.gain.ravel().copy()
         self.rotors: RotorForces | None = None  # the rotor forces, for a team without rotor actuators
         if not team.actuated:
@@ -81,7 +87,10 @@ class MujocoPlant(Plant):
             self._fidelity.reset(self.measure())
 
     def _advance(self, commands: np.ndarray, n_steps: int) -> None:
-        if self._fidelity is not None and self._fidelity.per_step:
+        if self._ctrl_rows is not None and self._fidelity is None:  # the usual case, in the fewest calls
+            self._ctrl_rows[...] = commands
+            mujoco.mj_step(self.model, self.data, nstep=n_steps)
+        elif self._fidelity is not None and self._fidelity.per_step:
             self._fidelity.advance(commands, n_steps)
         else:
             self._command(commands)
@@ -90,7 +99,9 @@ class MujocoPlant(Plant):
 
     def _command(self, commands: np.ndarray) -> None:
         """Rotor commands (N, 4) for the next physics steps: ``ctrl``, or the rotor forces'."""
-        if self.rotors is None:
+        if self._ctrl_rows is not None:
+            self._ctrl_rows[...] = commands
+        elif self.rotors is None:
             self.data.ctrl[self._act] = commands.ravel()
         else:
             self.rotors.command(commands)
@@ -134,9 +145,12 @@ class MujocoPlant(Plant):
             return self._measured
         n = self.n_quads
         state = TeamState(np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)))
-        # quat_to_euler and body_rates_to_euler_rates of the free joints, in one compiled call
+        # quat_to_euler and body_rates_to_euler_rates of the free joints, and the screen of check(), in one compiled call
         d = self.data
-        free_joints_to_state(state.p, state.v, state.euler, state.euler_rate, d.qpos, d.qvel, self._qpos_adr, self._qvel_adr)
+        self._screened = screened_free_joints(
+            state.p, state.v, state.euler, state.euler_rate, d.qpos, d.qvel, self._qpos_adr, self._qvel_adr,
+            self._warnings, *self._screen,
+        )  # fmt: skip
         self._measured = state
         return state
 
@@ -166,14 +180,15 @@ class MujocoPlant(Plant):
         return Divergence(self.time, quad, "rotor command NaN or beyond mjMAXVAL (mjWARN_BADCTRL of the actuators): rotors off")
 
     def check(self) -> Divergence | None:
+        m = self.measure()  # screens too: no warning counted, every component well within SANE_BOUNDS
+        time_kept = abs(self.data.time - self.time) <= 0.5 * self.timestep
+        if self._screened and time_kept and (self.rotors is None or self.rotors.bad_ctrl is None):
+            return None
         found = self._warning() or self._bad_rotor_command()
         if found is not None:
             return found
-        if abs(self.data.time - self.time) > 0.5 * self.timestep:
+        if not time_kept:
             return Divergence(self.time, -1, f"MuJoCo time {self.data.time:.4f} s ≠ {self.time:.4f} s: the state was reset")
-        m = self.measure()
-        if surely_sane(m, **SANE_BOUNDS):  # one reduction per array while all is well
-            return None
         bad = first_bad_quad(m, **SANE_BOUNDS)
         return None if bad is None else Divergence(self.time, bad[0], bad[1])
 
