@@ -24,7 +24,8 @@ __all__ = [
     "measured_outputs_into",
     "rls_update",
     "detector_update",
-    "csr_matvec",
+    "observer_dense_step",
+    "observer_factored_step",
     "bound_compensation",
     "signed_compensation",
     "affine_policy",
@@ -240,24 +241,6 @@ def detector_update(flags, below_since, first, t, level, raise_level, clear_leve
 
 
 @compiled
-def csr_matvec(indptr, indices, data, x, out):
-    """``out = A x`` for ``A`` in compressed sparse rows (scipy's ``indptr, indices, data``), in place.
-
-    Each row sums in the order of its entries, as scipy's product does.  The column index is
-    cast to unsigned, which spares numba's check for a negative (wrap-around) index on every
-    entry: half the time of the plain loop.
-    """
-    start = np.int64(indptr[0])
-    for i in range(indptr.shape[0] - 1):
-        stop = np.int64(indptr[i + 1])
-        acc = 0.0
-        for k in range(start, stop):
-            acc += data[k] * x[np.uint64(indices[k])]
-        out[i] = acc
-        start = stop
-
-
-@compiled
 def _stack_observer_input(stacked, zeta, leader):
     """``stacked[:6N] = ς`` (row by row), ``stacked[6N:6N+6] = x_p0``; the last entry (the 1) is left as it is."""
     n = zeta.shape[0]
@@ -279,12 +262,45 @@ def observer_dense_step(transition, stacked, zeta, leader):
 
 
 @compiled
-def observer_sparse_step(indptr, indices, data, stacked, zeta, leader):
-    """:func:`observer_dense_step` for a transition in compressed sparse rows (:func:`csr_matvec`)."""
-    _stack_observer_input(stacked, zeta, leader)
-    out = np.empty(indptr.shape[0] - 1)
-    csr_matvec(indptr, indices, data, stacked, out)
-    return out.reshape((zeta.shape[0], 6))
+def observer_factored_step(indptr, indices, data, leader_map, constant, zeta, leader):
+    """One observer period of :class:`.observer.FactoredTransition`, a new ``(N, 6)`` array::
+
+        ς⁺ = E_N (ς − 1 x_p0ᵀ) E_6ᵀ + 1 (E_6 x_p0)ᵀ + H
+
+    ``E_N`` in compressed sparse rows (``indptr, indices, data``), ``E_6`` = ``leader_map``
+    (6, 6), ``H`` = ``constant`` (N, 6).  Each row of ``E_N (ς − 1 x_p0ᵀ)`` keeps its six sums
+    apart (six independent chains, not one).
+    """
+    n = zeta.shape[0]
+    moved = np.empty(6)
+    for a in range(6):
+        acc = 0.0
+        for b in range(6):
+            acc += leader_map[a, b] * leader[b]
+        moved[a] = acc
+    out = np.empty((n, 6))
+    row = np.empty(6)
+    start = np.int64(indptr[0])
+    for i in range(n):
+        stop = np.int64(indptr[i + 1])
+        r0 = r1 = r2 = r3 = r4 = r5 = 0.0
+        for k in range(start, stop):
+            j = np.uint64(indices[k])
+            e = data[k]
+            r0 += e * (zeta[j, 0] - leader[0])
+            r1 += e * (zeta[j, 1] - leader[1])
+            r2 += e * (zeta[j, 2] - leader[2])
+            r3 += e * (zeta[j, 3] - leader[3])
+            r4 += e * (zeta[j, 4] - leader[4])
+            r5 += e * (zeta[j, 5] - leader[5])
+        start = stop
+        row[0], row[1], row[2], row[3], row[4], row[5] = r0, r1, r2, r3, r4, r5
+        for a in range(6):
+            acc = constant[i, a] + moved[a]
+            for b in range(6):
+                acc += leader_map[a, b] * row[b]
+            out[i, a] = acc
+    return out
 
 
 # --------------------------------------------------------------------------- compensation (14)/(15), (22)/(23)

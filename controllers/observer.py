@@ -11,14 +11,17 @@ With ``δ̄_ij = δ̄_i − δ̄_j`` the error ``x̃_i = ς_i − δ̄_i − x_p
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.linalg import expm
 from scipy.sparse import csr_array
 
-from .kernels import observer_dense_step, observer_sparse_step
+from .kernels import observer_dense_step, observer_factored_step
 
-#: Entries of the exact transition below this fraction of its largest are dropped (see
-#: :meth:`ObserverIntegrator._exact_transition`): far below float64 resolution of any product.
+#: Entries of ``e^{−Γ(L+P)T}`` below this fraction of its largest are dropped (:class:`FactoredTransition`):
+#: over one period a node hears its neighbours at graph distance d with weight ~(γT)^d/d!, so on a
+#: sparse graph most entries are far below float64 resolution of any product they enter.
 SPARSE_TOLERANCE = 1e-18
 
 
@@ -68,28 +71,33 @@ class ObserverIntegrator:
 
     ``method="exact"``: (9) together with the leader is a linear time-invariant system
     in ``[ς_1 … ς_N; x_p0; 1]``, so one period is one matrix product with its matrix
-    exponential (exact to round-off; stored sparse when most of its entries are negligible,
-    below :data:`SPARSE_TOLERANCE` of the largest).  ``method="rk4"``: RK4 substeps with
-    ``|λ| h ≤ 0.5``, for teams too large for a dense ``(6N+7)²`` matrix.  ``"auto"``
-    picks exact up to N = 300.
+    exponential (exact to round-off).  On a sparse team, where most entries of
+    ``e^{−Γ(L+P)T}`` fall below :data:`SPARSE_TOLERANCE` of its largest, that product is
+    applied in factors (:class:`FactoredTransition`); otherwise as the dense ``(6N+7)²``
+    matrix.  ``method="rk4"``: RK4 substeps with ``|λ| h ≤ 0.5``.  ``"auto"`` is exact,
+    except on a dense team of more than 300, where it is RK4.
     """
 
     def __init__(self, observer: DistributedObserver, period: float, method: str = "auto"):
-        if method == "auto":
-            method = "exact" if observer.n <= 300 else "rk4"
-        if method not in ("exact", "rk4"):
+        if method not in ("exact", "rk4", "auto"):
             raise ValueError(f"observer method must be 'exact', 'rk4' or 'auto', got {method!r}")
-        self.observer, self.period, self.method = observer, period, method
+        self.observer, self.period = observer, period
+        self._transition = FactoredTransition.of(observer, period) if method != "rk4" else None
+        if method == "auto":
+            method = "exact" if self._transition is not None or observer.n <= 300 else "rk4"
+        self.method = method
         if method == "exact":
-            self._transition = self._exact_transition()
-            self._stacked = np.ones(6 * observer.n + 7)  # [ς; x_p0; 1], filled each step
+            if self._transition is None:
+                self._transition = self._dense_transition()
+                self._stacked = np.ones(6 * observer.n + 7)  # [ς; x_p0; 1], filled each step
         else:
             self.substeps = observer.stable_substeps(period)
             self.h = period / self.substeps
             self._half = expm(observer.A0 * self.h / 2).T
             self._full = expm(observer.A0 * self.h).T
 
-    def _exact_transition(self) -> np.ndarray:
+    def _dense_transition(self) -> np.ndarray:
+        """The first 6N rows of the exponential of the whole ``(6N+7)²`` system."""
         ob, n = self.observer, self.observer.n
         size = 6 * n + 7
         M = np.zeros((size, size))
@@ -98,23 +106,16 @@ class ObserverIntegrator:
         const = ob.gamma[:, None] * (ob._pair_term + ob.pins[:, None] * ob.delta_bar)
         M[: 6 * n, -1] = const.ravel()
         M[6 * n : 6 * n + 6, 6 * n : 6 * n + 6] = ob.A0
-        T = expm(M * self.period)[: 6 * n]
-        # Over one period a node hears its graph neighbours at distance d with weight ~(γT)^d/d!,
-        # so on a sparse graph most entries of T are below float64 resolution: dropped, the product
-        # is a sparse one (N = 100 on a 2–3-neighbour graph keeps a few % of the dense entries).
-        small = np.abs(T) < SPARSE_TOLERANCE * np.abs(T).max()
-        if small.mean() < 0.75:
-            return T
-        T[small] = 0.0
-        return csr_array(T)
+        return expm(M * self.period)[: 6 * n]
 
     def step(self, zeta: np.ndarray, leader_state: np.ndarray) -> np.ndarray:
         """Advance ``ς`` (N, 6) by one period from a leader state at the period's start."""
         if self.method == "exact":  # one compiled call; a new array: a logged ς is never overwritten
-            T, z = self._transition, self._stacked
+            T = self._transition
             if isinstance(T, np.ndarray):
-                return observer_dense_step(T, z, _f64(zeta), _f64(leader_state))
-            return observer_sparse_step(T.indptr, T.indices, T.data, z, _f64(zeta), _f64(leader_state))
+                return observer_dense_step(T, self._stacked, _f64(zeta), _f64(leader_state))
+            E = T.team
+            return observer_factored_step(E.indptr, E.indices, E.data, T.leader, T.constant, _f64(zeta), _f64(leader_state))
         f, h = self.observer.derivative, self.h
         x0 = np.asarray(leader_state, dtype=float)
         for _ in range(self.substeps):
@@ -131,3 +132,45 @@ class ObserverIntegrator:
 def _f64(a) -> np.ndarray:
     """``a`` as a float64 array (no copy when it is one already)."""
     return a if type(a) is np.ndarray and a.dtype == np.float64 else np.asarray(a, dtype=float)
+
+
+@dataclass(frozen=True)
+class FactoredTransition:
+    """One observer period of a large sparse team, in factors (:meth:`of`)::
+
+        ς(t + T) = E_N (ς(t) − 1 x_p0ᵀ) E_6ᵀ + 1 (E_6 x_p0)ᵀ + H        (rows ς_i)
+
+    ``s = ς − 1 ⊗ x_p0`` obeys ``ds/dt = M s + g`` (``M`` the error matrix, ``g`` the offsets'
+    constant): the pinning and leader terms cancel because ``L 1 = 0``.  The two terms of
+    ``M = I_N ⊗ A_p0 − Γ(L + P) ⊗ I_6`` commute, so ``e^{MT} = E_N ⊗ E_6`` with
+    ``E_N = e^{−Γ(L+P)T}`` (N × N, sparse: entries below :data:`SPARSE_TOLERANCE` of its largest
+    dropped) and ``E_6 = e^{A_p0 T}``; ``H = ∫_0^T e^{−Γ(L+P)τ} G e^{A_p0ᵀ τ} dτ`` (``G`` the
+    rows of ``g``) is the upper-right block of one ``(N + 6)²`` exponential (Van Loan's), times
+    ``E_6ᵀ``.  Equal to the dense ``(6N + 7)²`` exponential's product to round-off, at a
+    fraction of its cost to build and to apply.
+    """
+
+    team: csr_array  # E_N
+    leader: np.ndarray  # E_6, (6, 6)
+    constant: np.ndarray  # H, (N, 6)
+
+    @classmethod
+    def of(cls, observer: DistributedObserver, period: float) -> FactoredTransition | None:
+        """The factors, or None where they would not save three quarters of the dense product's work.
+
+        Per period the factors cost about 6 multiply-adds per kept entry of ``E_N`` and 48 per
+        quadrotor, the dense product 6N (6N + 7): small teams keep the dense form.
+        """
+        ob, n = observer, observer.n
+        K = ob.gamma[:, None] * (np.diag(ob.degree) - ob.W + np.diag(ob.pins))  # Γ(L + P)
+        G = ob.gamma[:, None] * (ob._pair_term + ob.pins[:, None] * ob.delta_bar)  # g, row i = g_i
+        V = np.zeros((n + 6, n + 6))
+        V[:n, :n], V[:n, n:], V[n:, n:] = -K, G, -ob.A0.T
+        F = expm(V * period)
+        E_N = F[:n, :n].copy()
+        small = np.abs(E_N) < SPARSE_TOLERANCE * np.abs(E_N).max()
+        if 6 * np.count_nonzero(~small) + 48 * n > 0.25 * 6 * n * (6 * n + 7):
+            return None
+        E_N[small] = 0.0
+        E6 = expm(ob.A0 * period)
+        return cls(csr_array(E_N), np.ascontiguousarray(E6), np.ascontiguousarray(F[:n, n:] @ E6.T))

@@ -189,18 +189,3 @@ def test_screened_free_joints_measures_as_before_and_screens_warnings_and_bounds
     fast = qvel.copy()
     fast[13] = np.nan
     assert screen(qpos, fast, warnings)[0] is False
-
-
-@pytest.mark.parametrize("n, density", [(7, 0.4), (60, 0.05)])
-def test_csr_product_kernel_equals_scipys(n, density):
-    """Row sums in scipy's order, so the compiled product equals scipy's to the last bit (empty rows too)."""
-    from quadsim.controllers.kernels import csr_matvec
-    from scipy.sparse import random as sparse_random
-
-    A = sparse_random(n, n + 5, density=density, format="csr", random_state=4)
-    A = A.tocsr()
-    A.data = RNG.normal(0, 1, A.nnz)
-    x = RNG.normal(0, 1, n + 5)
-    out = np.empty(n)
-    csr_matvec(A.indptr, A.indices, A.data, x, out)
-    np.testing.assert_array_equal(out, A @ x)

@@ -201,12 +201,13 @@ def test_unreached_quadrotor_never_converges():
     np.testing.assert_allclose(errors[-1, 1, :3], 1.0, atol=1e-12)  # quadrotor 2's error stays
 
 
-def test_sparse_transition_of_a_large_sparse_team_equals_the_dense_one(monkeypatch):
-    """N = 100 on a ring with 2 neighbours each: the exact transition keeps only the entries above
-    1e-18 of its largest and is applied as a sparse product.  Dropped entries are below float64
-    resolution of each product, so sparse and dense agree to a few ulps of the state's scale."""
-    import quadsim.controllers.observer as observer_module
-
+@pytest.mark.parametrize("leader", ["double_integrator", "general"])
+def test_factored_transition_of_a_large_sparse_team_equals_the_dense_one(leader):
+    """N = 100 on a ring with 2 neighbours each: one period applied in factors, the team's
+    e^{−Γ(L+P)T} kept sparse (entries above 1e-18 of its largest), the leader's e^{A_p0 T} and the
+    offsets' constant from a (N + 6)² exponential, against the product with the dense (6N + 7)²
+    exponential.  The identities are exact for any A_p0, and the dropped entries are below
+    float64 resolution of each product, so the two agree to a few ulps of the state's scale."""
     n = 100
     W = np.zeros((n, n))
     W[np.arange(n), (np.arange(n) - 1) % n] = 1.0
@@ -215,14 +216,15 @@ def test_sparse_transition_of_a_large_sparse_team_equals_the_dense_one(monkeypat
     pins[::25] = 1.0
     A0 = np.zeros((6, 6))
     A0[:3, 3:] = np.eye(3)
+    if leader == "general":  # drift and coupling in every block, so A_p0 δ̄ ≠ 0 as well
+        A0 += 0.3 * np.random.default_rng(2).normal(size=(6, 6))
     ob = DistributedObserver(W, pins, 80.0, A0, np.random.default_rng(0).normal(size=(n, 3)))
-    sparse = ObserverIntegrator(ob, 0.005)
-    monkeypatch.setattr(observer_module, "SPARSE_TOLERANCE", 0.0)
-    dense = ObserverIntegrator(ob, 0.005)
-    assert not isinstance(sparse._transition, np.ndarray) and isinstance(dense._transition, np.ndarray)
-    assert sparse._transition.nnz < 0.25 * dense._transition.size  # the point of it
+    factored = ObserverIntegrator(ob, 0.005)
+    assert not isinstance(factored._transition, np.ndarray)
+    assert factored._transition.team.nnz < 0.5 * n * n  # the point of it
+    T = factored._dense_transition()
     z, x0 = 10 * np.random.default_rng(1).normal(size=(n, 6)), np.array([1.0, 2.0, 3.0, 0.1, 0.2, 0.3])
     for _ in range(50):
-        a, b = sparse.step(z, x0), dense.step(z, x0)
+        a, b = factored.step(z, x0), (T @ np.concatenate([z.ravel(), x0, [1.0]])).reshape(n, 6)
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-13 * np.abs(b).max())
         z = b
