@@ -5,8 +5,8 @@ plant (MuJoCo, the paper's model), the 20 s paper scenario with its faults is fl
 compiled chains (``fused``) and with the numpy reference path (``reference``); the real-time
 factor is simulated seconds per wall second of the loop (a run that diverges counts the
 seconds it flew).  The bare loop is ``mj_step`` alone on the scenario's composed team
-(:func:`quadsim.sim.team.build_team`) at hover commands, measured in the same run, so the
-ratio closed/bare is what the closed loop costs on top of the physics on this machine.
+(:func:`quadsim.sim.team.build_team`) at hover commands, timed in turns with each row's fused
+runs, so the ratio bare/fused is what the closed loop costs on top of the physics on this machine.
 Best of ``--repeats`` (the machine may be shared and noisy).
 
 Usage: ``python bench/bench_controllers.py [--repeats 3] [--duration 20]``.
@@ -79,18 +79,24 @@ def main() -> None:
     args = ap.parse_args()
     print(f"machine: {machine()}")
     base = load_scenario("scenarios/paper_triangle.yaml", [f"duration={args.duration}"])
-    bare = bare_rate(base, 5.0, args.repeats)
-    print(f"bare mj_step, paper team N={base.n_quads}, {1 / base.physics.timestep:.0f} Hz: {bare:.1f}x real time")
-    print(f"{'plant':<7} {'controller':<14} {'reference':>10} {'fused':>8} {'speed-up':>9} {'closed/bare':>12}  note")
+    hz = 1 / base.physics.timestep
+    print(f"bare: mj_step alone on the paper team (N={base.n_quads}, {hz:.0f} Hz), timed in turns with each fused row")
+    print(f"{'plant':<7} {'controller':<14} {'reference':>10} {'fused':>8} {'speed-up':>9} {'bare':>8} {'bare/fused':>11}  note")
     for plant in ("mujoco", "paper"):
         for name in args.controllers.split(","):
             sc = load_scenario("scenarios/paper_triangle.yaml", [f"plant={plant}", f"controller.name={name}", f"duration={args.duration}"])
             policies = resolve_policies(sc)
             execute(sc.model_copy(update={"duration": 0.1}), policies=policies)  # compile / load the kernels
             ref, _ = closed_rate(sc, policies, False, args.repeats)
-            fused, diverged = closed_rate(sc, policies, True, args.repeats)
+            fused = bare = 0.0
+            for _ in range(args.repeats):  # in turns: a load that comes and goes falls on both alike
+                rate, diverged = closed_rate(sc, policies, True, 1)
+                fused, bare = max(fused, rate), max(bare, bare_rate(base, 3.0, 1))
             note = "diverges after the faults (rate over the seconds flown)" if diverged else ""
-            print(f"{plant:<7} {name:<14} {ref:>9.1f}x {fused:>7.1f}x {fused / ref:>8.2f}x {bare / fused:>11.2f}x  {note}", flush=True)
+            print(
+                f"{plant:<7} {name:<14} {ref:>9.1f}x {fused:>7.1f}x {fused / ref:>8.2f}x {bare:>7.1f}x {bare / fused:>10.2f}   {note}",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

@@ -217,7 +217,7 @@ def fmt(x: float, spec: str = ".1f", suffix: str = "x") -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--n", type=int, nargs="+", default=[3, 30, 100, 300], help="team sizes")
-    ap.add_argument("--repeats", type=int, default=2, help="closed-loop runs per N (best counts)")
+    ap.add_argument("--repeats", type=int, default=3, help="closed-loop and bare runs per N, in turns (best of each counts)")
     cf = ap.add_mutually_exclusive_group()
     cf.add_argument("--with-crazyflow", action="store_true", help=f"time crazyflow too, in {CRAZYFLOW_VENV} (created if missing)")
     cf.add_argument("--crazyflow-python", help="time crazyflow too, with this Python (one that has crazyflow 0.4)")
@@ -231,14 +231,22 @@ def main() -> None:
         f"physics.actuation auto = forces from N = {FORCES_FROM_N}"
     )
     python = crazyflow_python(args)
-    cf_out = run_crazyflow(python, ns) if python else None
+    cf_out = {"results": {}} if python else None
     rows = []
     for n in ns:
+        # per N: crazyflow, then quadsim's closed loop and bare step in turns (best of each), so a
+        # load on this shared machine that comes and goes falls on all three alike
+        if python:
+            one = run_crazyflow(python, [n])
+            cf_out.update({k: v for k, v in one.items() if k != "results"})
+            cf_out["results"][n] = one["results"][n]
         dur = duration_for(n)
         auto = team_scenario(n, dur)
-        rtf_auto = closed_loop_rate(auto, args.repeats)
+        rtf_auto = bare = 0.0
+        for _ in range(args.repeats):
+            rtf_auto = max(rtf_auto, closed_loop_rate(auto, 1))
+            bare = max(bare, bare_step_rate(n, 1.0 / PHYSICS_HZ, min(dur, 4.0), forces=True))
         rtf_act = rtf_auto if not rotor_forces(auto) else closed_loop_rate(team_scenario(n, dur, "actuators"), 1)
-        bare = bare_step_rate(n, 1.0 / PHYSICS_HZ, min(dur, 4.0), forces=True)
         build = build_time(n, actuators=not rotor_forces(auto))
         old = old_build_time(n) if args.old_builder and n <= 100 else float("nan")
         c = cf_out["results"][n] if cf_out else {}
