@@ -169,7 +169,10 @@ def attitude_chain(
     for i in range(n):
         for j in range(3):
             r = euler_ref[i, j]
-            X[i, j] = r + (euler[i, j] - r + math.pi) % two_pi - math.pi
+            wrapped = euler[i, j] - r + math.pi
+            if wrapped < 0.0 or wrapped >= two_pi:  # within [0, 2π) the floor-mod returns it unchanged: skip it
+                wrapped = wrapped % two_pi
+            X[i, j] = r + wrapped - math.pi
             X[i, 3 + j] = rate[i, j]
             X[i, 6 + j] = r
             X[i, 9 + j] = euler_ref_rate[i, j]

@@ -54,7 +54,9 @@ def _body_rate(phi, theta, dphi, dtheta, dpsi):
 def _wrap(a):
     """Angle wrapped to ``[−π, π)``, as ``np.mod(a + π, 2π) − π``."""
     two_pi = 2.0 * math.pi
-    r = (a + math.pi) % two_pi  # Python's (and numba's) float % has the sign of the divisor, as np.mod
+    r = a + math.pi
+    if r < 0.0 or r >= two_pi:  # within [0, 2π) the floor-mod returns it unchanged: skip it
+        r = r % two_pi  # Python's (and numba's) float % has the sign of the divisor, as np.mod
     return r - math.pi
 
 

@@ -189,3 +189,13 @@ def test_screened_free_joints_measures_as_before_and_screens_warnings_and_bounds
     fast = qvel.copy()
     fast[13] = np.nan
     assert screen(qpos, fast, warnings)[0] is False
+
+
+def test_angle_wrap_kernel_is_nps_floor_mod_bit_for_bit():
+    """``_wrap`` skips the floor-mod inside [−π, π): the result must still be np.mod's, to the last bit."""
+    from quadsim.controllers.kernels import _wrap
+
+    a = np.concatenate([RNG.uniform(-20, 20, 2000), [-np.pi, np.pi, 3 * np.pi, -3 * np.pi, 0.0, np.nextafter(np.pi, 0), 1e-300]])
+    want = np.mod(a + np.pi, 2 * np.pi) - np.pi
+    got = np.array([_wrap(x) for x in a])
+    np.testing.assert_array_equal(got, want)

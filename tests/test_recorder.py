@@ -70,3 +70,16 @@ def test_a_signal_of_the_wrong_shape_fails_as_numpy_does():
     rec = LogRecorder(2, N)
     with pytest.raises(ValueError, match="broadcast"):
         rec.record(0, 0.0, meas, cmd, signals, leader, eff)
+
+
+def test_record_says_whether_every_command_is_finite():
+    """The loop leaves the NaN test of the commands to the sample's copy (then raises through checked_commands)."""
+    meas, cmd, signals, leader, eff = _sample()
+    fast, slow = LogRecorder(2, N), LogRecorder(2, N)
+    assert fast.record(0, 0.0, meas, cmd, signals, leader, eff) is True
+    bad = cmd.copy()
+    bad[2, 1] = np.nan
+    assert fast.record(1, 0.005, meas, bad, signals, leader, eff) is False
+    lists = {k: v.tolist() for k, v in signals.items()}  # the numpy path answers the same
+    assert slow.record(0, 0.0, meas, cmd, lists, leader, eff) is True
+    assert slow.record(1, 0.005, meas, bad, lists, leader, eff) is False

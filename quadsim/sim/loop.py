@@ -63,6 +63,7 @@ def simulate(
     recorder = LogRecorder(n_steps + 1, n)
     times = np.arange(n_steps + 1) * attitude_period
     leader_states = leader.states(times, attitude_period)
+    times = times.tolist()  # Python floats: the same values, cheaper to pass around per step
     delta_bar = np.concatenate([offsets, np.zeros_like(offsets)], axis=1)
     plant.reset(initial_state)
     controller.reset()
@@ -75,8 +76,11 @@ def simulate(
         x0 = leader_states[k]
         # the last sample too gets its own commands (what the controller would apply next), so
         # no row of the log repeats another's controls
-        commands = checked_commands(controller_name, controller.step(times[k], plant.sense(), x0), n, times[k])
-        recorder.record(k, times[k], meas, commands, getattr(controller, "signals", {}), x0, plant.effectiveness)
+        t = times[k]
+        output = controller.step(t, plant.sense(), x0)
+        commands = checked_commands(controller_name, output, n, t, finite=False)
+        if not recorder.record(k, t, meas, commands, getattr(controller, "signals", {}), x0, plant.effectiveness):
+            checked_commands(controller_name, output, n, t)  # a NaN or infinite command: raises, naming the quadrotor
         if k == n_steps:
             break
         plant.step(commands, steps_per_attitude)

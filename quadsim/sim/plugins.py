@@ -136,10 +136,14 @@ class ControllerError(ScenarioError):
     """A controller returned something that is not a command for every rotor."""
 
 
-def checked_commands(name: str, commands: Any, n: int, t: float) -> np.ndarray:
-    """The controller's output as an (N, 4) float array, or a :class:`ControllerError` naming it."""
+def checked_commands(name: str, commands: Any, n: int, t: float, finite: bool = True) -> np.ndarray:
+    """The controller's output as an (N, 4) float array, or a :class:`ControllerError` naming it.
+
+    ``finite=False`` leaves the test for NaN and infinity to the caller (the loop has the log
+    sample's compiled copy do it, then calls this again to raise).
+    """
     if type(commands) is np.ndarray and commands.dtype == np.float64 and commands.shape == (n, 4):
-        if math.isfinite(commands.sum()):  # every entry finite (one reduction); else the exact test below
+        if not finite or math.isfinite(commands.sum()):  # every entry finite (one reduction); else the exact test below
             return commands
     try:
         arr = np.asarray(commands, dtype=float)
@@ -147,7 +151,7 @@ def checked_commands(name: str, commands: Any, n: int, t: float) -> np.ndarray:
         raise ControllerError(name, "step", f"at t = {t:.3f} s returned {type(commands).__name__}, not rotor commands") from None
     if arr.shape != (n, 4):
         raise ControllerError(name, "step", f"at t = {t:.3f} s returned shape {arr.shape}, expected ({n}, 4): one ω² per rotor")
-    if not np.isfinite(arr).all():
+    if finite and not np.isfinite(arr).all():
         i = int(np.argmax(~np.isfinite(arr).all(axis=1)))
         raise ControllerError(name, "step", f"at t = {t:.3f} s returned a non-finite command for quadrotor {i + 1}")
     return arr

@@ -19,6 +19,8 @@ from quadsim.controllers.jit import compiled
 from quadsim.output.log import sample_shapes
 from quadsim.sim.controller import LOGGED_SIGNALS, OPTIONAL_SIGNALS
 
+#: :func:`record_row`'s answers: written, commands all finite; written, some command not; a shape did not fit.
+FINITE, NOT_FINITE, FIT_FAILED = 0, 1, 2
 #: Signals copied into the log field of the same name (``zeta`` goes to ``observer_error``).
 SIGNAL_FIELDS = LOGGED_SIGNALS[1:] + OPTIONAL_SIGNALS
 #: The fields a sample writes, in the order of the row (the rest are derived after the loop).
@@ -48,8 +50,11 @@ class LogRecorder:
         self._absent["zeta"] = np.full((n, 6), np.nan)
         self._compiled = True  # False once a signal is of a kind record_row cannot take
 
-    def record(self, k: int, t: float, meas, commands: np.ndarray, signals: dict, leader: np.ndarray, effectiveness: np.ndarray) -> None:
-        """Sample ``k``: time, measurement, commands (N, 4), the leader's state, the true effectiveness and the signals."""
+    def record(self, k: int, t: float, meas, commands: np.ndarray, signals: dict, leader: np.ndarray, effectiveness: np.ndarray) -> bool:
+        """Sample ``k``: time, measurement, commands (N, 4), the leader's state, the true effectiveness and the signals.
+
+        Returns whether every command is finite (the copy reads them all anyway).
+        """
         if self._compiled:
             g, a = signals.get, self._absent
             row = self.buffer[k]
@@ -62,11 +67,12 @@ class LogRecorder:
                     g("allocation_level", a["allocation_level"]),
                 )  # fmt: skip
             except (NumbaError, TypeError, ValueError):  # a signal numba cannot type (a list, a None): numpy from now on
-                self._compiled, done = False, False
-            if done:
-                return
+                self._compiled, done = False, FIT_FAILED
+            if done != FIT_FAILED:
+                return done == FINITE
             row[:] = np.nan  # a shape that does not fit: the numpy path writes the sample (or says what is wrong)
         self.record_slow(k, t, meas, commands, signals, leader, effectiveness)
+        return bool(np.isfinite(commands).all())
 
     def record_slow(self, k, t, meas, commands, signals, leader, effectiveness) -> None:
         """:meth:`record` with numpy's assignment (broadcasting, and its errors for a signal of the wrong shape)."""
@@ -109,10 +115,11 @@ def record_row(
     row, t, p, v, euler, euler_rate, commands, leader, effectiveness,
     zeta, u_p, u_tau, euler_ref, u_hat_position, u_hat_attitude, estimate, detected, level,
 ):  # fmt: skip
-    """One sample into ``row``, in the order of :data:`ROW_FIELDS`; False (the row partly written) if a shape does not fit."""
+    """One sample into ``row``, in the order of :data:`ROW_FIELDS`: :data:`FINITE` or :data:`NOT_FINITE`
+    (the commands), or :data:`FIT_FAILED` (the row partly written) if a shape does not fit."""
     n = p.shape[0]
     if leader.shape[0] != 6 or level.shape[0] != n:
-        return False
+        return FIT_FAILED
     row[0] = t
     at = _put(row, 1, p, 3, n)
     at = _put(row, at, v, 3, n)
@@ -120,7 +127,11 @@ def record_row(
     at = _put(row, at, euler_rate, 3, n)
     at = _put(row, at, commands, 4, n)
     if at < 0:
-        return False
+        return FIT_FAILED
+    finite = True
+    for i in range(n):
+        for j in range(4):
+            finite = finite and math.isfinite(commands[i, j])
     for j in range(6):
         row[at + j] = leader[j]
     at = _put(row, at + 6, effectiveness, 4, n)
@@ -133,7 +144,7 @@ def record_row(
     at = _put(row, at, estimate, 4, n)
     at = _put(row, at, detected, 4, n)
     if at < 0:
-        return False
+        return FIT_FAILED
     for i in range(n):
         row[at + i] = level[i]
-    return True
+    return FINITE if finite else NOT_FINITE
