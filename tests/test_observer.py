@@ -228,3 +228,19 @@ def test_factored_transition_of_a_large_sparse_team_equals_the_dense_one(leader)
         a, b = factored.step(z, x0), (T @ np.concatenate([z.ravel(), x0, [1.0]])).reshape(n, 6)
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-13 * np.abs(b).max())
         z = b
+
+
+def test_dense_period_is_numpys_product_bit_for_bit():
+    """The compiled dense period is BLAS's gemv, as numpy's ``T @ [ς; x_p0; 1]``: small teams (the
+    paper's three) fly exactly the observer they flew before it was compiled."""
+    W = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    A0 = np.zeros((6, 6))
+    A0[:3, 3:] = np.eye(3)
+    ob = DistributedObserver(W, np.array([1.0, 0.0, 0.0]), 80.0, A0, np.random.default_rng(3).normal(size=(3, 3)))
+    integrator = ObserverIntegrator(ob, 0.005)
+    T = integrator._transition
+    assert isinstance(T, np.ndarray)
+    rng = np.random.default_rng(4)
+    for _ in range(100):
+        z, x0 = rng.normal(0, 5, (3, 6)), rng.normal(0, 3, 6)
+        np.testing.assert_array_equal(integrator.step(z, x0), (T @ np.concatenate([z.ravel(), x0, [1.0]])).reshape(3, 6))
