@@ -16,13 +16,10 @@ from __future__ import annotations
 
 import argparse
 import os
-import time
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-from common import machine  # noqa: E402
+from common import bare_step_rate_of, machine  # noqa: E402
 
 from quadsim.scenario import load_scenario  # noqa: E402
 from quadsim.sim import build  # noqa: E402
@@ -37,26 +34,10 @@ CONTROLLERS = ("ftc", "ftc_practical", "realloc", "model_based", "nominal")
 def bare_rate(scenario, seconds: float, repeats: int) -> float:
     """Simulated seconds per wall second of ``mj_step`` alone on the scenario's team at hover commands."""
     ph = scenario.physics
-    forces = build.rotor_forces(scenario)
-    team = build_team(scenario.airframe_path, scenario.n_quads, ph.timestep, ph.contacts, ph.integrator, actuators=not forces)
-    steps = int(round(seconds / ph.timestep))
-    best = np.inf
-    for _ in range(repeats):
-        data = mujoco.MjData(team.model)
-        if forces:
-            bodies = team.rotor_wrench()[0]
-            hover = team.model.body_subtreemass[team.body_ids] * -team.model.opt.gravity[2]
-            start = time.perf_counter()
-            for _ in range(steps):
-                data.xfrc_applied[bodies, 2] = hover
-                mujoco.mj_step(team.model, data)
-        else:
-            data.ctrl[:] = 9.81 / 4
-            start = time.perf_counter()
-            for _ in range(steps):  # one call per step, as the plant makes them
-                mujoco.mj_step(team.model, data)
-        best = min(best, time.perf_counter() - start)
-    return seconds / best
+    team = build_team(
+        scenario.airframe_path, scenario.n_quads, ph.timestep, ph.contacts, ph.integrator, actuators=not build.rotor_forces(scenario)
+    )
+    return bare_step_rate_of(team, seconds, repeats)
 
 
 def closed_rate(scenario, policies, fused: bool, repeats: int) -> tuple[float, bool]:

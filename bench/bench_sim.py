@@ -8,13 +8,11 @@ from __future__ import annotations
 
 import argparse
 import os
-import time
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
-from common import closed_loop_rate, machine  # noqa: E402
+from common import bare_step_rate_of, closed_loop_rate, machine  # noqa: E402
 
 from quadsim.scenario import load_scenario, parse_scenario  # noqa: E402
 from quadsim.sim.build import rotor_forces  # noqa: E402
@@ -41,28 +39,9 @@ def ring_scenario(n: int, duration: float) -> dict:
 
 
 def bare_step_rate(n: int, timestep: float, seconds: float, forces: bool = False) -> float:
-    """Simulated seconds per wall second of ``mj_step`` alone on the plant's model, hover commands.
-
-    ``forces``: the team compiled without rotor actuators (``physics.actuation: forces``), the
-    hover force written into ``xfrc_applied`` from numpy before every step, as the plant does.
-    """
-    team = build_team("models/paper_quad/paper_quad.xml", n, timestep, actuators=not forces)
-    data = mujoco.MjData(team.model)
-    steps = int(seconds / timestep)
-    if not forces:
-        data.ctrl[:] = 9.81 / 4
-        start = time.perf_counter()
-        mujoco.mj_step(team.model, data, nstep=steps)
-        return seconds / (time.perf_counter() - start)
-    bodies = team.rotor_wrench()[0]
-    hover = team.model.body_subtreemass[team.body_ids] * -team.model.opt.gravity[2]
-    start = time.perf_counter()
-    for _ in range(steps):
-        data.xfrc_applied[bodies, 2] = hover
-        mujoco.mj_step(team.model, data)
-    return seconds / (time.perf_counter() - start)
-
-
+    """Simulated seconds per wall second of ``mj_step`` alone on N paper airframes, hover commands
+    (:func:`common.bare_step_rate_of`); ``forces``: the team compiled without rotor actuators."""
+    return bare_step_rate_of(build_team("models/paper_quad/paper_quad.xml", n, timestep, actuators=not forces), seconds)
 
 
 def main() -> None:

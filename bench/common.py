@@ -39,3 +39,36 @@ def closed_loop_rate(scenario, repeats: int) -> float:
             raise SystemExit(f"{scenario.name}: the benchmark run diverged ({result.divergence})")
         best = min(best, result.wall_time)
     return scenario.duration / best
+
+
+def bare_step_rate_of(team, seconds: float, repeats: int = 1) -> float:
+    """Best real-time factor of ``repeats`` runs of ``mj_step`` alone on ``team``'s model, hover commands.
+
+    One ``mj_step`` call per physics step, as the plant makes them.  A team compiled without
+    rotor actuators (``physics.actuation: forces``) has the hover force written into
+    ``xfrc_applied`` from numpy before every step, as the plant does; otherwise every ``ctrl``
+    holds the paper airframe's hover command.
+    """
+    import time
+
+    import mujoco
+
+    model = team.model
+    steps = int(round(seconds / model.opt.timestep))
+    best = np.inf
+    for _ in range(repeats):
+        data = mujoco.MjData(model)
+        if team.actuated:
+            data.ctrl[:] = 9.81 / 4
+            start = time.perf_counter()
+            for _ in range(steps):
+                mujoco.mj_step(model, data)
+        else:
+            bodies = team.rotor_wrench()[0]
+            hover = model.body_subtreemass[team.body_ids] * -model.opt.gravity[2]
+            start = time.perf_counter()
+            for _ in range(steps):
+                data.xfrc_applied[bodies, 2] = hover
+                mujoco.mj_step(model, data)
+        best = min(best, time.perf_counter() - start)
+    return seconds / best

@@ -26,7 +26,7 @@ from .effectiveness import EffectivenessEstimator, FaultDetector
 from .fault_allocation import allocate_with_effectiveness
 from .formation_kernels import BOUND, NO_COMPENSATION, SIGNED, attitude_chain, effectiveness_chain, position_chain
 from .ftc import Compensator, CompensatorConfig
-from .kernels import measured_outputs_into
+from .kernels import as_float64, measured_outputs_into
 from .observer import DistributedObserver, ObserverIntegrator
 from .policy import PolynomialPolicy
 from .tracking import angles_near
@@ -251,7 +251,7 @@ class FormationController:
             # y of eq. (y = B diag(ρ) ω² + c) and the weight 1/(1 + |ω|²/rate_scale²), one compiled call
             y, weight = self._outputs, self._weight
             measured_outputs_into(
-                y, weight, v0, _f(meas.v), euler0, _f(meas.euler), rate0, _f(meas.euler_rate),
+                y, weight, v0, as_float64(meas.v), euler0, as_float64(meas.euler), rate0, as_float64(meas.euler_rate),
                 self.config.attitude_period, e.gravity, e.rate_scale,
             )  # fmt: skip
             rho = self.estimator.update(y, self._applied, weight)
@@ -347,7 +347,7 @@ class FormationController:
         u_p, u_z, rate, limited = np.empty((n, 3)), np.empty(n), np.empty((n, 3)), np.empty(n, dtype=bool)
         euler_ref = self.euler_ref.copy()  # the last step's Θ_r in, the new one out
         a[0], a[1], a[2], a[3], a[5] = u_p, u_z, euler_ref, rate, limited
-        a[6], a[7], a[8], a[9] = _f(meas.p), _f(meas.v), _f(self.zeta), _f(meas.euler)
+        a[6], a[7], a[8], a[9] = as_float64(meas.p), as_float64(meas.v), as_float64(self.zeta), as_float64(meas.euler)
         if self.pos_comp is None:
             a[4] = a[17]  # nothing is written into it
         else:
@@ -362,7 +362,7 @@ class FormationController:
         """:meth:`_attitude_step` (and :meth:`_allocate_with_estimate`) as one or two compiled calls."""
         n, a = self.n, self._att_args
         u_tau, commands = np.empty((n, 3)), np.empty((n, 4))
-        euler, rate = _f(meas.euler), _f(meas.euler_rate)
+        euler, rate = as_float64(meas.euler), as_float64(meas.euler_rate)
         a[0], a[1], a[2], a[3], a[4], a[5], a[20] = u_tau, commands, euler, rate, self.euler_ref, self.euler_ref_rate, self.u_z
         if self.att_comp is not None:
             a[10], a[11], a[12] = self._estimate_step(self.att_comp, t)
@@ -376,7 +376,7 @@ class FormationController:
         if have_previous:
             est.samples += 1
         b[0], b[7], b[8], b[9], b[10], b[20], b[30], b[35], b[36] = (
-            commands, have_previous, _f(meas.v), euler, rate, est.samples, float(t), u_tau, self.u_z,
+            commands, have_previous, as_float64(meas.v), euler, rate, est.samples, float(t), u_tau, self.u_z,
         )  # fmt: skip
         attained = effectiveness_chain(*b)
         self._previous = (self._prev_v, self._prev_euler, self._prev_rate)
@@ -420,8 +420,3 @@ class FormationController:
             self.zeta = self._integrator.step(self.zeta, leader_state)
         self.k += 1
         return commands
-
-
-def _f(a) -> np.ndarray:
-    """``a`` as a float64 array for the compiled chains (any strides: they index, they do not copy)."""
-    return a if type(a) is np.ndarray and a.dtype == np.float64 else np.asarray(a, dtype=float)

@@ -21,6 +21,7 @@ import numpy as np
 from .jit import compiled
 
 __all__ = [
+    "as_float64",
     "measured_outputs_into",
     "rls_update",
     "detector_update",
@@ -31,6 +32,11 @@ __all__ = [
     "affine_policy",
     "allocate_into",
 ]
+
+
+def as_float64(a) -> np.ndarray:
+    """``a`` as a float64 array for the kernels, without a copy when it is one (any strides: they index, they do not copy)."""
+    return a if type(a) is np.ndarray and a.dtype == np.float64 else np.asarray(a, dtype=float)
 
 
 @compiled

@@ -17,7 +17,7 @@ import numpy as np
 from scipy.linalg import expm
 from scipy.sparse import csr_array
 
-from .kernels import observer_dense_step, observer_factored_step
+from .kernels import as_float64, observer_dense_step, observer_factored_step
 
 #: Entries of ``e^{−Γ(L+P)T}`` below this fraction of its largest are dropped (:class:`FactoredTransition`):
 #: over one period a node hears its neighbours at graph distance d with weight ~(γT)^d/d!, so on a
@@ -113,9 +113,9 @@ class ObserverIntegrator:
         if self.method == "exact":  # one compiled call; a new array: a logged ς is never overwritten
             T = self._transition
             if isinstance(T, np.ndarray):
-                return observer_dense_step(T, self._stacked, _f64(zeta), _f64(leader_state))
+                return observer_dense_step(T, self._stacked, as_float64(zeta), as_float64(leader_state))
             E = T.team
-            return observer_factored_step(E.indptr, E.indices, E.data, T.leader, T.constant, _f64(zeta), _f64(leader_state))
+            return observer_factored_step(E.indptr, E.indices, E.data, T.leader, T.constant, as_float64(zeta), as_float64(leader_state))
         f, h = self.observer.derivative, self.h
         x0 = np.asarray(leader_state, dtype=float)
         for _ in range(self.substeps):
@@ -128,10 +128,6 @@ class ObserverIntegrator:
             x0 = x1
         return zeta
 
-
-def _f64(a) -> np.ndarray:
-    """``a`` as a float64 array (no copy when it is one already)."""
-    return a if type(a) is np.ndarray and a.dtype == np.float64 else np.asarray(a, dtype=float)
 
 
 @dataclass(frozen=True)

@@ -87,10 +87,7 @@ class MujocoPlant(Plant):
             self._fidelity.reset(self.measure())
 
     def _advance(self, commands: np.ndarray, n_steps: int) -> None:
-        if self._ctrl_rows is not None and self._fidelity is None:  # the usual case, in the fewest calls
-            self._ctrl_rows[...] = commands
-            mujoco.mj_step(self.model, self.data, nstep=n_steps)
-        elif self._fidelity is not None and self._fidelity.per_step:
+        if self._fidelity is not None and self._fidelity.per_step:
             self._fidelity.advance(commands, n_steps)
         else:
             self._command(commands)
