@@ -6,14 +6,15 @@ Per N it prints:
 
 - the closed loop's real-time factor, rotors as ``physics.actuation: auto`` chooses (forces
   through ``xfrc_applied`` from ``FORCES_FROM_N`` up) and as site actuators;
-- a bare ``mj_step`` loop on the same team compiled without actuators: N free airframes, the
+- a bare ``mj_step`` loop on the same team compiled for physics alone: N free airframes, the
   hover force written into ``xfrc_applied`` from numpy before every step (the floor of this
   design on one core); ``closed/bare`` is the closed loop's share of it;
 - the time ``build_team`` takes (and, with ``--old-builder``, dm_control attaching every copy);
 - crazyflow 0.4 (JAX on the CPU, after JIT warm-up) flying the same N in formation with its own
   Mellinger state controller at the same rates, timed in a subprocess in its own virtualenv:
   per 100 Hz period one state command and ``sim.step(5)`` (its intended use), and, for
-  reference, one Python call per physics step as quadsim's loop makes at these rates;
+  reference, one Python call per physics step as quadsim's loop makes at these rates; the best
+  of ``--repeats`` flights, as for quadsim;
 
 then the exponent of the cost per simulated second against N (log-log least squares).
 ``--crossover`` also prints the plant-only cost per physics step of both rotor paths for small N
@@ -53,7 +54,8 @@ PHYSICS_HZ, ATTITUDE_HZ, POSITION_HZ = 500, 500, 100
 CRAZYFLOW = "crazyflow==0.4.0"
 CRAZYFLOW_VENV = REPO / ".cache" / "crazyflow-venv"
 
-#: the crazyflow side, run by crazyflow's own Python: argv[1] is JSON {n, freq, state_freq, attitude_freq, durations}
+#: the crazyflow side, run by crazyflow's own Python: argv[1] is JSON {n, freq, state_freq, attitude_freq, durations, repeats};
+#: its rate is the best of ``repeats`` timed flights, as quadsim's is
 DRIVER = r"""
 import json, sys, time
 import numpy as np
@@ -95,13 +97,16 @@ for n, duration in zip(a["n"], a["durations"]):
     fly(1, 2, True)  # both step(spc) and step(1) compiled
     jit = time.perf_counter() - t0
     periods = int(round(duration * a["state_freq"]))
-    t0 = time.perf_counter()
-    fly(periods, 3, False)
-    rtf = duration / (time.perf_counter() - t0)
+    rtf, k = 0.0, 3
+    for _ in range(a["repeats"]):
+        t0 = time.perf_counter()
+        fly(periods, k, False)
+        rtf = max(rtf, duration / (time.perf_counter() - t0))
+        k += periods
     error = float(np.abs(np.asarray(sim.data.states.pos)[0] - cmd[0, :, :3]).max())
     short = max(1, periods // 5)
     t0 = time.perf_counter()
-    fly(short, 3 + periods, True)
+    fly(short, k, True)
     rtf_step = short / a["state_freq"] / (time.perf_counter() - t0)
     results[n] = {"rtf": rtf, "rtf_per_step": rtf_step, "build_s": build, "jit_s": jit, "tracking_error_m": error}
     print(json.dumps({n: results[n]}), file=sys.stderr, flush=True)
@@ -156,9 +161,9 @@ def crazyflow_python(args) -> str | None:
     return str(python)
 
 
-def run_crazyflow(python: str, ns: list[int]) -> dict:
-    """Crazyflow's speeds per N, from :data:`DRIVER` in a subprocess."""
-    request = {"n": ns, "durations": [duration_for(n) for n in ns], "freq": PHYSICS_HZ, "state_freq": POSITION_HZ}
+def run_crazyflow(python: str, ns: list[int], repeats: int) -> dict:
+    """Crazyflow's speeds per N (best of ``repeats`` flights), from :data:`DRIVER` in a subprocess."""
+    request = {"n": ns, "durations": [duration_for(n) for n in ns], "freq": PHYSICS_HZ, "state_freq": POSITION_HZ, "repeats": repeats}
     request["attitude_freq"] = ATTITUDE_HZ
     env = dict(os.environ, JAX_PLATFORMS="cpu")
     done = subprocess.run([python, "-c", DRIVER, json.dumps(request)], capture_output=True, text=True, env=env, timeout=3600)
@@ -217,7 +222,7 @@ def fmt(x: float, spec: str = ".1f", suffix: str = "x") -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--n", type=int, nargs="+", default=[3, 30, 100, 300], help="team sizes")
-    ap.add_argument("--repeats", type=int, default=3, help="closed-loop and bare runs per N, in turns (best of each counts)")
+    ap.add_argument("--repeats", type=int, default=3, help="runs per N of each: crazyflow, and quadsim's closed loop and bare step in turns (best counts)")
     cf = ap.add_mutually_exclusive_group()
     cf.add_argument("--with-crazyflow", action="store_true", help=f"time crazyflow too, in {CRAZYFLOW_VENV} (created if missing)")
     cf.add_argument("--crazyflow-python", help="time crazyflow too, with this Python (one that has crazyflow 0.4)")
@@ -237,7 +242,7 @@ def main() -> None:
         # per N: crazyflow, then quadsim's closed loop and bare step in turns (best of each), so a
         # load on this shared machine that comes and goes falls on all three alike
         if python:
-            one = run_crazyflow(python, [n])
+            one = run_crazyflow(python, [n], args.repeats)
             cf_out.update({k: v for k, v in one.items() if k != "results"})
             cf_out["results"][n] = one["results"][n]
         dur = duration_for(n)

@@ -12,7 +12,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from quadsim.sim.plants.rotor_forces import RotorActuators
+from quadsim.sim.plants.rotor_forces import RotorActuators, rotor_wrench_map
 from quadsim.sim.team import build_team, compose_team_mjcf, load_team_xml
 
 REPO = Path(__file__).resolve().parent.parent
@@ -113,28 +113,67 @@ def test_an_unnamed_airframe_element_is_copied_as_attach_copies_it(tmp_path):
     assert_same_model(team.model, old)
 
 
+def random_state(model, qpos_adr, qvel_adr, rng):
+    """Free joints at random positions, unit quaternions and velocities."""
+    qpos, qvel = model.qpos0.copy(), np.zeros(model.nv)
+    quat = rng.normal(size=(qpos_adr.size, 4))
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    for i, (a, b) in enumerate(zip(qpos_adr, qvel_adr)):
+        qpos[a : a + 3], qpos[a + 3 : a + 7] = rng.normal(size=3), quat[i]
+        qvel[b : b + 6] = rng.normal(size=6)
+    return qpos, qvel
+
+
+def dynamics(model, qpos, qvel):
+    """Mass matrix and bias forces MuJoCo computes at one state."""
+    data = mujoco.MjData(model)
+    data.qpos[:], data.qvel[:] = qpos, qvel
+    mujoco.mj_forward(model, data)
+    mass = np.zeros((model.nv, model.nv))
+    mujoco.mj_fullM(model, data, mass)
+    return mass, data.qfrc_bias.copy()
+
+
 @pytest.mark.parametrize("airframe", AIRFRAMES, ids=list(AIRFRAMES))
-def test_team_without_rotor_actuators(airframe):
-    """Compiled without the rotor actuators, the model is otherwise the same, and the actuators' numbers come along."""
+def test_team_compiled_for_physics_alone(airframe):
+    """Without the rotor actuators the team is compiled for physics alone (``compile_physics``):
+    the visual geoms and the sites are gone, each airframe is fused into its frame, and MuJoCo
+    computes the same mass matrix and bias forces as for the full team; the rotors' wrench map
+    and the actuators' numbers come along."""
     path = AIRFRAMES[airframe]
-    full, bare = build_team(path, 4), build_team(path, 4, actuators=False)
+    n = 4
+    full, bare = build_team(path, n), build_team(path, n, actuators=False)
+    fm, bm = full.model, bare.model
     assert full.actuated and not bare.actuated
-    assert bare.model.nu == 0 and full.model.nu == 16
-    assert bare.xml == full.xml  # team.xml keeps them
-    no_actuator = tuple(a for a in ARRAYS if not a.startswith("actuator_"))
-    for size in SIZES:
-        if size != "nu":
-            assert getattr(bare.model, size) == getattr(full.model, size), size
-    for name in no_actuator:
-        np.testing.assert_array_equal(getattr(bare.model, name), getattr(full.model, name), err_msg=name)
-    m = full.model
-    expected = RotorActuators.from_model(m, full.actuator_ids)
+    assert bm.nu == 0 and fm.nu == 16
+    assert bare.xml == full.xml  # team.xml keeps everything
+    for size in ("nq", "nv", "njnt"):
+        assert getattr(bm, size) == getattr(fm, size), size
+    assert bm.nsite == 0  # nothing refers to them once the actuators are gone: the rotor layout is kept instead
+    assert bm.nbody == 1 + np.count_nonzero(fm.body_jntnum[1:])  # bodies without joints fused into their parents
+    collides = (fm.geom_contype != 0) | (fm.geom_conaffinity != 0)
+    assert bm.ngeom == np.count_nonzero(collides) < fm.ngeom
+    geom = mujoco.mjtObj.mjOBJ_GEOM
+    assert names(bm, geom, bm.ngeom) == [g for g, c in zip(names(fm, geom, fm.ngeom), collides) if c]
+    np.testing.assert_array_equal(bm.body_subtreemass[bare.body_ids], fm.body_subtreemass[full.body_ids])
+    qpos, qvel = random_state(fm, full.qpos_adr, full.qvel_adr, np.random.default_rng(3))
+    (m_full, bias_full), (m_bare, bias_bare) = (dynamics(m, qpos, qvel) for m in (fm, bm))
+    scale = np.abs(m_full).max()
+    np.testing.assert_allclose(m_bare, m_full, rtol=0, atol=1e-14 * scale)  # sums of the same products: round-off
+    np.testing.assert_allclose(bias_bare, bias_full, rtol=0, atol=1e-13 * np.abs(bias_full).max())
+    # the rotors act on the frames, as they did on the airframes: the same wrench per unit force
+    bodies, wrench = bare.rotor_wrench()
+    np.testing.assert_array_equal(bodies, bare.body_ids)
+    _, expected_wrench = rotor_wrench_map(fm, full.rotor_site_ids, full.rotors.gear)
+    np.testing.assert_allclose(wrench, expected_wrench, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(bare.rotor_arms()[1], full.rotor_arms()[1], rtol=0, atol=1e-15)
+    expected = RotorActuators.from_model(fm, full.actuator_ids)
     for field in RotorActuators.__dataclass_fields__:
         np.testing.assert_array_equal(getattr(bare.rotors, field), getattr(expected, field), err_msg=field)
-    np.testing.assert_array_equal(bare.rotors.gear, m.actuator_gear[full.actuator_ids])
-    np.testing.assert_array_equal(bare.rotor_site_ids, m.actuator_trnid[full.actuator_ids, 0])
+    np.testing.assert_array_equal(bare.rotor_site_ids, -1)
     np.testing.assert_array_equal(bare.actuator_ids, -1)
-    for attr in ("body_ids", "qpos_adr", "qvel_adr", "rotor_geom_ids"):
+    np.testing.assert_array_equal(bare.rotor_geom_ids, -1)  # the discs are visual: rendering uses team.xml
+    for attr in ("qpos_adr", "qvel_adr"):
         np.testing.assert_array_equal(getattr(bare, attr), getattr(full, attr), err_msg=attr)
 
 
@@ -142,6 +181,7 @@ def test_team_xml_loads_back(tmp_path):
     team = build_team(AIRFRAMES["f450"], 5, actuators=False)
     (tmp_path / "team.xml").write_text(team.xml)
     back = load_team_xml(tmp_path / "team.xml")
+    team = build_team(AIRFRAMES["f450"], 5)  # what a run that flew the team without actuators renders
     assert back.actuated and back.n_quads == 5 and back.model.nu == 20
     np.testing.assert_array_equal(back.actuator_ids, np.arange(20).reshape(5, 4))
     np.testing.assert_array_equal(back.rotor_geom_ids, team.rotor_geom_ids)

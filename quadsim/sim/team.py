@@ -25,7 +25,7 @@ from dm_control import mjcf  # noqa: E402
 
 from quadsim import resources  # noqa: E402
 from quadsim.sim import names  # noqa: E402
-from quadsim.sim.plants.rotor_forces import RotorActuators, rotor_wrench_map  # noqa: E402
+from quadsim.sim.plants.rotor_forces import RotorActuators, rotor_arms, rotor_wrench_map  # noqa: E402
 
 
 @dataclass
@@ -41,11 +41,14 @@ class Team:
     qpos_adr : (N,) start of each free joint in ``qpos`` (7 numbers: pos, quat wxyz)
     qvel_adr : (N,) start of each free joint in ``qvel`` (6 numbers: world lin. vel., body ang. vel.)
     actuator_ids : (N, 4) thrust actuators, rotor order 1..4 (-1 where ``model`` has none)
-    rotor_geom_ids : (N, 4) visual rotor discs (rendering colours them)
+    rotor_geom_ids : (N, 4) visual rotor discs (rendering colours them; -1 where ``model`` has none)
     rotors : the rotor actuators' parameters, ``(N, 4, …)``, read from a compiled model that has them
-    rotor_site_ids : (N, 4) the rotor sites the actuators act on
+    rotor_site_ids : (N, 4) the rotor sites the actuators act on (-1 where ``model`` has none)
     actuated : whether ``model`` holds the rotor actuators; False: compiled without them, for
-        :class:`~quadsim.sim.plants.rotor_forces.RotorForces` (``physics.actuation: forces``)
+        :class:`~quadsim.sim.plants.rotor_forces.RotorForces` (``physics.actuation: forces``),
+        and for the physics alone (:func:`compile_physics`)
+    rotor_layout : for a model without the rotor sites, ``(bodies (N,), wrench (N, 4, 6), arms (N, 4, 3))``
+        of :meth:`rotor_wrench` and :meth:`rotor_arms`, read from a team of one that has them
     """
 
     model: mujoco.MjModel
@@ -59,6 +62,7 @@ class Team:
     rotors: RotorActuators
     rotor_site_ids: np.ndarray
     actuated: bool = True
+    rotor_layout: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     @property
     def qpos_index(self) -> np.ndarray:
@@ -72,7 +76,15 @@ class Team:
 
     def rotor_wrench(self) -> tuple[np.ndarray, np.ndarray]:
         """``(bodies (N,), wrench (N, 4, 6))`` of :func:`~quadsim.sim.plants.rotor_forces.rotor_wrench_map`."""
+        if self.rotor_layout is not None:
+            return self.rotor_layout[0], self.rotor_layout[1]
         return rotor_wrench_map(self.model, self.rotor_site_ids, self.rotors.gear)
+
+    def rotor_arms(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(bodies (N,), arms (N, 4, 3))`` of :func:`~quadsim.sim.plants.rotor_forces.rotor_arms`."""
+        if self.rotor_layout is not None:
+            return self.rotor_layout[0], self.rotor_layout[2]
+        return rotor_arms(self.model, self.rotor_site_ids)
 
 
 def _arena(timestep: float, contacts: bool, integrator: str) -> mjcf.RootElement:
@@ -123,7 +135,9 @@ def _text(element: ET.Element) -> str:
     return text
 
 
-def replicate_team_xml(xml: str, arena_xml: str, n_quads: int, drop_actuators: frozenset[str] = frozenset()) -> str:
+def replicate_team_xml(
+    xml: str, arena_xml: str, n_quads: int, drop_actuators: frozenset[str] = frozenset(), drop_sites: bool = False
+) -> str:
     """The MJCF of a team of one (``quad0/``) with its quadrotor repeated as ``quad0/ … quad{N-1}/``.
 
     In every section (``default``, ``asset``, ``worldbody``, ``actuator``, …) the top-level
@@ -138,6 +152,7 @@ def replicate_team_xml(xml: str, arena_xml: str, n_quads: int, drop_actuators: f
     arena_xml : the arena alone, written by dm_control with the same options
     n_quads : N
     drop_actuators : names (in ``quad0/``) of actuators to leave out of the copies
+    drop_sites : leave the quadrotor's sites out of the copies
     """
     root = ET.fromstring(xml)
     arena = {section.tag: [_text(c) for c in section] for section in ET.fromstring(arena_xml)}
@@ -158,6 +173,11 @@ def replicate_team_xml(xml: str, arena_xml: str, n_quads: int, drop_actuators: f
         for child in owned:
             section.remove(child)
         kept = [c for c in owned if not (section.tag == "actuator" and c.get("name") in drop_actuators)]
+        if drop_sites and section.tag == "worldbody":
+            for element in kept:
+                for parent in list(element.iter()):
+                    for site in parent.findall("site"):
+                        parent.remove(site)
         ET.SubElement(section, _MARK, {"i": str(len(fragments))})
         fragments.append("".join(ET.tostring(c, encoding="unicode") for c in kept))
     text = ET.tostring(root, encoding="unicode")
@@ -172,11 +192,18 @@ def _rotor_actuator_ids(model: mujoco.MjModel, n: int) -> np.ndarray:
     return np.array([[model.actuator(names.quad_prefix(i) + names.thrust_actuator(k)).id for k in range(4)] for i in range(n)])
 
 
-def index_team(model: mujoco.MjModel, xml: str, rotors: RotorActuators | None = None, site_names: list[str] | None = None) -> Team:
+def index_team(
+    model: mujoco.MjModel,
+    xml: str,
+    rotors: RotorActuators | None = None,
+    site_names: list[str] | None = None,
+    rotor_layout: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+) -> Team:
     """Look up every index a team simulation needs, by name.
 
     A model without the rotor actuators needs ``rotors`` (read from one that has them) and
-    ``site_names``, the rotor sites within one airframe (``rotor1..4``).
+    ``site_names``, the rotor sites within one airframe (``rotor1..4``), or, without the sites
+    too, their ``rotor_layout`` (:attr:`Team.rotor_layout`).
     """
     n = 0
     while True:
@@ -191,7 +218,8 @@ def index_team(model: mujoco.MjModel, xml: str, rotors: RotorActuators | None = 
     jnt = model.body_jntadr[body_ids]
     if (jnt < 0).any() or (model.jnt_type[jnt] != mujoco.mjtJoint.mjJNT_FREE).any():
         raise ValueError("each quad{i}/ frame must carry one free joint")
-    geoms = np.array([[model.geom(names.quad_prefix(i) + names.rotor_geom(k)).id for k in range(4)] for i in range(n)])
+    geom = mujoco.mjtObj.mjOBJ_GEOM  # -1 where absent: the discs are visual, gone from a model compiled for physics alone
+    geoms = np.array([[mujoco.mj_name2id(model, geom, names.quad_prefix(i) + names.rotor_geom(k)) for k in range(4)] for i in range(n)])
     actuated = rotors is None
     if actuated:
         act = _rotor_actuator_ids(model, n)
@@ -199,7 +227,10 @@ def index_team(model: mujoco.MjModel, xml: str, rotors: RotorActuators | None = 
         sites = model.actuator_trnid[act, 0]
     else:
         act = np.full((n, 4), -1)
-        sites = np.array([[model.site(names.quad_prefix(i) + s).id for s in site_names] for i in range(n)])
+        if rotor_layout is None:
+            sites = np.array([[model.site(names.quad_prefix(i) + s).id for s in site_names] for i in range(n)])
+        else:
+            sites = np.full((n, 4), -1)
     return Team(
         model=model,
         xml=xml,
@@ -212,6 +243,7 @@ def index_team(model: mujoco.MjModel, xml: str, rotors: RotorActuators | None = 
         rotors=rotors,
         rotor_site_ids=sites,
         actuated=actuated,
+        rotor_layout=rotor_layout,
     )
 
 
@@ -242,9 +274,43 @@ def build_team(
     one = mujoco.MjModel.from_xml_string(one_xml, assets)
     act = _rotor_actuator_ids(one, 1)
     rotor_names = frozenset(mujoco.mj_id2name(one, mujoco.mjtObj.mjOBJ_ACTUATOR, int(a)) for a in act[0])
-    model = mujoco.MjModel.from_xml_string(replicate_team_xml(one_xml, arena_xml, n_quads, rotor_names), assets)
     site_names = [mujoco.mj_id2name(one, mujoco.mjtObj.mjOBJ_SITE, int(s))[len(_FIRST) :] for s in one.actuator_trnid[act[0], 0]]
-    return index_team(model, xml, RotorActuators.from_model(one, act, check=True).tiled(n_quads), site_names)
+    rotors_one = RotorActuators.from_model(one, act, check=True)
+    rotors = rotors_one.tiled(n_quads)
+    # the rotor layout from a team of one compiled the same way, sites kept; the team's copies
+    # then go without sites where nothing else could refer to them
+    physics_one = index_team(compile_physics(replicate_team_xml(one_xml, arena_xml, 1, rotor_names), assets), xml, rotors_one, site_names)
+    m1 = physics_one.model
+    if m1.nsensor or m1.ntendon or m1.neq or m1.nu or m1.nplugin:
+        model = compile_physics(replicate_team_xml(one_xml, arena_xml, n_quads, rotor_names), assets)
+        return index_team(model, xml, rotors, site_names)
+    model = compile_physics(replicate_team_xml(one_xml, arena_xml, n_quads, rotor_names, drop_sites=True), assets)
+    bodies, wrench = rotor_wrench_map(m1, physics_one.rotor_site_ids, rotors_one.gear)
+    _, arms = rotor_arms(m1, physics_one.rotor_site_ids)
+    suffix = mujoco.mj_id2name(m1, mujoco.mjtObj.mjOBJ_BODY, int(bodies[0]))[len(_FIRST) :]
+    layout = (
+        np.array([model.body(names.quad_prefix(i) + suffix).id for i in range(n_quads)]),
+        np.repeat(wrench, n_quads, axis=0),
+        np.repeat(arms, n_quads, axis=0),
+    )
+    return index_team(model, xml, rotors, None, layout)
+
+
+def compile_physics(xml: str, assets: dict | None = None) -> mujoco.MjModel:
+    """Compile MJCF for simulation only: without what cannot change the motion.
+
+    MuJoCo's compiler drops the purely visual geoms (``contype = conaffinity = 0``; where one
+    gave a body its inertia, the body gets it as an explicit inertial) and the materials
+    (``discardvisual``), and fuses each body without joints into its parent (``fusestatic``:
+    the airframe into the frame that carries its free joint).  Half the bodies and a ninth of
+    the geoms of the paper team remain, and ``mj_step`` need not place the rest every step.
+    The free joints, and so ``qpos``/``qvel``, are those of the full model; rendering uses the
+    full model (``team.xml``).
+    """
+    spec = mujoco.MjSpec.from_string(xml, assets=assets or {})
+    spec.compiler.discardvisual = True
+    spec.compiler.fusestatic = True
+    return spec.compile()
 
 
 def load_team_xml(path: str | Path) -> Team:

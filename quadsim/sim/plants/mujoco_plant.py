@@ -204,16 +204,13 @@ class FidelityEffects:
 
     def __init__(self, plant: MujocoPlant, effects, rng: np.random.Generator | None):
         from quadsim.sim import effects as fx
-        from quadsim.sim.names import AIRFRAME_BODY, quad_prefix, rotor_site
-
         self.plant, self.spec = plant, effects
-        model, n, h = plant.model, plant.n_quads, plant.timestep
+        n, h = plant.n_quads, plant.timestep
         rng = np.random.default_rng(0) if rng is None else rng
         wind_rng, noise_rng = rng.spawn(2)
-        self.bodies = np.array([model.body(quad_prefix(i) + AIRFRAME_BODY).id for i in range(n)])
-        body0 = self.bodies[0]
-        sites = [model.site(quad_prefix(0) + rotor_site(k)).id for k in range(4)]
-        self.rotor_pos = model.site_pos[sites] - model.body_ipos[body0]  # body frame, about the COM
+        # the airframe bodies (the frames, in a team compiled for physics alone), the rotors about their COM
+        self.bodies, arms = plant.team.rotor_arms()
+        self.rotor_pos = arms[0]  # body frame
         if plant.rotors is not None and not np.array_equal(plant.rotors.bodies, self.bodies):
             raise ValueError("the drag and the rotor forces must act on the same bodies")
         self.per_step = effects.per_step()

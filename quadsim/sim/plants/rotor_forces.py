@@ -114,6 +114,17 @@ def _quat_to_mat(q: np.ndarray) -> np.ndarray:
     )
 
 
+def rotor_arms(model: mujoco.MjModel, site_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The body that carries each quadrotor's rotor sites ``(N,)``, and the sites about its centre
+    of mass in its frame ``(N, 4, 3)``."""
+    site_ids = np.asarray(site_ids)
+    body_of = model.site_bodyid[site_ids]
+    if (body_of != body_of[:, :1]).any():
+        raise ValueError("rotor forces need each quadrotor's four rotor sites on one body")
+    bodies = body_of[:, 0]
+    return bodies, model.site_pos[site_ids] - model.body_ipos[bodies][:, None, :]
+
+
 def rotor_wrench_map(model: mujoco.MjModel, site_ids: np.ndarray, gear: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The body that carries each quadrotor's rotor sites and the wrench per unit actuator force.
 
@@ -130,13 +141,9 @@ def rotor_wrench_map(model: mujoco.MjModel, site_ids: np.ndarray, gear: np.ndarr
         per unit of actuator force
     """
     site_ids = np.asarray(site_ids)
-    body_of = model.site_bodyid[site_ids]
-    if (body_of != body_of[:, :1]).any():
-        raise ValueError("rotor forces need each quadrotor's four rotor sites on one body")
-    bodies = body_of[:, 0]
+    bodies, arm = rotor_arms(model, site_ids)
     frame = _quat_to_mat(model.site_quat[site_ids])  # site → body frame, (N, 4, 3, 3)
     force = np.einsum("nkij,nkj->nki", frame, gear[..., :3])
-    arm = model.site_pos[site_ids] - model.body_ipos[bodies][:, None, :]
     torque = np.einsum("nkij,nkj->nki", frame, gear[..., 3:]) + np.cross(arm, force)
     return bodies, np.concatenate([force, torque], axis=-1)
 
