@@ -222,7 +222,9 @@ def fmt(x: float, spec: str = ".1f", suffix: str = "x") -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--n", type=int, nargs="+", default=[3, 30, 100, 300], help="team sizes")
-    ap.add_argument("--repeats", type=int, default=3, help="runs per N of each: crazyflow, and quadsim's closed loop and bare step in turns (best counts)")
+    ap.add_argument(
+        "--repeats", type=int, default=3, help="runs per N of crazyflow, and of quadsim's closed loop and bare step in turns (best counts)"
+    )
     cf = ap.add_mutually_exclusive_group()
     cf.add_argument("--with-crazyflow", action="store_true", help=f"time crazyflow too, in {CRAZYFLOW_VENV} (created if missing)")
     cf.add_argument("--crazyflow-python", help="time crazyflow too, with this Python (one that has crazyflow 0.4)")

@@ -5,6 +5,7 @@
 MJCF itself, the compiled model MuJoCo makes of it, and trajectories stepped by MuJoCo.
 """
 
+import copy
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -175,6 +176,32 @@ def test_team_compiled_for_physics_alone(airframe):
     np.testing.assert_array_equal(bare.rotor_geom_ids, -1)  # the discs are visual: rendering uses team.xml
     for attr in ("qpos_adr", "qvel_adr"):
         np.testing.assert_array_equal(getattr(bare, attr), getattr(full, attr), err_msg=attr)
+
+
+def fly_free(model, steps, seed):
+    """``steps`` of ``mj_step`` from rest with random wrenches on every body: the final ``qpos``, ``qvel``."""
+    rng = np.random.default_rng(seed)
+    data = mujoco.MjData(model)
+    for _ in range(steps):
+        data.xfrc_applied[1:] = rng.normal(scale=[2.0, 2.0, 12.0, 0.05, 0.05, 0.05], size=(model.nbody - 1, 6))
+        mujoco.mj_step(model, data)
+    return data.qpos.copy(), data.qvel.copy()
+
+
+def test_passive_forces_are_skipped_only_where_there_are_none(tmp_path):
+    """With nothing for them to compute, springs and dampers are disabled: MuJoCo steps the team to
+    the same numbers, bit for bit; an airframe with gravity compensation keeps them."""
+    bare = build_team(AIRFRAMES["paper_quad"], 3, actuators=False).model
+    off = mujoco.mjtDisableBit.mjDSBL_SPRING | mujoco.mjtDisableBit.mjDSBL_DAMPER
+    assert bare.opt.disableflags & off == off
+    passive = copy.copy(bare)  # the same model with MuJoCo's passive forces computed
+    passive.opt.disableflags &= ~off
+    for a, b in zip(fly_free(bare, 300, 1), fly_free(passive, 300, 1)):
+        np.testing.assert_array_equal(a, b)
+    lifted = tmp_path / "lifted.xml"  # half its weight compensated: a passive force
+    body = '<body name="quad" pos="0 0 0"'
+    lifted.write_text(AIRFRAMES["paper_quad"].read_text().replace(body, body + ' gravcomp="0.5"', 1))
+    assert build_team(lifted, 2, actuators=False).model.opt.disableflags & off == 0
 
 
 def test_team_xml_loads_back(tmp_path):

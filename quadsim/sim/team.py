@@ -304,13 +304,27 @@ def compile_physics(xml: str, assets: dict | None = None) -> mujoco.MjModel:
     (``discardvisual``), and fuses each body without joints into its parent (``fusestatic``:
     the airframe into the frame that carries its free joint).  Half the bodies and a ninth of
     the geoms of the paper team remain, and ``mj_step`` need not place the rest every step.
-    The free joints, and so ``qpos``/``qvel``, are those of the full model; rendering uses the
-    full model (``team.xml``).
+    Where nothing could make a passive force (:func:`has_passive_forces`), MuJoCo's springs and
+    dampers are disabled, which skips computing them.  The free joints, and so ``qpos``/``qvel``,
+    are those of the full model; rendering uses the full model (``team.xml``).
     """
     spec = mujoco.MjSpec.from_string(xml, assets=assets or {})
     spec.compiler.discardvisual = True
     spec.compiler.fusestatic = True
-    return spec.compile()
+    model = spec.compile()
+    if not has_passive_forces(model):  # mj_passive would add zeros: skip it (the same numbers, ~12 % of mj_step at N = 100)
+        model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_SPRING | mujoco.mjtDisableBit.mjDSBL_DAMPER
+    return model
+
+
+def has_passive_forces(model: mujoco.MjModel) -> bool:
+    """Whether MuJoCo's passive forces can be non-zero: a spring or damper on a joint or tendon,
+    gravity compensation, a fluid (``density``, ``viscosity``), a flex or a plugin."""
+    m = model
+    return bool(
+        m.jnt_stiffness.any() or m.dof_damping.any() or m.tendon_stiffness.any() or m.tendon_damping.any()
+        or m.body_gravcomp.any() or m.opt.density or m.opt.viscosity or m.nflex or m.nplugin
+    )  # fmt: skip
 
 
 def load_team_xml(path: str | Path) -> Team:
