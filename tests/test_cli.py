@@ -17,7 +17,7 @@ import pytest
 import yaml
 
 from quadsim.cli import main
-from quadsim.output.log import LOG_FIELDS
+from quadsim.output.log import LOG_FIELDS, read_log
 from quadsim.scenario import load_scenario
 from quadsim.sim.controller import OPTIONAL_SIGNALS
 
@@ -121,6 +121,23 @@ def test_written_team_xml_loads(good_run):
     _, out, scenario = good_run
     model = mujoco.MjModel.from_xml_string((out / "team.xml").read_text())
     assert (model.nq, model.nu) == (7 * scenario.n_quads, 4 * scenario.n_quads)
+
+
+def test_read_log_gives_the_written_arrays_and_refuses_what_is_not_a_log(good_run, tmp_path):
+    _, out, _ = good_run
+    log = read_log(out / "log.npz")
+    with np.load(out / "log.npz") as written:
+        assert set(log) == set(written.files)
+        for key in written.files:
+            np.testing.assert_array_equal(log[key], written[key], err_msg=key)
+    damaged = tmp_path / "damaged.npz"
+    damaged.write_bytes((out / "log.npz").read_bytes()[:200])
+    with pytest.raises(ValueError, match="not a readable log"):
+        read_log(damaged)
+    partial = tmp_path / "partial.npz"
+    np.savez(partial, **{k: v for k, v in log.items() if k != "p_ref"})
+    with pytest.raises(ValueError, match="missing p_ref"):
+        read_log(partial)
 
 
 def test_log_has_every_documented_field_and_shape(good_run):

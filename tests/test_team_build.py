@@ -178,6 +178,19 @@ def test_team_compiled_for_physics_alone(airframe):
         np.testing.assert_array_equal(getattr(bare, attr), getattr(full, attr), err_msg=attr)
 
 
+def test_an_airframe_with_a_sensor_keeps_its_sites(tmp_path):
+    """A sensor may read a site, so a team compiled for physics alone keeps the sites then, and
+    its rotor wrench is read from them: the same as the full model's."""
+    text = AIRFRAMES["paper_quad"].read_text()
+    airframe = tmp_path / "gyro_quad.xml"
+    airframe.write_text(text.replace("</mujoco>", '  <sensor>\n    <gyro name="gyro" site="imu"/>\n  </sensor>\n</mujoco>'))
+    full, bare = build_team(airframe, 3), build_team(airframe, 3, actuators=False)
+    assert bare.model.nsensor == 3 and bare.model.nsite == full.model.nsite and bare.rotor_layout is None
+    bodies, wrench = bare.rotor_wrench()
+    np.testing.assert_array_equal(bodies, bare.body_ids)
+    np.testing.assert_allclose(wrench, full.rotor_wrench()[1], rtol=0, atol=1e-15)
+
+
 def fly_free(model, steps, seed):
     """``steps`` of ``mj_step`` from rest with random wrenches on every body: the final ``qpos``, ``qvel``."""
     rng = np.random.default_rng(seed)

@@ -260,8 +260,9 @@ def build_team(
     Parameters
     ----------
     actuators : compile the rotor actuators into the model (default); False compiles it
-        without them, for rotor forces through ``xfrc_applied``.  ``Team.xml`` has them either
-        way, and their parameters are then read from the compiled team of one.
+        without them, for rotor forces through ``xfrc_applied``, and for physics alone
+        (:func:`compile_physics`, no sites).  ``Team.xml`` is the full model either way, and the
+        actuators' parameters and the rotor layout are then read from compiled teams of one.
     """
     if n_quads < 1:
         raise ValueError("a team needs at least one quadrotor")
@@ -271,14 +272,23 @@ def build_team(
     xml = replicate_team_xml(one_xml, arena_xml, n_quads)
     if actuators:
         return index_team(mujoco.MjModel.from_xml_string(xml, assets), xml)
+    return _physics_team(one_xml, arena_xml, assets, n_quads, xml)
+
+
+def _physics_team(one_xml: str, arena_xml: str, assets: dict, n_quads: int, xml: str) -> Team:
+    """The team of :func:`build_team` without rotor actuators, compiled for physics alone.
+
+    The actuators' parameters come from the compiled team of one, and the rotor layout (the
+    body, wrench and arms of each rotor) from that team compiled the same way, sites kept.  The
+    team's copies then go without sites, unless something else could refer to them (a sensor,
+    tendon, equality, plugin or other actuator).
+    """
     one = mujoco.MjModel.from_xml_string(one_xml, assets)
     act = _rotor_actuator_ids(one, 1)
     rotor_names = frozenset(mujoco.mj_id2name(one, mujoco.mjtObj.mjOBJ_ACTUATOR, int(a)) for a in act[0])
     site_names = [mujoco.mj_id2name(one, mujoco.mjtObj.mjOBJ_SITE, int(s))[len(_FIRST) :] for s in one.actuator_trnid[act[0], 0]]
     rotors_one = RotorActuators.from_model(one, act, check=True)
     rotors = rotors_one.tiled(n_quads)
-    # the rotor layout from a team of one compiled the same way, sites kept; the team's copies
-    # then go without sites where nothing else could refer to them
     physics_one = index_team(compile_physics(replicate_team_xml(one_xml, arena_xml, 1, rotor_names), assets), xml, rotors_one, site_names)
     m1 = physics_one.model
     if m1.nsensor or m1.ntendon or m1.neq or m1.nu or m1.nplugin:
