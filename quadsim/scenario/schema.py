@@ -100,8 +100,9 @@ class Physics(_Strict):
     actuation: Literal["auto", "actuators", "forces"] = Field(
         "auto",
         description="how the rotors act (MuJoCo plant): `actuators` the airframe's site actuators; `forces` the same "
-        "thrust and yaw torque written into xfrc_applied, the actuators compiled out (equal to rounding, far cheaper "
-        "for large teams; Euler or implicit integrators only); `auto` forces from 5 quadrotors up "
+        "thrust and yaw torque written into xfrc_applied, the actuators compiled out and the team compiled for "
+        "physics alone, without its visual geoms and sites (equal to rounding, far cheaper for large teams; Euler or "
+        "implicit integrators only); `auto` forces from 5 quadrotors up "
         "(quadsim.sim.build.FORCES_FROM_N), unless RK4",
     )
 
