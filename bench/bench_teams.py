@@ -20,9 +20,11 @@ then the exponent of the cost per simulated second against N (log-log least squa
 ``--crossover`` also prints the plant-only cost per physics step of both rotor paths for small N
 (how ``FORCES_FROM_N`` was chosen).
 
-Usage: ``python bench/bench_teams.py [--n 3 30 100 300] [--with-crazyflow | --crazyflow-python PATH]
-[--old-builder] [--crossover]``.  ``--with-crazyflow`` creates ``.cache/crazyflow-venv`` (git-ignored)
-with ``pip install crazyflow==0.4.0`` unless it is there already.
+Usage: ``python bench/bench_teams.py [--n 3 30 100 300] [--repeats 3] [--rounds 1] [--with-crazyflow |
+--crazyflow-python PATH] [--old-builder] [--crossover]``.  ``--rounds R`` measures it all R times
+and adds, per N, the median and range of each ratio: on a noisy machine one run is one draw.
+``--with-crazyflow`` creates ``.cache/crazyflow-venv`` (git-ignored) with
+``pip install crazyflow==0.4.0`` unless it is there already.
 """
 
 from __future__ import annotations
@@ -219,30 +221,12 @@ def fmt(x: float, spec: str = ".1f", suffix: str = "x") -> str:
     return f"{x:{'.2f' if spec == '.1f' and abs(x) < 1 else spec}}{suffix}"
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--n", type=int, nargs="+", default=[3, 30, 100, 300], help="team sizes")
-    ap.add_argument(
-        "--repeats", type=int, default=3, help="runs per N of crazyflow, and of quadsim's closed loop and bare step in turns (best counts)"
-    )
-    cf = ap.add_mutually_exclusive_group()
-    cf.add_argument("--with-crazyflow", action="store_true", help=f"time crazyflow too, in {CRAZYFLOW_VENV} (created if missing)")
-    cf.add_argument("--crazyflow-python", help="time crazyflow too, with this Python (one that has crazyflow 0.4)")
-    ap.add_argument("--old-builder", action="store_true", help="time dm_control attaching every copy too (N <= 100)")
-    ap.add_argument("--crossover", action="store_true", help="print the plant-only cost of both rotor paths for small N")
-    args = ap.parse_args()
-    ns = sorted(args.n)
-    print(f"machine: {machine()}")
-    print(
-        f"ring of N, model_based, no faults; physics {PHYSICS_HZ} Hz, attitude {ATTITUDE_HZ} Hz, position {POSITION_HZ} Hz; "
-        f"physics.actuation auto = forces from N = {FORCES_FROM_N}"
-    )
-    python = crazyflow_python(args)
-    cf_out = {"results": {}} if python else None
+def measure_round(ns: list[int], args, python: str | None, cf_out: dict | None) -> list[tuple]:
+    """One pass over the team sizes: per N, crazyflow (best of ``--repeats``), then quadsim's
+    closed loop and bare step in turns (best of each), so a load on this shared machine that comes
+    and goes falls on all three alike.  One row per N."""
     rows = []
     for n in ns:
-        # per N: crazyflow, then quadsim's closed loop and bare step in turns (best of each), so a
-        # load on this shared machine that comes and goes falls on all three alike
         if python:
             one = run_crazyflow(python, [n], args.repeats)
             cf_out.update({k: v for k, v in one.items() if k != "results"})
@@ -259,6 +243,11 @@ def main() -> None:
         c = cf_out["results"][n] if cf_out else {}
         rows.append((n, rtf_auto, rtf_act, bare, build, old, c.get("rtf", np.nan), c.get("rtf_per_step", np.nan), c))
         print(f"  N = {n}: done", file=sys.stderr, flush=True)
+    return rows
+
+
+def print_round(rows: list[tuple], ns: list[int], cf_out: dict | None) -> None:
+    """The table of one round, crazyflow's details, and the fitted exponents."""
     head = (
         f"{'N':>4} {'closed loop':>12} {'(actuators)':>12} {'bare mj_step':>13} {'closed/bare':>12} {'build':>8} "
         f"{'(dm_control)':>13} {'crazyflow':>10} {'(per step)':>11} {'quadsim/crazyflow':>18}"
@@ -283,6 +272,53 @@ def main() -> None:
     }
     fits = ", ".join(f"{name} {exponent(ns, rates):.2f}" for name, rates in series.items())
     print(f"exponent of the cost per simulated second vs N, N = {ns[0]}..{ns[-1]} (log-log least squares): {fits}")
+
+
+def print_spread(rounds: list[list[tuple]]) -> None:
+    """Per N, the median and range over the rounds of closed / bare and of quadsim / crazyflow."""
+    print(f"over {len(rounds)} rounds (median, min–max):")
+    for i, n in enumerate(r[0] for r in rounds[0]):
+        closed = np.array([rows[i][1] for rows in rounds])
+        bare = np.array([rows[i][3] for rows in rounds])
+        cf = np.array([rows[i][6] for rows in rounds])
+        parts = []
+        for label, x in (("closed/bare", closed / bare), ("quadsim/crazyflow", closed / cf)):
+            if np.isfinite(x).all():
+                parts.append(f"{label} {np.median(x):.2f} ({x.min():.2f}–{x.max():.2f})")
+        print(f"  N = {n:>3}: " + ", ".join(parts))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--n", type=int, nargs="+", default=[3, 30, 100, 300], help="team sizes")
+    ap.add_argument(
+        "--repeats", type=int, default=3, help="runs per N of crazyflow, and of quadsim's closed loop and bare step in turns (best counts)"
+    )
+    ap.add_argument("--rounds", type=int, default=1, help="passes over the team sizes; more than one adds each ratio's median and range")
+    cf = ap.add_mutually_exclusive_group()
+    cf.add_argument("--with-crazyflow", action="store_true", help=f"time crazyflow too, in {CRAZYFLOW_VENV} (created if missing)")
+    cf.add_argument("--crazyflow-python", help="time crazyflow too, with this Python (one that has crazyflow 0.4)")
+    ap.add_argument("--old-builder", action="store_true", help="time dm_control attaching every copy too (N <= 100)")
+    ap.add_argument("--crossover", action="store_true", help="print the plant-only cost of both rotor paths for small N")
+    args = ap.parse_args()
+    if args.rounds < 1 or args.repeats < 1:
+        ap.error("--rounds and --repeats must be at least 1")
+    ns = sorted(args.n)
+    print(f"machine: {machine()}")
+    print(
+        f"ring of N, model_based, no faults; physics {PHYSICS_HZ} Hz, attitude {ATTITUDE_HZ} Hz, position {POSITION_HZ} Hz; "
+        f"physics.actuation auto = forces from N = {FORCES_FROM_N}"
+    )
+    python = crazyflow_python(args)
+    rounds = []
+    for r in range(args.rounds):
+        if args.rounds > 1:
+            print(f"round {r + 1} of {args.rounds}")
+        cf_out = {"results": {}} if python else None
+        rounds.append(measure_round(ns, args, python, cf_out))
+        print_round(rounds[-1], ns, cf_out)
+    if args.rounds > 1:
+        print_spread(rounds)
     if args.crossover:
         crossover()
 
