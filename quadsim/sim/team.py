@@ -295,8 +295,8 @@ def _physics_team(one_xml: str, arena_xml: str, assets: dict, n_quads: int, xml:
         model = compile_physics(replicate_team_xml(one_xml, arena_xml, n_quads, rotor_names), assets)
         return index_team(model, xml, rotors, site_names)
     model = compile_physics(replicate_team_xml(one_xml, arena_xml, n_quads, rotor_names, drop_sites=True), assets)
-    bodies, wrench = rotor_wrench_map(m1, physics_one.rotor_site_ids, rotors_one.gear)
-    _, arms = rotor_arms(m1, physics_one.rotor_site_ids)
+    bodies, wrench = physics_one.rotor_wrench()
+    _, arms = physics_one.rotor_arms()
     suffix = mujoco.mj_id2name(m1, mujoco.mjtObj.mjOBJ_BODY, int(bodies[0]))[len(_FIRST) :]
     layout = (
         np.array([model.body(names.quad_prefix(i) + suffix).id for i in range(n_quads)]),

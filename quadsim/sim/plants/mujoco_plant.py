@@ -208,11 +208,10 @@ class FidelityEffects:
         n, h = plant.n_quads, plant.timestep
         rng = np.random.default_rng(0) if rng is None else rng
         wind_rng, noise_rng = rng.spawn(2)
-        # the airframe bodies (the frames, in a team compiled for physics alone), the rotors about their COM
+        # the airframe bodies (the frames, in a team compiled for physics alone), the rotors about their
+        # COM: the bodies the rotor forces act on too (both come from the team's rotor layout)
         self.bodies, arms = plant.team.rotor_arms()
         self.rotor_pos = arms[0]  # body frame
-        if plant.rotors is not None and not np.array_equal(plant.rotors.bodies, self.bodies):
-            raise ValueError("the drag and the rotor forces must act on the same bodies")
         self.per_step = effects.per_step()
         self.lag = fx.MotorLag(effects.motor_lag.time_constant, h, n) if effects.motor_lag.enabled else None
         w = effects.wind
