@@ -5,10 +5,11 @@ policies, no faults; physics 500 Hz, attitude 500 Hz, position 100 Hz (crazyflow
 Per N it prints:
 
 - the closed loop's real-time factor, rotors as ``physics.actuation: auto`` chooses (forces
-  through ``xfrc_applied`` from ``FORCES_FROM_N`` up) and as site actuators;
+  in the free joints' ``qfrc_applied`` from ``FORCES_FROM_N`` up) and as site actuators;
 - a bare ``mj_step`` loop on the same team compiled for physics alone: N free airframes, the
-  hover force written into ``xfrc_applied`` from numpy before every step (the floor of this
-  design on one core); ``closed/bare`` is the closed loop's share of it;
+  hover force written into ``qfrc_applied`` from numpy before every step, as the plant writes
+  the rotor forces (the floor of this design on one core); ``closed/bare`` is the closed loop's
+  share of it;
 - the time ``build_team`` takes (and, with ``--old-builder``, dm_control attaching every copy);
 - crazyflow 0.4 (JAX on the CPU, after JIT warm-up) flying the same N in formation with its own
   Mellinger state controller at the same rates, timed in a subprocess in its own virtualenv:
@@ -206,7 +207,7 @@ def plant_step_costs(n: int, timestep: float, steps_per_call: int, repeats: int 
 
 
 def crossover() -> None:
-    print("\nrotor paths, plant alone (µs per physics step; site actuators / forces in xfrc_applied):")
+    print("\nrotor paths, plant alone (µs per physics step; site actuators / forces in qfrc_applied):")
     for timestep, per_call in ((0.001, 5), (0.002, 1)):
         print(f"  physics {1 / timestep:.0f} Hz, {per_call} physics step(s) per control step")
         for n in (1, 2, 3, 4, 5, 6, 8, 10, 16, 30):

@@ -45,9 +45,9 @@ def bare_step_rate_of(team, seconds: float, repeats: int = 1) -> float:
     """Best real-time factor of ``repeats`` runs of ``mj_step`` alone on ``team``'s model, hover commands.
 
     One ``mj_step`` call per physics step, as the plant makes them.  A team compiled without
-    rotor actuators (``physics.actuation: forces``) has the hover force written into
-    ``xfrc_applied`` from numpy before every step, as the plant does; otherwise every ``ctrl``
-    holds the paper airframe's hover command.
+    rotor actuators (``physics.actuation: forces``) has the hover force written into its free
+    joints' generalised forces (``qfrc_applied``) from numpy before every step, as the plant
+    writes the rotor forces; otherwise every ``ctrl`` holds the paper airframe's hover command.
     """
     import time
 
@@ -64,11 +64,11 @@ def bare_step_rate_of(team, seconds: float, repeats: int = 1) -> float:
             for _ in range(steps):
                 mujoco.mj_step(model, data)
         else:
-            bodies = team.rotor_wrench()[0]
+            lift = team.qvel_adr + 2  # the world-z dof of each free joint
             hover = model.body_subtreemass[team.body_ids] * -model.opt.gravity[2]
             start = time.perf_counter()
             for _ in range(steps):
-                data.xfrc_applied[bodies, 2] = hover
+                data.qfrc_applied[lift] = hover
                 mujoco.mj_step(model, data)
         best = min(best, time.perf_counter() - start)
     return seconds / best

@@ -1,11 +1,11 @@
-"""Rotor forces through ``xfrc_applied`` against MuJoCo's own site actuators.
+"""Rotor forces as generalised forces against MuJoCo's own site actuators and ``mj_applyFT``.
 
 The reference is always MuJoCo with the rotor actuators in the model; the other side is the
 same team compiled without them, the rotors applied by
 :class:`~quadsim.sim.plants.rotor_forces.RotorForces`.  The two differ only in how the wrench
-reaches the generalised forces (MuJoCo's site Jacobian per actuator, or the body's Jacobian at
-its centre of mass with the moment ``r × F`` added by us), i.e. by rounding: ~1e-16 relative per
-step.  Closed-loop flights stay stable, so those differences stay near 1e-13 after seconds of
+reaches the generalised forces (MuJoCo's site Jacobian per actuator, or the free joint's
+generalised forces written by us, with the moments ``r × F`` of the off-centre forces), i.e. by
+rounding: ~1e-16 relative per step.  Closed-loop flights stay stable, so those differences stay near 1e-13 after seconds of
 flight; 1e-9 leaves four orders of margin and is far below any modelling error (a missing
 ``r × F`` of a 0.02 m hub height, or a fault on the wrong rotor, moves states by > 1e-3).
 """
@@ -96,6 +96,47 @@ def test_accelerations_equal_the_actuators(airframe, skewed):
     mujoco.mj_forward(frc.model, frc.data)
     assert np.abs(frc.data.qacc - a).max() > 1.0
 
+
+
+@pytest.mark.parametrize("airframe", ["paper", "skewed"])
+def test_generalized_forces_equal_mj_applyFT(airframe, skewed):
+    """The rotors' wrench plus an extra world-frame wrench (the drag's) as generalised forces: against
+    MuJoCo's ``mj_applyFT`` at the centre of mass of each body, at random orientations (quaternions
+    not quite unit, as integration leaves them) and a centre of mass off the body origin."""
+    path = {"paper": PAPER, "skewed": skewed}[airframe]
+    rng = np.random.default_rng(7)
+    n = 4
+    plant = MujocoPlant(build_team(path, n, actuators=False), FaultSchedule.none(n))
+    plant.reset(random_state(n, rng))
+    m, d, rotors = plant.model, plant.data, plant.rotors
+    d.qpos[rotors._qpos_adr[:, None] + np.arange(3, 7)] *= rng.uniform(0.999, 1.001, size=(n, 1))
+    mujoco.mj_kinematics(m, d)
+    mujoco.mj_comPos(m, d)
+    hi = plant.team.rotors.ctrlrange[0, 0, 1]
+    rotors.command(rng.uniform(0.1, 0.9, size=(n, 4)) * hi)
+    extra = rng.normal(size=(n, 3)), rng.normal(scale=0.1, size=(n, 3))
+    rotors.apply(extra)
+    expected = np.zeros(m.nv)
+    for i, b in enumerate(rotors.bodies):
+        R = d.xmat[b].reshape(3, 3)
+        force = R @ rotors._body_wrench[i, :3] + extra[0][i]
+        torque = R @ rotors._body_wrench[i, 3:] + extra[1][i]
+        mujoco.mj_applyFT(m, d, force, torque, d.xipos[b], int(b), expected)
+    scale = np.abs(expected).max()
+    assert scale > 1.0  # the rotors do push
+    np.testing.assert_allclose(d.qfrc_applied, expected, rtol=0, atol=1e-13 * scale)
+
+
+def test_rotor_forces_need_the_free_body(tmp_path):
+    """Rotor sites on a hinged child body would move the hinge too: refused, naming the body."""
+    text = PAPER.read_text()
+    hinged = '<body name="rotors"><joint name="hinge" type="hinge"/><inertial pos="0 0 0" mass="0.01" diaginertia="1e-5 1e-5 1e-5"/>'
+    text = text.replace('<site name="rotor1"', hinged + '<site name="rotor1"', 1)
+    text = text.replace('<site name="imu"', '</body><site name="imu"', 1)
+    path = tmp_path / "hinged.xml"
+    path.write_text(text)
+    with pytest.raises(ValueError, match="'quad0/rotors'.*free joint"):
+        MujocoPlant(build_team(path, 5, actuators=False), FaultSchedule.none(5))
 
 def ring(n, duration, faults=True):
     angles = 2 * np.pi * np.arange(n) / n

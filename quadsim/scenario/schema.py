@@ -100,9 +100,10 @@ class Physics(_Strict):
     actuation: Literal["auto", "actuators", "forces"] = Field(
         "auto",
         description="how the rotors act (MuJoCo plant): `actuators` the airframe's site actuators; `forces` the same "
-        "thrust and yaw torque written into xfrc_applied, the actuators compiled out and the team compiled for "
+        "thrust and yaw torque written into the free joints' generalised forces (qfrc_applied), the actuators "
+        "compiled out and the team compiled for "
         "physics alone, without its visual geoms and sites (equal to rounding, far cheaper for large teams; Euler or "
-        "implicit integrators only); `auto` forces from 5 quadrotors up "
+        "implicit integrators only); `auto` forces from 4 quadrotors up "
         "(quadsim.sim.build.FORCES_FROM_N), unless RK4",
     )
 

@@ -68,11 +68,11 @@ def build_plant(scenario: Scenario, with_faults: bool = True, plant: str | None 
 
 
 #: from this team size up, ``physics.actuation: auto`` applies the rotors as forces (docs/benchmarks.md, large teams)
-FORCES_FROM_N = 5
+FORCES_FROM_N = 4
 
 
 def rotor_forces(scenario: Scenario) -> bool:
-    """Whether the MuJoCo plant applies the rotors as ``xfrc_applied`` forces (``physics.actuation``).
+    """Whether the MuJoCo plant applies the rotors as generalised forces (``physics.actuation``).
 
     ``auto`` does from :data:`FORCES_FROM_N` quadrotors up, where that is faster than the site
     actuators, unless the integrator is RK4 (its stages would need the forces re-evaluated).

@@ -8,9 +8,10 @@ scales thrust and yaw drag torque together.  Any MuJoCo warning stops the run:
 
 The rotors act in one of two ways, chosen when the team is built (``Team.actuated``,
 scenario ``physics.actuation``): as the model's site actuators (``ctrl``, ``mj_step``), or,
-for a team compiled without them, as the same forces written into ``xfrc_applied`` between
-``mj_step1`` and ``mj_step2`` (:class:`~quadsim.sim.plants.rotor_forces.RotorForces`), which
-spares MuJoCo a Jacobian over all degrees of freedom per actuator (docs/mujoco-notes.md).
+for a team compiled without them, as the same forces written into the free joints'
+generalised forces ``qfrc_applied`` before each ``mj_step``
+(:class:`~quadsim.sim.plants.rotor_forces.RotorForces`), which spares MuJoCo a Jacobian over
+all degrees of freedom per actuator, and per body of ``xfrc_applied`` (docs/mujoco-notes.md).
 """
 
 from __future__ import annotations
@@ -28,13 +29,14 @@ from quadsim.sim.team import Team
 _WARNING_NAMES = {int(w): name for name, w in mujoco.mjtWarning.__members__.items() if name != "mjNWARNING"}
 
 
-#: integrators that evaluate the forces once per step, so ``xfrc_applied`` set after ``mj_step1`` is exact
+#: integrators that evaluate the forces once per step, at its start, so forces set before ``mj_step`` from its
+#: initial state are exact
 SINGLE_STAGE = (mujoco.mjtIntegrator.mjINT_EULER, mujoco.mjtIntegrator.mjINT_IMPLICIT, mujoco.mjtIntegrator.mjINT_IMPLICITFAST)
 
 
 class MujocoPlant(Plant):
     """A :class:`~quadsim.team.Team` stepped by ``mj_step``, ``nstep`` at a time (rotor actuators),
-    or by ``mj_step1``/``mj_step2`` with the rotor forces in ``xfrc_applied`` (a team without them).
+    or one ``mj_step`` at a time with the rotor forces in ``qfrc_applied`` (a team without them).
     """
 
     name = "mujoco"
@@ -59,9 +61,9 @@ class MujocoPlant(Plant):
         self.rotors: RotorForces | None = None  # the rotor forces, for a team without rotor actuators
         if not team.actuated:
             if self.model.opt.integrator not in SINGLE_STAGE:
-                raise ValueError("rotor forces through xfrc_applied need the Euler or an implicit integrator (RK4 re-evaluates forces)")
+                raise ValueError("rotor forces need the Euler or an implicit integrator (RK4 re-evaluates forces)")
             bodies, wrench = team.rotor_wrench()
-            self.rotors = RotorForces(team.rotors, bodies, wrench, self.data)
+            self.rotors = RotorForces(team.rotors, bodies, wrench, self.model, self.data)
         # dof and actuator index → quadrotor, for naming the culprit of a warning
         self._dof_owner = np.full(self.model.nv, -1)
         self._dof_owner[self._qvel.ravel()] = np.repeat(np.arange(self.n_quads), 6)
@@ -105,7 +107,8 @@ class MujocoPlant(Plant):
 
     def _physics_steps(self, n_steps: int, wrench: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         """``n_steps`` physics steps; ``wrench`` (world-frame force, torque about the COM, each (N, 3))
-        goes into ``xfrc_applied`` of the airframe bodies as well (one step at a time then)."""
+        acts on the airframe bodies as well (one step at a time then): through ``xfrc_applied``, or
+        added to the rotor forces."""
         m, d = self.model, self.data
         if self.rotors is None:
             if wrench is not None:
@@ -114,9 +117,8 @@ class MujocoPlant(Plant):
             mujoco.mj_step(m, d, nstep=n_steps)
             return
         for _ in range(n_steps):
-            mujoco.mj_step1(m, d)
             self.rotors.apply(wrench)
-            mujoco.mj_step2(m, d)
+            mujoco.mj_step(m, d)
 
     def _unlimit_rotors(self) -> None:
         """No clipping of the rotor commands to the actuators' ``ctrlrange`` (``physics.effects.saturation: false``)."""
@@ -195,8 +197,8 @@ class FidelityEffects:
 
     Per physics step: the commands pass through the motor lag into ``ctrl`` (or the rotor
     forces); the drag of the rotors and of the body, against the airspeed (ground velocity
-    minus the wind), goes into ``xfrc_applied`` of each airframe body (world frame, about its
-    centre of mass; added to the rotor forces); then one physics step.  The drag reads the
+    minus the wind), acts on each airframe body (world frame, about its centre of mass): through
+    ``xfrc_applied``, or added to the rotor forces' generalised forces; then one physics step.  The drag reads the
     orientation MuJoCo last computed, that of the step before.  Per control step,
     :meth:`sense` adds the measurement noise and delay.
     The random effects draw from their own generators, split from the scenario's seed.

@@ -1,17 +1,17 @@
-"""Rotor thrust and drag torque as ``xfrc_applied``: what the site actuators would apply, without them.
+"""Rotor thrust and drag torque as generalised forces: what the site actuators would apply, without them.
 
 A rotor actuator (``<motor>``/``<general>`` on a site, ``ctrl`` = ω² or thrust) applies the
 actuator force ``f = gain · clip(ctrl, ctrlrange)`` along its gear: the force ``f R_s g[:3]``
 at the site and the torque ``f R_s g[3:]`` (the yaw drag torque), ``R_s`` the site's frame
 (MuJoCo's site transmission).  MuJoCo turns that into generalised forces through a Jacobian
 over all degrees of freedom per actuator, so a team of N costs ~N² per step
-(docs/mujoco-notes.md).  Here the same wrench is written into ``xfrc_applied`` of the body
-that carries the sites, which MuJoCo applies at the body's centre of mass in the world
-frame: the force is unchanged and the torque gains the moment ``(p_s − c) × F`` of the
-off-centre force.  Per quadrotor and rotor that is a constant body-frame wrench per unit of
-actuator force (:func:`rotor_wrench_map`), so each physics step only rotates one summed
-wrench per quadrotor by the body's current orientation (two small compiled kernels, numba).
-The result equals the actuator path up to rounding (``tests/test_rotor_forces.py``).
+(docs/mujoco-notes.md); so would ``xfrc_applied``, through ``mj_applyFT`` per body.  Per
+quadrotor and rotor the actuator's effect is a constant body-frame wrench per unit of
+actuator force about the body's centre of mass (:func:`rotor_wrench_map`: the force, and the
+torque plus the moment ``(p_s − c) × F`` of the off-centre force).  Each physics step turns
+one summed wrench per quadrotor into the generalised forces of its free joint, with the
+orientation in ``qpos``, and writes them into ``qfrc_applied`` (two small compiled kernels,
+numba).  The result equals the actuator path up to rounding (``tests/test_rotor_forces.py``).
 
 Everything is read from compiled models once, when the plant is built; nothing is looked up
 by name per step.
@@ -28,6 +28,8 @@ from quadsim.controllers.jit import compiled
 
 #: MuJoCo's bound beyond which a control is "bad" (``mju_isBad``: NaN or |x| > mjMAXVAL).
 MAXVAL = float(mujoco.mjMAXVAL)
+#: ``mju_normalize4``'s threshold
+MINVAL = float(mujoco.mjMINVAL)
 
 
 @dataclass(frozen=True)
@@ -189,44 +191,99 @@ def _body_wrench_into(out, ctrl, params, wrench):
 
 
 @compiled
-def _world_wrench_into(xfrc, xmat, bodies, body_wrench, extra):
-    """``xfrc[b] = [R f; R τ] + extra`` for each body ``b = bodies[i]``, ``R = xmat[b]`` (row-major 3×3).
+def _generalized_forces_into(qfrc, qpos, qpos_adr, qvel_adr, com, body_wrench, extra):
+    """The rotors' wrench as the generalised forces of each quadrotor's free joint.
 
-    ``xfrc`` (nbody, 6) and ``xmat`` (nbody, 9) are MuJoCo's arrays; ``body_wrench`` and
-    ``extra`` (a world-frame wrench, zeros for none) are (N, 6).
+    ``qfrc`` (nv,) is ``qfrc_applied`` and ``qpos`` MuJoCo's; ``qpos_adr``, ``qvel_adr`` (N,) the
+    free joints' addresses; ``com`` (N, 3) each body's centre of mass in its frame
+    (``body_ipos``); ``body_wrench`` (N, 6) body-frame force and torque about the centre of mass;
+    ``extra`` (N, 6) a world-frame force and torque about the centre of mass (zeros for none).
+
+    A free joint's first three dofs move the body's origin along the world axes and its last
+    three turn it about its own axes, through its origin.  So a force ``F`` and torque ``T``
+    (body frame, about the centre of mass ``c``) are ``R F`` on the first three and
+    ``T + c × F`` on the last three, ``R`` the orientation in ``qpos``, normalised and turned
+    into a matrix as ``mju_normalize4`` and ``mju_quat2Mat`` do.  That is what ``mj_applyFT``
+    makes of ``xfrc_applied`` at the centre of mass, without its Jacobian over all nv degrees of
+    freedom per body (``tests/test_rotor_forces.py`` compares the two).
     """
-    for i in range(bodies.shape[0]):
-        b = bodies[i]
-        for r in range(3):
-            r0, r1, r2 = xmat[b, 3 * r], xmat[b, 3 * r + 1], xmat[b, 3 * r + 2]
-            xfrc[b, r] = r0 * body_wrench[i, 0] + r1 * body_wrench[i, 1] + r2 * body_wrench[i, 2] + extra[i, r]
-            xfrc[b, 3 + r] = r0 * body_wrench[i, 3] + r1 * body_wrench[i, 4] + r2 * body_wrench[i, 5] + extra[i, 3 + r]
+    for i in range(qpos_adr.shape[0]):
+        a = qpos_adr[i] + 3
+        w, x, y, z = qpos[a], qpos[a + 1], qpos[a + 2], qpos[a + 3]
+        norm = np.sqrt(w * w + x * x + y * y + z * z)
+        if norm < MINVAL:
+            w, x, y, z = 1.0, 0.0, 0.0, 0.0
+        elif abs(norm - 1.0) > MINVAL:
+            inv = 1.0 / norm
+            w, x, y, z = w * inv, x * inv, y * inv, z * inv
+        r00 = w * w + x * x - y * y - z * z
+        r11 = w * w - x * x + y * y - z * z
+        r22 = w * w - x * x - y * y + z * z
+        r01 = 2.0 * (x * y - w * z)
+        r02 = 2.0 * (x * z + w * y)
+        r10 = 2.0 * (x * y + w * z)
+        r12 = 2.0 * (y * z - w * x)
+        r20 = 2.0 * (x * z - w * y)
+        r21 = 2.0 * (y * z + w * x)
+        b0, b1, b2 = body_wrench[i, 0], body_wrench[i, 1], body_wrench[i, 2]
+        e0, e1, e2 = extra[i, 0], extra[i, 1], extra[i, 2]
+        v = qvel_adr[i]
+        qfrc[v] = r00 * b0 + r01 * b1 + r02 * b2 + e0
+        qfrc[v + 1] = r10 * b0 + r11 * b1 + r12 * b2 + e1
+        qfrc[v + 2] = r20 * b0 + r21 * b1 + r22 * b2 + e2
+        # the whole force and the extra torque in the body frame (Rᵀ of the world-frame extra)
+        f0 = b0 + r00 * e0 + r10 * e1 + r20 * e2
+        f1 = b1 + r01 * e0 + r11 * e1 + r21 * e2
+        f2 = b2 + r02 * e0 + r12 * e1 + r22 * e2
+        e3, e4, e5 = extra[i, 3], extra[i, 4], extra[i, 5]
+        t0 = body_wrench[i, 3] + r00 * e3 + r10 * e4 + r20 * e5
+        t1 = body_wrench[i, 4] + r01 * e3 + r11 * e4 + r21 * e5
+        t2 = body_wrench[i, 5] + r02 * e3 + r12 * e4 + r22 * e5
+        c0, c1, c2 = com[i, 0], com[i, 1], com[i, 2]
+        qfrc[v + 3] = t0 + c1 * f2 - c2 * f1
+        qfrc[v + 4] = t1 + c2 * f0 - c0 * f2
+        qfrc[v + 5] = t2 + c0 * f1 - c1 * f0
 
 
 class RotorForces:
-    """Rotor actuators applied as ``data.xfrc_applied`` of each quadrotor's rotor body.
+    """Rotor actuators applied as the generalised forces ``qfrc_applied`` of each quadrotor's free joint.
 
     Per control command, :meth:`command` does what MuJoCo's actuation does with ``ctrl``
     (clip to ``ctrlrange``; zero every control if any is NaN or beyond ``mjMAXVAL``, the
     ``mjWARN_BADCTRL`` case; force ``gain · ctrl`` with the gain scaled by the fault's
     effectiveness; clip to ``forcerange``) and sums the four rotors into one body-frame wrench
-    per quadrotor.  Per physics step, after ``mj_step1`` has computed the kinematics,
-    :meth:`apply` rotates it into the world frame with the bodies' current orientations and
-    writes it, plus any extra world-frame wrench (drag), into ``xfrc_applied``; ``mj_step2``
-    then applies it.  Both are one compiled call over the whole team.
+    per quadrotor.  Per physics step, before ``mj_step``, :meth:`apply` turns it, with the
+    orientation in ``qpos`` and any extra world-frame wrench (drag), into the free joints'
+    generalised forces in ``qfrc_applied`` (:func:`_generalized_forces_into`).  Both are one
+    compiled call over the whole team.
 
     Parameters
     ----------
     actuators : the rotor actuators being replaced, ``(N, 4, …)``
-    bodies : (N,) the body carrying each quadrotor's rotor sites
+    bodies : (N,) the body carrying each quadrotor's rotor sites: the body of its free joint
     wrench : (N, 4, 6) from :func:`rotor_wrench_map`
-    data : the ``MjData`` written to
+    model, data : the compiled team and the ``MjData`` written to
+
+    Raises
+    ------
+    ValueError
+        if a rotor body does not carry its quadrotor's free joint (its rotors would then move
+        other degrees of freedom than the free joint's: fly such an airframe with its actuators).
     """
 
-    def __init__(self, actuators: RotorActuators, bodies: np.ndarray, wrench: np.ndarray, data: mujoco.MjData):
+    def __init__(self, actuators: RotorActuators, bodies: np.ndarray, wrench: np.ndarray, model: mujoco.MjModel, data: mujoco.MjData):
         self.actuators = actuators
         self.bodies = np.ascontiguousarray(bodies, dtype=np.int64)
         self.n_quads = n = self.bodies.size
+        joints = model.body_jntadr[self.bodies]
+        free = (joints >= 0) & (model.body_jntnum[self.bodies] == 1)
+        free &= model.jnt_type[np.maximum(joints, 0)] == mujoco.mjtJoint.mjJNT_FREE
+        if not free.all():
+            name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, int(self.bodies[np.argmin(free)]))
+            raise ValueError(f"body {name!r}: rotor forces need the rotor sites on the body of the free joint (or fused to it)")
+        self._qpos_adr = np.ascontiguousarray(model.jnt_qposadr[joints], dtype=np.int64)
+        self._qvel_adr = np.ascontiguousarray(model.jnt_dofadr[joints], dtype=np.int64)
+        self._com = np.ascontiguousarray(model.body_ipos[self.bodies], dtype=float)
         self._wrench = np.ascontiguousarray(wrench, dtype=float)
         a = actuators
         self._params = np.stack(  # the kernel's (5, N, 4): ctrl low, high, gain, force low, high
@@ -242,7 +299,8 @@ class RotorForces:
         self._no_extra = np.zeros((n, 6))
         self._extra = np.zeros((n, 6))
         self.bad_ctrl: int | None = None  # flat index (quad-major) of the first bad control, once seen
-        self._data = data
+        self._qpos = data.qpos  # views of MjData's buffers, taken once
+        self._qfrc = data.qfrc_applied
 
     def set_effectiveness(self, eff: np.ndarray) -> None:
         """Scale each rotor's gain by its effectiveness (N, 4), as a fault scales ``gainprm[0]``."""
@@ -264,7 +322,7 @@ class RotorForces:
             self.bad_ctrl = int(bad)
 
     def apply(self, extra: tuple[np.ndarray, np.ndarray] | None = None) -> None:
-        """Write the commanded wrench, in the world frame, into ``xfrc_applied`` (after ``mj_step1``).
+        """Write the commanded wrench into ``qfrc_applied``, for the state in ``qpos`` (before ``mj_step``).
 
         ``extra`` is a world-frame ``(force, torque)`` pair, each ``(N, 3)``, about the same
         bodies' centres of mass, added to it.
@@ -274,4 +332,4 @@ class RotorForces:
         else:
             plus = self._extra
             plus[:, :3], plus[:, 3:] = extra
-        _world_wrench_into(self._data.xfrc_applied, self._data.xmat, self.bodies, self._body_wrench, plus)
+        _generalized_forces_into(self._qfrc, self._qpos, self._qpos_adr, self._qvel_adr, self._com, self._body_wrench, plus)
