@@ -97,7 +97,6 @@ def test_accelerations_equal_the_actuators(airframe, skewed):
     assert np.abs(frc.data.qacc - a).max() > 1.0
 
 
-
 @pytest.mark.parametrize("airframe", ["paper", "skewed"])
 def test_generalized_forces_equal_mj_applyFT(airframe, skewed):
     """The rotors' wrench plus an extra world-frame wrench (the drag's) as generalised forces: against
@@ -137,6 +136,7 @@ def test_rotor_forces_need_the_free_body(tmp_path):
     path.write_text(text)
     with pytest.raises(ValueError, match="'quad0/rotors'.*free joint"):
         MujocoPlant(build_team(path, 5, actuators=False), FaultSchedule.none(5))
+
 
 def ring(n, duration, faults=True):
     angles = 2 * np.pi * np.arange(n) / n
