@@ -4,7 +4,7 @@ Numbers on the left of each assertion are read from MuJoCo (``qacc``, ``qfrc_act
 ``xmat``, ``mj_objectVelocity``, warnings); the numbers on the right come from the paper's numbers
 (docs/paper-notes.md §3–4, allocation (4)) or from the model's own mass, gravity and gains.
 Tests taking ``any_team3`` run on both rotor paths: the site actuators, and the team compiled
-without them with the rotors as ``xfrc_applied`` forces (tests/test_rotor_forces.py compares the two).
+without them with the rotors as generalised forces, ``qfrc_applied`` (tests/test_rotor_forces.py compares the two).
 """
 
 from pathlib import Path

@@ -304,7 +304,7 @@ def test_an_actuator_it_cannot_reproduce_is_refused(tmp_path, attributes, needs)
 
 @pytest.mark.parametrize("integrator", ["Euler", "implicit", "implicitfast"])
 def test_every_single_stage_integrator_agrees(integrator):
-    """mj_step1 / forces / mj_step2 is mj_step for these integrators: 0.5 s of varying commands, a fault inside."""
+    """Forces set from the state at a step's start are exact for these integrators: 0.5 s of varying commands, a fault inside."""
     rng = np.random.default_rng(5)
     act, frc = pair(PAPER, 3, FaultSchedule(3, [Fault(0, 1, 0.4, 0.137)]), integrator=integrator)
     state = random_state(3, rng)

@@ -260,7 +260,7 @@ def build_team(
     Parameters
     ----------
     actuators : compile the rotor actuators into the model (default); False compiles it
-        without them, for rotor forces through ``xfrc_applied``, and for physics alone
+        without them, for rotor forces through ``qfrc_applied``, and for physics alone
         (:func:`compile_physics`, no sites).  ``Team.xml`` is the full model either way, and the
         actuators' parameters and the rotor layout are then read from compiled teams of one.
     """
