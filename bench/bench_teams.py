@@ -5,7 +5,9 @@ policies, no faults; physics 500 Hz, attitude 500 Hz, position 100 Hz (crazyflow
 Per N it prints:
 
 - the closed loop's real-time factor, rotors as ``physics.actuation: auto`` chooses (forces
-  in the free joints' ``qfrc_applied`` from ``FORCES_FROM_N`` up) and as site actuators;
+  in the free joints' ``qfrc_applied`` from ``FORCES_FROM_N`` up) and as site actuators, the loop
+  compiled whole (``quadsim.sim.compiled_loop``, what a run flies here); and the same with the
+  Python loop around the compiled kernels (``compiled=False``; the same log to the bit);
 - a bare ``mj_step`` loop on the same team compiled for physics alone: N free airframes, the
   hover force written into ``qfrc_applied`` from numpy before every step, as the plant writes
   the rotor forces (the floor of this design on one core); ``closed/bare`` is the closed loop's
@@ -234,15 +236,16 @@ def measure_round(ns: list[int], args, python: str | None, cf_out: dict | None) 
             cf_out["results"][n] = one["results"][n]
         dur = duration_for(n)
         auto = team_scenario(n, dur)
-        rtf_auto = bare = 0.0
+        rtf_auto = rtf_py = bare = 0.0
         for _ in range(args.repeats):
             rtf_auto = max(rtf_auto, closed_loop_rate(auto, 1))
+            rtf_py = max(rtf_py, closed_loop_rate(auto, 1, compiled=False))
             bare = max(bare, bare_step_rate(n, 1.0 / PHYSICS_HZ, min(dur, 4.0), forces=True))
         rtf_act = rtf_auto if not rotor_forces(auto) else closed_loop_rate(team_scenario(n, dur, "actuators"), 1)
         build = build_time(n, actuators=not rotor_forces(auto))
         old = old_build_time(n) if args.old_builder and n <= 100 else float("nan")
         c = cf_out["results"][n] if cf_out else {}
-        rows.append((n, rtf_auto, rtf_act, bare, build, old, c.get("rtf", np.nan), c.get("rtf_per_step", np.nan), c))
+        rows.append((n, rtf_auto, rtf_act, bare, build, old, c.get("rtf", np.nan), c.get("rtf_per_step", np.nan), c, rtf_py))
         print(f"  N = {n}: done", file=sys.stderr, flush=True)
     return rows
 
@@ -250,17 +253,19 @@ def measure_round(ns: list[int], args, python: str | None, cf_out: dict | None) 
 def print_round(rows: list[tuple], ns: list[int], cf_out: dict | None) -> None:
     """The table of one round, crazyflow's details, and the fitted exponents."""
     head = (
-        f"{'N':>4} {'closed loop':>12} {'(actuators)':>12} {'bare mj_step':>13} {'closed/bare':>12} {'build':>8} "
+        f"{'N':>4} {'closed loop':>12} {'(actuators)':>12} {'(Python loop)':>14} {'bare mj_step':>13} {'closed/bare':>12} "
+        f"{'build':>8} "
         f"{'(dm_control)':>13} {'crazyflow':>10} {'(per step)':>11} {'quadsim/crazyflow':>18}"
     )
     print(head)
-    for n, auto, act, bare, build, old, cf_rtf, cf_step, _ in rows:
+    for n, auto, act, bare, build, old, cf_rtf, cf_step, _, py in rows:
         print(
-            f"{n:>4} {fmt(auto):>12} {fmt(act):>12} {fmt(bare):>13} {fmt(auto / bare, '.2f', ''):>12} {fmt(build, '.2f', ' s'):>8} "
+            f"{n:>4} {fmt(auto):>12} {fmt(act):>12} {fmt(py):>14} {fmt(bare):>13} {fmt(auto / bare, '.2f', ''):>12} "
+            f"{fmt(build, '.2f', ' s'):>8} "
             f"{fmt(old, '.1f', ' s'):>13} {fmt(cf_rtf):>10} {fmt(cf_step, '.2f'):>11} {fmt(auto / cf_rtf, '.2f', ''):>18}"
         )
-    print("(× real time; build: build_team, best of 3; crazyflow: one state command and sim.step(5) per 100 Hz period, "
-          "(per step): one sim.step(1) call per physics step)")  # fmt: skip
+    print("(× real time; closed loop: compiled whole, (Python loop): the same steps from Python; build: build_team, best of 3; "
+          "crazyflow: one state command and sim.step(5) per 100 Hz period, (per step): one sim.step(1) call per physics step)")  # fmt: skip
     if cf_out:
         errs = ", ".join(f"N={n}: {r['tracking_error_m']:.2f} m" for n, r in cf_out["results"].items())
         jits = ", ".join(f"N={n}: {r['build_s'] + r['jit_s']:.0f} s" for n, r in cf_out["results"].items())
@@ -268,6 +273,7 @@ def print_round(rows: list[tuple], ns: list[int], cf_out: dict | None) -> None:
     series = {
         "closed loop (auto)": [r[1] for r in rows],
         "closed loop (actuators)": [r[2] for r in rows],
+        "Python loop": [r[9] for r in rows],
         "bare mj_step": [r[3] for r in rows],
         "crazyflow": [r[6] for r in rows],
     }
@@ -282,8 +288,9 @@ def print_spread(rounds: list[list[tuple]]) -> None:
         closed = np.array([rows[i][1] for rows in rounds])
         bare = np.array([rows[i][3] for rows in rounds])
         cf = np.array([rows[i][6] for rows in rounds])
+        py = np.array([rows[i][9] for rows in rounds])
         parts = []
-        for label, x in (("closed/bare", closed / bare), ("quadsim/crazyflow", closed / cf)):
+        for label, x in (("closed/bare", closed / bare), ("quadsim/crazyflow", closed / cf), ("compiled/Python loop", closed / py)):
             if np.isfinite(x).all():
                 parts.append(f"{label} {np.median(x):.2f} ({x.min():.2f}–{x.max():.2f})")
         print(f"  N = {n:>3}: " + ", ".join(parts))

@@ -28,13 +28,14 @@ def machine() -> str:
     )
 
 
-def closed_loop_rate(scenario, repeats: int) -> float:
-    """Best real-time factor of ``repeats`` runs of the scenario's closed loop (building and learning excluded)."""
+def closed_loop_rate(scenario, repeats: int, compiled: bool = True) -> float:
+    """Best real-time factor of ``repeats`` runs of the scenario's closed loop (building and learning excluded);
+    ``compiled=False``: the Python loop even where the compiled one flies (``quadsim.sim.compiled_loop``)."""
     from quadsim.sim.run import execute
 
     best = np.inf
     for _ in range(repeats):
-        result = execute(scenario)
+        result = execute(scenario, compiled=compiled)
         if result.diverged:
             raise SystemExit(f"{scenario.name}: the benchmark run diverged ({result.divergence})")
         best = min(best, result.wall_time)

@@ -27,7 +27,7 @@ from .fault_allocation import allocate_with_effectiveness
 from .formation_kernels import BOUND, NO_COMPENSATION, SIGNED, attitude_chain, effectiveness_chain, position_chain
 from .ftc import Compensator, CompensatorConfig
 from .kernels import as_float64, measured_outputs_into
-from .observer import DistributedObserver, ObserverIntegrator
+from .observer import DistributedObserver, FactoredTransition, ObserverIntegrator
 from .policy import PolynomialPolicy
 from .tracking import angles_near
 
@@ -390,6 +390,79 @@ class FormationController:
         self._applied[:] = np.clip(commands, lo, hi)
         return commands
 
+    # --- the whole step for a compiled loop (quadsim.sim.compiled_loop) ----------------------
+    def compiled_plan(self, p: np.ndarray, v: np.ndarray, euler: np.ndarray, euler_rate: np.ndarray, times) -> CompiledPlan | None:
+        """The chains' argument tuples for :func:`.formation_kernels.formation_step`, or None where it cannot fly this controller.
+
+        Call right after :meth:`reset`.  ``p, v, euler, euler_rate`` (N, 3) are the buffers a
+        compiled loop measures into; ``times`` the times of all the steps it will take (σ(t) of
+        the compensators is taken per step from them, by :meth:`.Compensator.sigma` itself).
+        None for a configuration the chains do not cover (not :attr:`fused`: a policy that is
+        not affine, an exploration input, a reference override; or an RK4 observer).
+        """
+        T = self._integrator._transition
+        if not self.fused or self.k != 0 or T is None:
+            return None
+        c, n = self.config, self.n
+        bufs = dict(
+            zeta=np.array(self.zeta, dtype=float), u_p=self.u_p.copy(), u_z=self.u_z.copy(), u_tau=np.zeros((n, 3)),
+            euler_ref=self.euler_ref.copy(), euler_ref_rate=self.euler_ref_rate.copy(), commands=np.zeros((n, 4)),
+            limited=np.zeros(n, dtype=bool),
+        )  # fmt: skip
+        pos_hat, pos_applied = self._compiled_estimates(self.pos_comp, self._pos_args[17])
+        att_hat, att_applied = self._compiled_estimates(self.att_comp, self._att_args[10])
+        pos = list(self._pos_args)
+        pos[0], pos[1], pos[2], pos[3], pos[4], pos[5] = (
+            bufs["u_p"], bufs["u_z"], bufs["euler_ref"], bufs["euler_ref_rate"], pos_hat, bufs["limited"],
+        )  # fmt: skip
+        pos[6], pos[7], pos[8], pos[9], pos[17], pos[18], pos[34] = p, v, bufs["zeta"], euler, pos_applied, 1.0, False
+        att = list(self._att_args)
+        att[0], att[1], att[2], att[3], att[4], att[5] = (
+            bufs["u_tau"], bufs["commands"], euler, euler_rate, bufs["euler_ref"], bufs["euler_ref_rate"],
+        )  # fmt: skip
+        att[10], att[11], att[12], att[20] = att_applied, att_hat, 1.0, bufs["u_z"]
+        # the log's realloc signals: NaN where the controller has none, as for an absent signal
+        level, estimate, detected = np.full(n, np.nan), np.full((n, 4), np.nan), np.full((n, 4), np.nan)
+        if self._eff_args is not None:
+            eff = list(self._eff_args)
+            estimate = self.estimator.rho
+        else:  # arguments of the same types, never read (has_eff False): one compiled loop for every controller
+            none, empty = np.zeros((0, 3)), np.zeros((0, 4))
+            eff = [empty, empty, empty, np.zeros(0), none, none, none, False, None, None, None, 0.0, 0.0, 0.0,
+                   empty, np.zeros((0, 4, 4)), np.zeros(0), np.zeros((0, 4, 4)), empty, empty, 0, 0.0, 0.0, 0.0,
+                   0.0, 0.0, 0.0, np.zeros((0, 4), dtype=bool), empty, empty, 0.0, 0.0, 0.0, 0.0, False, None, None,
+                   G_M_INV, 0.0, 0.0]  # fmt: skip
+        eff[0], eff[7], eff[8], eff[9], eff[10] = bufs["commands"], False, v, euler, euler_rate
+        eff[20], eff[30], eff[35], eff[36] = 0, 0.0, bufs["u_tau"], bufs["u_z"]
+        dense = factored = None
+        dense = factored = None
+        # both, the one not used empty: the same argument types for either
+        dense, factored = (np.zeros((0, 0)), np.zeros(0)), (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0),
+                                                            np.zeros((0, 0)), np.zeros((0, 0)))  # fmt: skip
+        if isinstance(T, FactoredTransition):
+            factored = (*T.rows, T.leader, T.constant)
+        else:
+            dense = (T, self._integrator._stacked)
+        sigma = [
+            np.array([1.0 if comp is None or comp.config.signed else comp.sigma(t) for t in times])
+            for comp in (self.pos_comp, self.att_comp)
+        ]  # fmt: skip
+        has_eff = self._eff_args is not None
+        pos, att, eff = (tuple(_writeable(x) for x in args) for args in (pos, att, eff))
+        return CompiledPlan(
+            self, pos, att, eff, has_eff, sigma[0], sigma[1], int(c.position_every),
+            int(self.estimator.samples if has_eff else 0), isinstance(T, FactoredTransition), dense, factored,
+            pos_applied, att_applied, level, estimate, detected, **bufs,
+        )  # fmt: skip
+
+    @staticmethod
+    def _compiled_estimates(comp: Compensator | None, none_hat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(û_next, û)`` buffers (N, k) of a compensator for :func:`.formation_kernels.formation_step`."""
+        if comp is None:
+            return none_hat, none_hat  # nothing is written into it
+        columns = comp.u_hat if comp.u_hat.ndim == 2 else comp.u_hat[:, None]
+        return np.array(columns, dtype=float), np.array(columns, dtype=float)
+
     def _per_channel(self, comp: Compensator | None) -> np.ndarray:
         """Estimator state per input channel, (N, 3) — or (N, 1) for the paper's single û,
         which broadcasts to every channel."""
@@ -420,3 +493,84 @@ class FormationController:
             self.zeta = self._integrator.step(self.zeta, leader_state)
         self.k += 1
         return commands
+
+
+def _writeable(x):
+    """A read-only array (a broadcast view) as a writeable copy (numba types the two apart), anything else as it is."""
+    return np.array(x) if isinstance(x, np.ndarray) and not x.flags.writeable else x
+
+
+@dataclass
+class CompiledPlan:
+    """A :class:`FormationController` laid out for :func:`.formation_kernels.formation_step`: the chains'
+    argument tuples and the buffers they share, which hold the controller's state while a compiled
+    loop flies it (:meth:`FormationController.compiled_plan`); :meth:`finish` hands it back.
+
+    The buffers are also what the loop logs per step: ``zeta`` (ς used at the step), ``u_p``,
+    ``u_tau``, ``euler_ref``, ``u_hat_position`` and ``u_hat_attitude`` (the estimates the laws
+    used, (N, k)), and ``estimate`` (ρ̂), ``detected`` (the flags, as floats) and ``level`` (the
+    allocation level), NaN but for ``realloc`` (``has_eff``).  Whatever the controller, the
+    arguments have the same types (``eff`` of a controller without one, and the observer form not
+    used, are empty stand-ins): numba compiles one loop for them all.
+    """
+
+    controller: FormationController
+    pos: tuple
+    att: tuple
+    eff: tuple
+    has_eff: bool
+    sigma_pos: np.ndarray
+    sigma_att: np.ndarray
+    position_every: int
+    samples0: int
+    is_factored: bool
+    dense: tuple
+    factored: tuple
+    u_hat_position: np.ndarray
+    u_hat_attitude: np.ndarray
+    level: np.ndarray
+    estimate: np.ndarray
+    detected: np.ndarray
+    zeta: np.ndarray
+    u_p: np.ndarray
+    u_z: np.ndarray
+    u_tau: np.ndarray
+    euler_ref: np.ndarray
+    euler_ref_rate: np.ndarray
+    commands: np.ndarray
+    limited: np.ndarray
+
+    def fallback_allocation(self) -> None:
+        """The fault-aware allocation of the step just taken, where its attainable case did not hold
+        (what :meth:`FormationController._attitude_step_fused` does then): ``commands``, ``level``
+        and the commands the estimator takes as applied, in place."""
+        lo, hi = self.eff[38], self.eff[39]  # the rotor range, as the chain has it
+        v = np.concatenate([self.u_tau, self.u_z[:, None]], axis=1)
+        commands, level, _ = allocate_with_effectiveness(v, self.controller.estimator.rho, lo, hi)
+        self.commands[:] = commands
+        self.level[:] = level
+        self.eff[1][:] = np.clip(commands, lo, hi)
+
+    def finish(self, steps: int) -> None:
+        """Hand the state back to the controller after ``steps`` steps, as if it had taken them itself
+        (its ``signals`` those of the last one)."""
+        ctl = self.controller
+        ctl.k = steps
+        ctl.zeta = self.zeta.copy()
+        ctl.u_p, ctl.u_z, ctl.u_tau = self.u_p.copy(), self.u_z.copy(), self.u_tau.copy()
+        ctl.euler_ref, ctl.euler_ref_rate, ctl.limited = self.euler_ref.copy(), self.euler_ref_rate.copy(), self.limited.copy()
+        for comp, used, nxt in ((ctl.pos_comp, self.u_hat_position, self.pos[4]), (ctl.att_comp, self.u_hat_attitude, self.att[11])):
+            if comp is not None:
+                comp.applied, comp.u_hat = used.reshape(comp.u_hat.shape).copy(), nxt.reshape(comp.u_hat.shape).copy()
+        ctl.signals = {
+            "zeta": ctl.zeta, "u_p": ctl.u_p, "u_tau": ctl.u_tau, "euler_ref": ctl.euler_ref,
+            "u_hat_position": ctl._per_channel(ctl.pos_comp), "u_hat_attitude": ctl._per_channel(ctl.att_comp),
+        }  # fmt: skip
+        if self.has_eff:
+            ctl.estimator.samples = self.samples0 + max(steps - 1, 0)
+            ctl._previous = (self.eff[4].copy(), self.eff[5].copy(), self.eff[6].copy()) if steps else None
+            ctl._applied = self.eff[1].copy()
+            ctl.allocation_level = self.level.astype(int)
+            ctl.signals.update(
+                effectiveness_estimate=ctl.estimator.rho, fault_detected=ctl.detector.flags, allocation_level=ctl.allocation_level
+            )

@@ -11,7 +11,10 @@ per-call overhead on a small team):
   policy ``u*_τ``, compensation (22)/(23) or the signed variant, and allocation (4);
 * :func:`effectiveness_chain` — the ``realloc`` step: measured outputs, forgetting RLS of ρ̂,
   the upper confidence bound, the fault detector and the attainable case of the fault-aware
-  allocation ``ω² = diag(ρ̂)⁻¹ G_m⁻¹ v``.
+  allocation ``ω² = diag(ρ̂)⁻¹ G_m⁻¹ v``;
+* :func:`formation_step` and :func:`advance_observer` — the whole controller step from the
+  three chains' argument tuples (:meth:`.formation.FormationController.compiled_plan`), for a
+  loop that is itself compiled (``quadsim.sim.compiled_loop``).
 
 The numpy functions stay the documentation and the reference: :func:`.attitude_reference.
 limit_thrust_vector`, :func:`.attitude_reference.exact_attitude_reference`,
@@ -35,11 +38,16 @@ from .kernels import (
     bound_compensation,
     detector_update,
     measured_outputs_into,
+    observer_dense_step,
+    observer_factored_step,
     rls_update,
     signed_compensation,
 )
 
-__all__ = ["NO_COMPENSATION", "BOUND", "SIGNED", "position_chain", "attitude_chain", "effectiveness_chain"]
+__all__ = [
+    "NO_COMPENSATION", "BOUND", "SIGNED", "position_chain", "attitude_chain", "effectiveness_chain", "formation_step",
+    "advance_observer",
+]  # fmt: skip
 
 #: Compensation kinds of the chains: none, the bound law (14)/(22) with estimator (15)/(23), the signed variant.
 NO_COMPENSATION, BOUND, SIGNED = 0, 1, 2
@@ -233,3 +241,47 @@ def effectiveness_chain(
         for j in range(4):
             applied[i, j] = min(max(commands[i, j], lo), hi)
     return True
+
+
+# --------------------------------------------------------------------------- the whole step, for a compiled loop
+# The slots of the chains' argument tuples that change from step to step (the rest are constants and
+# the buffers the chains update in place), which formation_step sets; numba wants them as literals:
+# position_chain: û_next 4, kind 15, û 17, σ 18, first 34; attitude_chain: kind 8, û 10, û_next 11,
+# σ 12; effectiveness_chain: have_previous 7, samples 20, t 30.
+
+
+@compiled
+def formation_step(k, t, pos, att, eff, has_eff, sigma_pos, sigma_att, position_every, samples0):
+    """Attitude step ``k`` (time ``t``) of :class:`.formation.FormationController` with its chains, in place.
+
+    ``pos``, ``att`` are the argument tuples of :func:`position_chain` and :func:`attitude_chain`,
+    ``eff`` that of :func:`effectiveness_chain` (used if ``has_eff``), each holding the controller's buffers
+    (:meth:`.formation.FormationController.compiled_plan`); the slots that change per step are
+    set here: ``σ(t_k)`` from ``sigma_pos``/``sigma_att`` (per step), the first step, and for the
+    estimator whether an interval lies behind (``k > 0``) and its sample count ``samples0 + k``.
+    Each compensator keeps two buffers, the estimate the law uses (``û``, logged) and the one it
+    writes (``û_next``): ``û`` takes ``û_next`` before each of its steps, as
+    :meth:`.formation.FormationController._estimate_step` swaps them.  Returns False when the
+    fault-aware allocation was not attainable (the caller then allocates, as the controller does).
+    """
+    if k % position_every == 0:
+        if pos[15] != NO_COMPENSATION:
+            pos[17][:, :] = pos[4]
+        position_chain(*(pos[:18] + (sigma_pos[k],) + pos[19:34] + (k == 0,) + pos[35:]))
+    if att[8] != NO_COMPENSATION:
+        att[10][:, :] = att[11]
+    attitude_chain(*(att[:12] + (sigma_att[k],) + att[13:]))
+    if not has_eff:
+        return True
+    return effectiveness_chain(*(eff[:7] + (k > 0,) + eff[8:20] + (samples0 + k,) + eff[21:30] + (t,) + eff[31:]))
+
+
+@compiled
+def advance_observer(zeta, is_factored, dense, factored, leader):
+    """One exact period of observer (9) in place: ``factored = (indptr, indices, data, E_6, H)``
+    (:func:`.kernels.observer_factored_step`) if ``is_factored``, else ``dense = (T, stacked)``
+    (:func:`.kernels.observer_dense_step`)."""
+    if is_factored:
+        zeta[:, :] = observer_factored_step(factored[0], factored[1], factored[2], factored[3], factored[4], zeta, leader)
+    else:
+        zeta[:, :] = observer_dense_step(dense[0], dense[1], zeta, leader)

@@ -87,6 +87,7 @@ def compute_metrics(scenario: Scenario, result: RunResult) -> dict[str, Any]:
         "fault_detection": detection_metrics(scenario, log),
         "wall_time_s": float(result.wall_time),
         "real_time_factor": float(t_end / result.wall_time) if result.wall_time > 0 else None,
+        "loop": getattr(result, "loop", "python"),
     }
 
 

@@ -15,6 +15,7 @@ import numpy as np
 
 from quadsim.output.log import derive_references
 from quadsim.progress import Progress
+from quadsim.sim.compiled_loop import compiled_loop
 from quadsim.sim.controller import Controller
 from quadsim.sim.leader import Leader
 from quadsim.sim.plants.base import Divergence, Plant, TeamState
@@ -29,6 +30,7 @@ class RunResult:
     log: dict[str, np.ndarray]
     divergence: Divergence | None
     wall_time: float
+    loop: str = "python"  # "compiled" where quadsim.sim.compiled_loop flew it
 
     @property
     def diverged(self) -> bool:
@@ -47,6 +49,7 @@ def simulate(
     progress: bool = False,
     desc: str = "simulating",
     controller_name: str = "controller",
+    compiled: bool = True,
 ) -> RunResult:
     """Fly ``duration`` seconds; one controller step and one log sample per attitude period.
 
@@ -57,20 +60,41 @@ def simulate(
     leader : the virtual leader (the pinned quadrotors' information)
     initial_state : state of the team at t = 0
     offsets : (N, 3) δ_i, for the true reference in the log
+    compiled : fly the loop as compiled code where it can (:mod:`quadsim.sim.compiled_loop`: the
+        MuJoCo plant without physics effects and the formation controller's compiled chains), the
+        same steps with the same log to the bit; False: always the Python loop
     """
     n_steps = int(round(duration / attitude_period))
     n = initial_state.n_quads
     recorder = LogRecorder(n_steps + 1, n)
     times = np.arange(n_steps + 1) * attitude_period
     leader_states = leader.states(times, attitude_period)
-    times = times.tolist()  # Python floats: the same values, cheaper to pass around per step
     delta_bar = np.concatenate([offsets, np.zeros_like(offsets)], axis=1)
     plant.reset(initial_state)
     controller.reset()
-    divergence = None
     bar = Progress(n_steps, desc, "step", enabled=progress)
     start = time.perf_counter()
-    k = 0
+    fast = compiled_loop(plant, controller, times) if compiled else None
+    if fast is not None:
+        leaders = np.ascontiguousarray(leader_states, dtype=float)
+        k, divergence = fast.run(recorder, times, leaders, steps_per_attitude, bar, controller_name)
+    else:
+        k, divergence = _python_loop(plant, controller, recorder, times.tolist(), leader_states, steps_per_attitude, bar, controller_name)
+    bar.update(k - bar.n)
+    bar.close()
+    wall = time.perf_counter() - start
+    # the state after a failing step is not trustworthy: the log of a diverged run ends before it
+    samples = k + 1
+    log = {key: np.ascontiguousarray(arr[:samples]) for key, arr in recorder.log.items()}  # each field its own array
+    derive_references(log, delta_bar)
+    return RunResult(log=log, divergence=divergence, wall_time=wall, loop="python" if fast is None else "compiled")
+
+
+def _python_loop(plant, controller, recorder, times, leader_states, steps_per_attitude, bar, controller_name):
+    """The loop for any plant and controller; returns ``(last step logged, divergence or None)``."""
+    n = plant.n_quads
+    n_steps = len(times) - 1
+    divergence = None
     for k in range(n_steps + 1):
         meas = plant.measure()
         x0 = leader_states[k]
@@ -89,11 +113,4 @@ def simulate(
             break
         if (k + 1) % 200 == 0:
             bar.update(200)
-    bar.update(k - bar.n)
-    bar.close()
-    wall = time.perf_counter() - start
-    # the state after a failing step is not trustworthy: the log of a diverged run ends before it
-    samples = k + 1 if divergence is not None else n_steps + 1
-    log = {key: np.ascontiguousarray(arr[:samples]) for key, arr in recorder.log.items()}  # each field its own array
-    derive_references(log, delta_bar)
-    return RunResult(log=log, divergence=divergence, wall_time=wall)
+    return k, divergence

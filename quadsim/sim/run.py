@@ -48,10 +48,13 @@ def execute(
     cache: CacheSettings | None = None,
     controller=None,
     controller_name: str | None = None,
+    compiled: bool = True,
 ) -> RunResult:
     """Fly the scenario once on its plant with its controller (policies resolved if not given).
 
     ``controller`` flies a controller object instead of the scenario's (the API's plug-in classes).
+    ``compiled=False`` flies the Python loop even where the compiled one could
+    (:mod:`quadsim.sim.compiled_loop`; the same log either way).
     """
     name = controller_name or scenario.controller.name
     if controller is None and is_plugin(scenario.controller.name):
@@ -73,6 +76,7 @@ def execute(
         progress=progress,
         desc=f"{scenario.name} [{scenario.plant}, {name}]",
         controller_name=name,
+        compiled=compiled,
     )
 
 

@@ -1,0 +1,301 @@
+"""The closed loop as one compiled call per stretch of steps: the built-in formation controller on MuJoCo.
+
+:func:`quadsim.sim.loop.simulate` flies any controller on any plant with a Python loop:
+per attitude step, measure → ``controller.step`` → log → ``plant.step`` → ``plant.check``.  For
+a large team the numbers are all in compiled kernels already, and what remains is the glue
+between them (≈ 50–100 µs a step at N = 100: attribute look-ups, small allocations, a dozen
+kernel calls, each converting its arguments).  Where the plant is the MuJoCo plant and the
+controller a :class:`~quadsim.controllers.formation.FormationController` whose step is its
+compiled chains, this module runs the same steps inside one compiled function
+(:func:`_fly`), ``mj_step`` included: MuJoCo's own C function, called through its address,
+the one ``mujoco.mj_step`` calls.  The same kernels in the same order on the same buffers:
+the log equals the Python loop's bit for bit (``tests/test_compiled_loop.py``).
+
+The compiled stretch hands back to Python for everything rare, where the Python loop's own
+code then decides:
+
+* every :data:`CHUNK` steps (the progress bar);
+* a step whose physics reaches a fault event (``plant.step`` applies it at its physics step);
+* a measurement that fails the plant's screen, or a bad rotor command (``plant.check`` says
+  whether the run diverged, and how);
+* a fault-aware allocation that is not attainable (:meth:`~quadsim.controllers.formation.
+  CompiledPlan.fallback_allocation`);
+* a command that is not finite (the loop's error, naming the quadrotor).
+
+Everything else (the paper plant, the physics effects, a team with contacts, a plug-in or a
+learning-flight controller, an RK4 observer) flies the Python loop; :func:`compiled_loop` says
+which and why (:func:`why_not_compiled`).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import glob
+import os
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
+
+from quadsim.controllers.formation import CompiledPlan, FormationController
+from quadsim.controllers.formation_kernels import advance_observer, formation_step
+from quadsim.controllers.jit import compiled
+from quadsim.sim.kernels import screened_free_joints
+from quadsim.sim.plants.mujoco_plant import MujocoPlant
+from quadsim.sim.plants.rotor_forces import _body_wrench_into, _generalized_forces_into
+from quadsim.sim.plugins import checked_commands
+from quadsim.sim.recorder import FINITE, LogRecorder, record_row
+
+#: Steps per compiled call between two looks from Python (progress bar, nothing else).
+CHUNK = 200
+#: What :func:`_fly` stopped for (``io[STATUS]``).
+DONE, CHUNK_END, CHECK, ALLOCATE, PHYSICS, NOT_FINITE = range(6)
+#: Slots of :func:`_fly`'s ``io`` (int64): the step, the physics steps taken, why it stopped, the first bad rotor command.
+STEP, PHYSICS_STEPS, STATUS, BAD_CTRL = range(4)
+
+
+def _mj_step_address() -> int:
+    """The address of ``mj_step`` in the MuJoCo library the Python bindings load."""
+    here = os.path.dirname(mujoco.__file__)
+    libs = sorted(glob.glob(os.path.join(here, "libmujoco.so*")) + glob.glob(os.path.join(here, "libmujoco*.dylib")))
+    libs += glob.glob(os.path.join(here, "mujoco.dll"))
+    if not libs:
+        raise OSError(f"no MuJoCo library next to {mujoco.__file__}")
+    return ctypes.cast(ctypes.CDLL(libs[0]).mj_step, ctypes.c_void_p).value
+
+
+@intrinsic
+def _call_mj_step(typingctx, function, model, data):
+    """``function(model, data)`` for three addresses (int64): ``mj_step`` on an ``mjModel*`` and ``mjData*``."""
+    sig = types.void(types.int64, types.int64, types.int64)
+
+    def codegen(context, builder, signature, args):
+        fn, m, d = args
+        pointer = ir.IntType(8).as_pointer()
+        fn_type = ir.FunctionType(ir.VoidType(), [pointer, pointer])
+        builder.call(builder.inttoptr(fn, fn_type.as_pointer()), [builder.inttoptr(m, pointer), builder.inttoptr(d, pointer)])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@compiled
+def _fly(
+    io, stop, screen, resume, times, leaders, log, truth, mj, free, screen_limits, use_forces, forces, actuators, meas, ctl, observer,
+    signals,
+):  # fmt: skip
+    """Steps ``io[STEP]`` … of the closed loop until ``stop`` or something for Python; the reason in ``io[STATUS]``.
+
+    Per step, as :func:`quadsim.sim.loop.simulate` and the plant take it: measure the free joints
+    (:func:`~quadsim.sim.kernels.screened_free_joints`; from the second step on, a failed screen
+    or a bad rotor command stops with :data:`CHECK`, unless ``screen`` is False for this first
+    step); the controller (:func:`~quadsim.controllers.formation_kernels.formation_step`); the
+    log row (:func:`~quadsim.sim.recorder.record_row`); the observer; then the physics: the
+    commands into the rotor forces (:func:`~quadsim.sim.plants.rotor_forces._body_wrench_into`,
+    then per physics step the generalised forces and ``mj_step``) or into ``ctrl`` (``mj_step``
+    per physics step).  ``resume`` 1 starts step ``io[STEP]`` at its log row (after
+    :data:`ALLOCATE`).
+
+    Parameters
+    ----------
+    io : (4,) int64, see :data:`STEP` …
+    times, leaders : (T,) the steps' times, (T, 6) the leader's states; the last step is T − 1
+    log, truth : the log buffer (T, width); the true effectiveness (N, 4) for the log
+    mj : ``(mj_step, model, data)`` addresses, the physics steps per attitude step, the next fault event's physics step
+    free : ``(qpos, qvel, qpos_adr, qvel_adr, warnings)`` of the plant
+    use_forces, forces, actuators : ``(body_wrench, params, wrench, qfrc, com, no_extra)`` of the rotor
+        forces if ``use_forces``, else ``(ctrl, actuator ids (4N,))`` (the other an empty stand-in)
+    meas : ``(p, v, euler, euler_rate)`` buffers, which ``ctl``'s tuples hold too
+    ctl : ``(pos, att, eff, has_eff, sigma_pos, sigma_att, position_every, samples0)`` of :func:`formation_step`
+    observer : ``(zeta, is_factored, dense, factored)`` of :func:`~quadsim.controllers.formation_kernels.advance_observer`
+    signals : ``(u_p, u_tau, euler_ref, u_hat_position, u_hat_attitude, estimate, detected, level, commands)``:
+        ``detected`` and ``level`` float buffers the loop fills from the estimator (``has_eff``)
+
+    Every argument has the same type whichever the plant's rotors, observer and controller: one
+    compilation (tens of seconds, then cached on disk) serves every run.
+    """
+    fn, model, data, per_step, next_event = mj
+    qpos, qvel, qpos_adr, qvel_adr, warnings = free
+    p, v, euler, rate = meas
+    pos, att, eff, has_eff, sigma_pos, sigma_att, position_every, samples0 = ctl
+    zeta, is_factored, dense, factored = observer
+    u_p, u_tau, euler_ref, u_hat_p, u_hat_a, estimate, detected, level, commands = signals
+    last = times.shape[0] - 1
+    k = io[STEP]
+    while True:
+        if resume == 0:
+            ok = screened_free_joints(p, v, euler, rate, qpos, qvel, qpos_adr, qvel_adr, warnings, *screen_limits)
+            if screen and k > 0 and not (ok and io[BAD_CTRL] < 0):
+                io[STEP], io[STATUS] = k, CHECK
+                return
+            screen = True
+            attained = formation_step(k, times[k], pos, att, eff, has_eff, sigma_pos, sigma_att, position_every, samples0)
+            if not attained:
+                io[STEP], io[STATUS] = k, ALLOCATE
+                return
+            if has_eff:
+                level[:] = 0.0
+        if has_eff:
+            flags = eff[27]
+            for i in range(flags.shape[0]):
+                for j in range(4):
+                    detected[i, j] = 1.0 if flags[i, j] else 0.0
+        resume = 0
+        done = record_row(
+            log[k], times[k], p, v, euler, rate, commands, leaders[k], truth, zeta, u_p, u_tau, euler_ref, u_hat_p, u_hat_a,
+            estimate, detected, level,
+        )  # fmt: skip
+        if done != FINITE:
+            io[STEP], io[STATUS] = k, NOT_FINITE
+            return
+        if k == last:
+            io[STEP], io[STATUS] = k, DONE
+            return
+        advance_observer(zeta, is_factored, dense, factored, leaders[k])
+        if io[PHYSICS_STEPS] + per_step >= next_event:  # a fault takes effect in this step's window: plant.step applies it
+            io[STEP], io[STATUS] = k, PHYSICS
+            return
+        if use_forces:
+            body_wrench, params, wrench, qfrc, com, no_extra = forces
+            bad = _body_wrench_into(body_wrench, commands, params, wrench)
+            if bad >= 0 and io[BAD_CTRL] < 0:
+                io[BAD_CTRL] = bad
+            for _ in range(per_step):
+                _generalized_forces_into(qfrc, qpos, qpos_adr, qvel_adr, com, body_wrench, no_extra)
+                _call_mj_step(fn, model, data)
+        else:
+            ctrl, ids = actuators
+            n = commands.shape[0]
+            for i in range(n):
+                for j in range(4):
+                    ctrl[ids[4 * i + j]] = commands[i, j]
+            for _ in range(per_step):
+                _call_mj_step(fn, model, data)
+        io[PHYSICS_STEPS] += per_step
+        k += 1
+        if k >= stop:
+            io[STEP], io[STATUS] = k, CHUNK_END
+            return
+
+
+def why_not_compiled(plant, controller) -> str | None:
+    """Why :func:`compiled_loop` cannot fly this pair (None: it can)."""
+    if type(plant) is not MujocoPlant:
+        return f"the plant is {type(plant).__name__}, not the MuJoCo plant"
+    if plant._fidelity is not None:
+        return "the physics effects (lag, drag, wind, noise) step in Python"
+    if not plant.model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT:
+        return "contacts are on (MuJoCo reports some of their failures as errors, which only the bindings turn into exceptions)"
+    if type(controller) is not FormationController:
+        return f"the controller is {type(controller).__name__}, not the formation controller"
+    if not controller.fused:
+        return "the controller's step is not its compiled chains (a policy that is not affine, an exploration input, a reference override)"
+    if controller._integrator._transition is None:
+        return "the observer steps by RK4"
+    try:
+        _MJ_STEP()
+    except OSError as exc:
+        return f"MuJoCo's library was not found for its mj_step ({exc})"
+    return None
+
+
+@dataclass
+class CompiledLoop:
+    """:func:`_fly`'s arguments for one run of a :class:`MujocoPlant` and a :class:`FormationController`."""
+
+    plant: MujocoPlant
+    plan: CompiledPlan
+    meas: tuple
+    io: np.ndarray
+
+    def run(self, recorder: LogRecorder, times: np.ndarray, leaders: np.ndarray, per_step: int, bar, controller_name: str):
+        """Fly all steps (or until a divergence) into ``recorder``; returns ``(last step, divergence or None)``."""
+        plant, plan, io = self.plant, self.plan, self.io
+        d, m = plant.data, plant.model
+        rotors = plant.rotors
+        free = (d.qpos, d.qvel, plant._qpos_adr, plant._qvel_adr, plant._warnings)
+        screen = tuple(float(x) for x in plant._screen)
+        # both, the one not used empty: the same argument types for either (one compilation)
+        empty2, empty3 = np.zeros((0, 6)), np.zeros((0, 4, 6))
+        forces = (empty2, np.zeros((5, 0, 4)), empty3, np.zeros(0), np.zeros((0, 3)), empty2)
+        actuators = (np.zeros(0), np.zeros(0, dtype=np.int64))
+        if rotors is not None:
+            forces = (rotors._body_wrench, rotors._params, rotors._wrench, d.qfrc_applied, rotors._com, rotors._no_extra)
+        else:
+            actuators = (d.ctrl, np.ascontiguousarray(plant._act, dtype=np.int64))
+        ctl = (plan.pos, plan.att, plan.eff, plan.has_eff, plan.sigma_pos, plan.sigma_att, plan.position_every, plan.samples0)
+        observer = (plan.zeta, plan.is_factored, plan.dense, plan.factored)
+        signals = (
+            plan.u_p, plan.u_tau, plan.euler_ref, plan.u_hat_position, plan.u_hat_attitude, plan.estimate, plan.detected,
+            plan.level, plan.commands,
+        )  # fmt: skip
+        address = (_MJ_STEP(), m._address, d._address)
+        io[:] = (0, plant.steps, DONE, -1 if rotors is None or rotors.bad_ctrl is None else rotors.bad_ctrl)
+        last = len(times) - 1
+        screen_next, resume, divergence = True, 0, None
+        while True:
+            stop = min(int(io[STEP]) + CHUNK, last + 1)
+            mj = (*address, int(per_step), _next_event(plant))
+            before = int(io[STEP])
+            _fly(io, stop, screen_next, resume, times, leaders, recorder.buffer, plant.effectiveness, mj, free, screen,
+                 rotors is not None, forces, actuators, self.meas, ctl, observer, signals)  # fmt: skip
+            k, status = int(io[STEP]), int(io[STATUS])
+            plant.steps = int(io[PHYSICS_STEPS])
+            plant._measured = None
+            if rotors is not None and io[BAD_CTRL] >= 0 and rotors.bad_ctrl is None:
+                rotors.bad_ctrl = int(io[BAD_CTRL])
+            bar.update(k - before)
+            screen_next, resume = True, 0
+            if status == DONE:
+                break
+            if status == CHECK:  # the plant's own test decides, as after its step in the Python loop
+                divergence = plant.check()
+                if divergence is not None:
+                    k -= 1  # the last step whose log row stands
+                    break
+                screen_next = False
+            elif status == ALLOCATE:
+                plan.fallback_allocation()
+                resume = 1
+            elif status == PHYSICS:
+                plant.step(plan.commands, per_step)
+                io[PHYSICS_STEPS], io[STEP] = plant.steps, k + 1
+                bar.update(1)
+                if rotors is not None and rotors.bad_ctrl is not None:
+                    io[BAD_CTRL] = rotors.bad_ctrl
+            elif status == NOT_FINITE:
+                checked_commands(controller_name, plan.commands, plant.n_quads, float(times[k]))  # raises, naming the quadrotor
+                raise AssertionError("record_row saw a command that is not finite; checked_commands did not")  # pragma: no cover
+        plan.finish(k + 1)
+        return k, divergence
+
+
+_address_cache: list[int] = []
+
+
+def _MJ_STEP() -> int:
+    """:func:`_mj_step_address`, found once per process."""
+    if not _address_cache:
+        _address_cache.append(_mj_step_address())
+    return _address_cache[0]
+
+
+def _next_event(plant: MujocoPlant) -> int:
+    """The physics step of the plant's next fault event (a huge number for none)."""
+    nxt = plant._next_event
+    return int(nxt) if np.isfinite(nxt) else np.iinfo(np.int64).max // 2
+
+
+def compiled_loop(plant, controller, times) -> CompiledLoop | None:
+    """The compiled loop for a reset plant and controller (None where :func:`why_not_compiled` says why not)."""
+    if why_not_compiled(plant, controller) is not None:
+        return None
+    n = plant.n_quads
+    meas = tuple(np.empty((n, 3)) for _ in range(4))
+    plan = controller.compiled_plan(*meas, times)
+    if plan is None:
+        return None
+    return CompiledLoop(plant, plan, meas, np.zeros(4, dtype=np.int64))
