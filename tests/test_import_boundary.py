@@ -40,6 +40,7 @@ FORBIDDEN_ROOTS = {"quadsim", "mujoco", "dm_control"}
 ALLOWED_ROOTS = {
     "__future__", "numpy", "scipy", "numba", "controllers",
     "dataclasses", "typing", "itertools", "math", "functools", "collections", "abc", "enum", "numbers", "warnings",
+    "hashlib", "types",  # jit.py's cache key: digests of code objects, nothing read from disk
 }
 #: Calls that import by name or run code from strings.
 DYNAMIC_NAMES = {"__import__", "exec", "eval", "compile"}

@@ -1,0 +1,94 @@
+"""The kernels' on-disk cache cannot go stale: an edit to a callee's file recompiles its callers.
+
+Numba keys a cached function on its own source file; ``controllers.jit.compiled`` adds a
+digest of the call tree (``call_tree``: the callees' code and the module-level values they
+read).  The end-to-end test builds a two-file package in a temporary folder, runs it in fresh
+processes (as a user's next run would be), edits the callee's file only, and reads the
+caller's answer, with numba's own ``cache=True`` beside it as the control that shows the trap.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from quadsim.controllers.jit import call_tree
+
+REPO = Path(__file__).resolve().parent.parent
+
+CALLER = """
+from numba import njit
+from quadsim.controllers.jit import compiled
+from {pkg}.callee import step, step_plain
+
+@compiled
+def twice(x):
+    return 2 * step(x)
+
+@njit(cache=True)
+def twice_plain(x):
+    return 2 * step_plain(x)
+"""
+
+CALLEE = """
+from numba import njit
+from quadsim.controllers.jit import compiled
+
+SCALE = {scale}
+
+@compiled
+def step(x):
+    return SCALE * x + {add}
+
+@njit(cache=True)
+def step_plain(x):
+    return SCALE * x + {add}
+"""
+
+
+def answers(root: Path, pkg: str) -> tuple[int, int]:
+    """``twice(1)`` and ``twice_plain(1)`` in a fresh process."""
+    code = f"from {pkg}.caller import twice, twice_plain; print(twice(1), twice_plain(1))"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(root), str(REPO)])}
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=root)
+    assert done.returncode == 0, done.stderr
+    got = done.stdout.split()
+    return int(got[0]), int(got[1])
+
+
+def test_editing_a_callee_recompiles_its_caller(tmp_path):
+    pkg = "kernels_under_test"
+    folder = tmp_path / pkg
+    folder.mkdir()
+    (folder / "__init__.py").write_text("")
+    (folder / "caller.py").write_text(CALLER.format(pkg=pkg))
+    (folder / "callee.py").write_text(CALLEE.format(add=1, scale=1))
+    assert answers(tmp_path, pkg) == (4, 4)  # compiled and cached
+    assert list((folder / "__pycache__").glob("caller.twice-*.nbi")), "the caller was not cached on disk"
+    (folder / "callee.py").write_text(CALLEE.format(add=10, scale=1))  # the caller's file is untouched
+    fixed, plain = answers(tmp_path, pkg)
+    assert fixed == 22
+    # the control: numba's own cache=True still answers from the caller's stale machine code
+    assert plain == 4, "numba now tracks callees itself: controllers.jit's call-tree key may be dropped"
+    assert answers(tmp_path, pkg) == (22, 4)  # and the new code is what stays cached
+    (folder / "callee.py").write_text(CALLEE.format(add=10, scale=3))  # a module-level value numba freezes
+    assert answers(tmp_path, pkg)[0] == 26
+
+
+def test_the_loops_call_tree_is_seen():
+    """The compiled loop's key covers every file whose kernels it inlines, read off its code's names."""
+    from quadsim.sim.compiled_loop import _fly
+
+    tree = call_tree(_fly.py_func)
+    assert {"record_row", "formation_step", "advance_observer", "_call_mj_step", "observer_factored_step"} <= {f.__name__ for f in tree}
+    names = {Path(f.__code__.co_filename).resolve().relative_to(REPO).as_posix() for f in tree}
+    assert names == {
+        "quadsim/sim/compiled_loop.py",  # _call_mj_step, the intrinsic
+        "controllers/formation_kernels.py",  # formation_step, advance_observer
+        "controllers/kernels.py",  # the chains' building blocks, called from formation_kernels
+        "quadsim/sim/kernels.py",  # screened_free_joints
+        "quadsim/sim/plants/rotor_forces.py",  # _body_wrench_into, _generalized_forces_into
+        "quadsim/sim/recorder.py",  # record_row
+    }
