@@ -6,6 +6,9 @@ Formation errors are recomputed here from the logged positions against the true 
 run's own metrics.
 """
 
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import mujoco
@@ -82,6 +85,37 @@ def test_two_runs_are_bitwise_identical(load_paper, plant):
         assert a[key].shape == b[key].shape and a[key].tobytes() == b[key].tobytes(), key
 
 
+ONE_RUN = """
+import sys
+import numpy as np
+from quadsim.scenario import load_scenario
+from quadsim.sim.run import execute
+s = load_scenario(sys.argv[1], sys.argv[3:])
+np.savez(sys.argv[2], **execute(s).log)
+"""
+
+
+def test_one_blas_thread_or_many_the_same_numbers(tmp_path):
+    """A process with one BLAS thread (as a Dask worker starts) flies the bits of one with every core.
+
+    OpenBLAS may split a factorisation over threads and sum in another order: on an AMD EPYC
+    scipy's ``expm`` of the observer matrix differed in its last bit, and the log by 1e-15 m,
+    before the matrices of a run were built on one thread (``quadsim.sim.blas_threads``).
+    """
+    overrides = ["controller.policy=model", "controller.name=nominal", "duration=1", MILD_FAULT.replace("4.0", "0.2")]
+    logs = []
+    for threads in ("1", "2"):
+        env = {**os.environ, "OPENBLAS_NUM_THREADS": threads, "OMP_NUM_THREADS": threads, "MUJOCO_GL": "egl"}
+        out = tmp_path / f"log{threads}.npz"
+        command = [sys.executable, "-c", ONE_RUN, str(REPO / "scenarios/paper_triangle.yaml"), str(out), *overrides]
+        done = subprocess.run(command, env=env, capture_output=True, text=True)
+        assert done.returncode == 0, done.stderr
+        logs.append(np.load(out))
+    assert logs[0].files == logs[1].files
+    for key in logs[0].files:
+        assert logs[0][key].tobytes() == logs[1][key].tobytes(), key
+
+
 SCENARIOS = sorted((REPO / "scenarios").glob("*.yaml"))
 
 
@@ -89,8 +123,14 @@ def fly_short(s):
     plant = build.build_plant(s)
     controller = build.build_controller(s, resolve_policies(s))
     result = simulate(
-        plant, controller, build.build_leader(s), build.initial_state(s), s.offsets(), s.duration,
-        1.0 / s.rates.attitude, s.steps_per_attitude(),
+        plant,
+        controller,
+        build.build_leader(s),
+        build.initial_state(s),
+        s.offsets(),
+        s.duration,
+        1.0 / s.rates.attitude,
+        s.steps_per_attitude(),
     )
     warnings = {mujoco.mjtWarning(i).name: plant.data.warning[i].number for i in range(len(plant.data.warning))}
     return plant, result, warnings

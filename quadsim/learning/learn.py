@@ -32,6 +32,7 @@ from quadsim.learning.policy_file import coordinate_map
 from quadsim.learning.report import learning_report
 from quadsim.progress import Progress
 from quadsim.scenario import LearnPhase, Scenario
+from quadsim.sim.blas_threads import one_blas_thread
 
 
 @dataclass
@@ -198,6 +199,7 @@ def learn_input_map(scenario: Scenario, flights: list[ControlSamples]) -> InputM
     return InputMap(fit.B, fit.offset, fit.residual_std, fit.condition)
 
 
+@one_blas_thread
 def learn(scenario: Scenario, progress: bool = False) -> tuple[PolicySet, dict[str, Any], dict[str, np.ndarray]]:
     """Learn both policies on the scenario's plant: (policies, report, arrays for policy.npz)."""
     rng = np.random.default_rng(scenario.seed)

@@ -15,6 +15,7 @@ from quadsim.controllers.lqr import tracking_gain
 from quadsim.controllers.policy import PolynomialPolicy
 from quadsim.scenario import Scenario
 from quadsim.sim.airframe import Airframe
+from quadsim.sim.blas_threads import one_blas_thread
 
 #: g [m/s²] a flight computer's accelerometer refers to (a physical constant, not a plant parameter)
 STANDARD_GRAVITY = 9.81
@@ -85,6 +86,7 @@ class PolicySet:
     input_map: InputMap | None = None
 
 
+@one_blas_thread
 def model_policies(scenario: Scenario, airframe: Airframe) -> PolicySet:
     """Discounted LQR on the known double-integrator models (the ``model_based`` baseline).
 

@@ -10,6 +10,7 @@ from quadsim.controllers.observer import DistributedObserver
 from quadsim.learning.policies import STANDARD_GRAVITY, PolicySet
 from quadsim.scenario import Scenario, ScenarioError
 from quadsim.sim.airframe import Airframe
+from quadsim.sim.blas_threads import one_blas_thread
 from quadsim.sim.faults import Fault, FaultSchedule
 from quadsim.sim.leader import Leader
 from quadsim.sim.plants.base import Plant, TeamState
@@ -85,6 +86,7 @@ def rotor_forces(scenario: Scenario) -> bool:
     return ph.actuation == "forces"
 
 
+@one_blas_thread
 def build_observer(scenario: Scenario) -> DistributedObserver:
     return DistributedObserver(
         scenario.graph.adjacency,
@@ -128,6 +130,7 @@ def compensation_configs(scenario: Scenario) -> tuple[CompensatorConfig | None, 
     )
 
 
+@one_blas_thread
 def build_controller(scenario: Scenario, policies: PolicySet) -> FormationController:
     """The formation controller named by ``controller.name`` around the given policies."""
     c = scenario.controller
