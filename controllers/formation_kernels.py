@@ -39,7 +39,7 @@ from .kernels import (
     detector_update,
     measured_outputs_into,
     observer_dense_step,
-    observer_factored_step,
+    observer_factored_advance,
     rls_update,
     signed_compensation,
 )
@@ -279,9 +279,9 @@ def formation_step(k, t, pos, att, eff, has_eff, sigma_pos, sigma_att, position_
 @compiled
 def advance_observer(zeta, is_factored, dense, factored, leader):
     """One exact period of observer (9) in place: ``factored = (indptr, indices, data, E_6, H)``
-    (:func:`.kernels.observer_factored_step`) if ``is_factored``, else ``dense = (T, stacked)``
+    (:func:`.kernels.observer_factored_advance`) if ``is_factored``, else ``dense = (T, stacked)``
     (:func:`.kernels.observer_dense_step`)."""
     if is_factored:
-        zeta[:, :] = observer_factored_step(factored[0], factored[1], factored[2], factored[3], factored[4], zeta, leader)
+        observer_factored_advance(factored[0], factored[1], factored[2], factored[3], factored[4], zeta, leader)
     else:
         zeta[:, :] = observer_dense_step(dense[0], dense[1], zeta, leader)

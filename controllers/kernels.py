@@ -27,6 +27,7 @@ __all__ = [
     "detector_update",
     "observer_dense_step",
     "observer_factored_step",
+    "observer_factored_advance",
     "bound_compensation",
     "signed_compensation",
     "affine_policy",
@@ -270,24 +271,22 @@ def observer_dense_step(transition, stacked, zeta, leader):
 
 
 @compiled
-def observer_factored_step(indptr, indices, data, leader_map, constant, zeta, leader):
-    """One observer period of :class:`.observer.FactoredTransition`, a new ``(N, 6)`` array::
+def _factored_rows(indptr, indices, data, leader_map, constant, shifted, leader, out):
+    """``out = E_N shifted E_6ᵀ + 1 (E_6 x_p0)ᵀ + H`` for ``shifted = ς − 1 x_p0ᵀ`` (N, 6); ``out`` may be ``ς``.
 
-        ς⁺ = E_N (ς − 1 x_p0ᵀ) E_6ᵀ + 1 (E_6 x_p0)ᵀ + H
-
-    ``E_N`` in compressed sparse rows (``indptr, indices, data``), ``E_6`` = ``leader_map``
-    (6, 6), ``H`` = ``constant`` (N, 6).  Each row of ``E_N (ς − 1 x_p0ᵀ)`` keeps its six sums
-    apart (six independent chains, not one).
+    Each row of ``E_N shifted`` keeps its six sums apart (six independent chains, not one), in
+    the order of the row's entries; then ``H_i + E_6 x_p0`` plus ``E_6`` times that row.
     """
-    n = zeta.shape[0]
-    moved = np.empty(6)
-    for a in range(6):
-        acc = 0.0
-        for b in range(6):
-            acc += leader_map[a, b] * leader[b]
-        moved[a] = acc
-    out = np.empty((n, 6))
-    row = np.empty(6)
+    n = shifted.shape[0]
+    m0 = m1 = m2 = m3 = m4 = m5 = 0.0
+    for b in range(6):
+        m0 += leader_map[0, b] * leader[b]
+        m1 += leader_map[1, b] * leader[b]
+        m2 += leader_map[2, b] * leader[b]
+        m3 += leader_map[3, b] * leader[b]
+        m4 += leader_map[4, b] * leader[b]
+        m5 += leader_map[5, b] * leader[b]
+    moved = (m0, m1, m2, m3, m4, m5)
     start = np.int64(indptr[0])
     for i in range(n):
         stop = np.int64(indptr[i + 1])
@@ -295,20 +294,53 @@ def observer_factored_step(indptr, indices, data, leader_map, constant, zeta, le
         for k in range(start, stop):
             j = np.uint64(indices[k])
             e = data[k]
-            r0 += e * (zeta[j, 0] - leader[0])
-            r1 += e * (zeta[j, 1] - leader[1])
-            r2 += e * (zeta[j, 2] - leader[2])
-            r3 += e * (zeta[j, 3] - leader[3])
-            r4 += e * (zeta[j, 4] - leader[4])
-            r5 += e * (zeta[j, 5] - leader[5])
+            r0 += e * shifted[j, 0]
+            r1 += e * shifted[j, 1]
+            r2 += e * shifted[j, 2]
+            r3 += e * shifted[j, 3]
+            r4 += e * shifted[j, 4]
+            r5 += e * shifted[j, 5]
         start = stop
-        row[0], row[1], row[2], row[3], row[4], row[5] = r0, r1, r2, r3, r4, r5
         for a in range(6):
             acc = constant[i, a] + moved[a]
-            for b in range(6):
-                acc += leader_map[a, b] * row[b]
+            acc += leader_map[a, 0] * r0
+            acc += leader_map[a, 1] * r1
+            acc += leader_map[a, 2] * r2
+            acc += leader_map[a, 3] * r3
+            acc += leader_map[a, 4] * r4
+            acc += leader_map[a, 5] * r5
             out[i, a] = acc
+
+
+@compiled
+def _shifted(zeta, leader):
+    """``ς − 1 x_p0ᵀ``, a new ``(N, 6)`` array."""
+    n = zeta.shape[0]
+    shifted = np.empty((n, 6))
+    for i in range(n):
+        for a in range(6):
+            shifted[i, a] = zeta[i, a] - leader[a]
+    return shifted
+
+
+@compiled
+def observer_factored_step(indptr, indices, data, leader_map, constant, zeta, leader):
+    """One observer period of :class:`.observer.FactoredTransition`, a new ``(N, 6)`` array::
+
+        ς⁺ = E_N (ς − 1 x_p0ᵀ) E_6ᵀ + 1 (E_6 x_p0)ᵀ + H
+
+    ``E_N`` in compressed sparse rows (``indptr, indices, data``), ``E_6`` = ``leader_map``
+    (6, 6), ``H`` = ``constant`` (N, 6) (:func:`_factored_rows`).
+    """
+    out = np.empty((zeta.shape[0], 6))
+    _factored_rows(indptr, indices, data, leader_map, constant, _shifted(zeta, leader), leader, out)
     return out
+
+
+@compiled
+def observer_factored_advance(indptr, indices, data, leader_map, constant, zeta, leader):
+    """:func:`observer_factored_step` written into ``zeta`` itself (every row reads the shifted copy)."""
+    _factored_rows(indptr, indices, data, leader_map, constant, _shifted(zeta, leader), leader, zeta)
 
 
 # --------------------------------------------------------------------------- compensation (14)/(15), (22)/(23)

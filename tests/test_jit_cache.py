@@ -82,7 +82,7 @@ def test_the_loops_call_tree_is_seen():
     from quadsim.sim.compiled_loop import _fly
 
     tree = call_tree(_fly.py_func)
-    assert {"record_row", "formation_step", "advance_observer", "_call_mj_step", "observer_factored_step"} <= {f.__name__ for f in tree}
+    assert {"record_row", "formation_step", "advance_observer", "_call_mj_step", "observer_factored_advance"} <= {f.__name__ for f in tree}
     names = {Path(f.__code__.co_filename).resolve().relative_to(REPO).as_posix() for f in tree}
     assert names == {
         "quadsim/sim/compiled_loop.py",  # _call_mj_step, the intrinsic

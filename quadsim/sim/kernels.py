@@ -11,13 +11,31 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from quadsim.controllers.jit import compiled
 
 __all__ = [
     "quat_to_euler_into", "body_rates_to_euler_rates_into", "all_within", "free_joints_to_state", "screened_free_joints",
 ]  # fmt: skip
+
+
+@compiled
+def _euler_of(w, x, y, z):
+    """ZYX Euler angles ``(φ, θ, ψ)`` of the unit quaternion ``[w, x, y, z]`` (pitch argument clipped to [−1, 1])."""
+    yy = y * y
+    phi = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + yy))
+    s = 2.0 * (w * y - z * x)
+    theta = math.asin(min(max(s, -1.0), 1.0))
+    psi = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (yy + z * z))
+    return phi, theta, psi
+
+
+@compiled
+def _euler_rates_of(phi, theta, p, q, r):
+    """``dΘ = W(Θ)⁻¹ ω_body`` of one body in closed form (singular at ``cos θ = 0``)."""
+    sf, cf = math.sin(phi), math.cos(phi)
+    ct = math.cos(theta)
+    psi_rate = (sf * q + cf * r) / ct
+    return p + math.sin(theta) * psi_rate, cf * q - sf * r, psi_rate
 
 
 @compiled
@@ -27,25 +45,14 @@ def quat_to_euler_into(out, quat):
     The same formulas as :func:`quadsim.sim.rotations.quat_to_euler` (pitch argument clipped to [−1, 1]).
     """
     for i in range(quat.shape[0]):
-        w, x, y, z = quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3]
-        yy = y * y
-        out[i, 0] = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + yy))
-        s = 2.0 * (w * y - z * x)
-        out[i, 1] = math.asin(min(max(s, -1.0), 1.0))
-        out[i, 2] = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (yy + z * z))
+        out[i, 0], out[i, 1], out[i, 2] = _euler_of(quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3])
 
 
 @compiled
 def body_rates_to_euler_rates_into(out, euler, omega):
     """``dΘ = W(Θ)⁻¹ ω_body`` in closed form, ``(N, 3)``, in place (singular at ``cos θ = 0``)."""
     for i in range(euler.shape[0]):
-        sf, cf = math.sin(euler[i, 0]), math.cos(euler[i, 0])
-        ct = math.cos(euler[i, 1])
-        q, r = omega[i, 1], omega[i, 2]
-        psi_rate = (sf * q + cf * r) / ct
-        out[i, 2] = psi_rate
-        out[i, 0] = omega[i, 0] + math.sin(euler[i, 1]) * psi_rate
-        out[i, 1] = cf * q - sf * r
+        out[i, 0], out[i, 1], out[i, 2] = _euler_rates_of(euler[i, 0], euler[i, 1], omega[i, 0], omega[i, 1], omega[i, 2])
 
 
 @compiled
@@ -68,22 +75,17 @@ def free_joints_to_state(p, v, euler, euler_rate, qpos, qvel, qpos_adr, qvel_adr
     """The paper's ``p, ṗ, Θ (ZYX), dΘ`` of N free joints, each ``(N, 3)``, in place.
 
     ``qpos[a:a+7]`` is position and quaternion ``[w, x, y, z]``, ``qvel[b:b+6]`` world linear
-    and body angular velocity (MuJoCo's free joint); the conversions are
-    :func:`quat_to_euler_into` and :func:`body_rates_to_euler_rates_into`.
+    and body angular velocity (MuJoCo's free joint); the conversions are those of
+    :func:`quat_to_euler_into` and :func:`body_rates_to_euler_rates_into`, one quadrotor at a time.
     """
-    n = qpos_adr.shape[0]
-    quat = np.empty((n, 4))
-    omega = np.empty((n, 3))
-    for i in range(n):
+    for i in range(qpos_adr.shape[0]):
         a, b = qpos_adr[i], qvel_adr[i]
         for k in range(3):
             p[i, k] = qpos[a + k]
             v[i, k] = qvel[b + k]
-            omega[i, k] = qvel[b + 3 + k]
-        for k in range(4):
-            quat[i, k] = qpos[a + 3 + k]
-    quat_to_euler_into(euler, quat)
-    body_rates_to_euler_rates_into(euler_rate, euler, omega)
+        phi, theta, psi = _euler_of(qpos[a + 3], qpos[a + 4], qpos[a + 5], qpos[a + 6])
+        euler[i, 0], euler[i, 1], euler[i, 2] = phi, theta, psi
+        euler_rate[i, 0], euler_rate[i, 1], euler_rate[i, 2] = _euler_rates_of(phi, theta, qvel[b + 3], qvel[b + 4], qvel[b + 5])
 
 
 @compiled
