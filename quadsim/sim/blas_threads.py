@@ -7,7 +7,8 @@ itself) and one (a Dask worker, which starts with ``OPENBLAS_NUM_THREADS=1``), a
 then differs by 1e-15 m.  Every matrix here is small (at most a few hundred rows, once per
 run), so one thread costs nothing measurable, and a point of a sweep gives the same numbers in
 this process, on a worker and on a cluster.  :func:`one_blas_thread` wraps the functions that
-build a run's matrices: learning, the model's policies, the controller with its observer.
+build a run's matrices: learning, the model's policies, the controller with its observer, the
+leader's trajectory.
 """
 
 from __future__ import annotations

@@ -86,7 +86,6 @@ def rotor_forces(scenario: Scenario) -> bool:
     return ph.actuation == "forces"
 
 
-@one_blas_thread
 def build_observer(scenario: Scenario) -> DistributedObserver:
     return DistributedObserver(
         scenario.graph.adjacency,

@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import expm
 
+from quadsim.sim.blas_threads import one_blas_thread
+
 
 class Leader:
     """Leader state ``x_p0(t) = expm(A_p0 t) x_p0(0)`` at any time, ``(6,)``."""
@@ -13,9 +15,11 @@ class Leader:
         self.A = np.asarray(dynamics, dtype=float)
         self.x0 = np.asarray(initial_state, dtype=float)
 
+    @one_blas_thread
     def state(self, t: float) -> np.ndarray:
         return expm(self.A * t) @ self.x0
 
+    @one_blas_thread
     def states(self, times: np.ndarray, period: float) -> np.ndarray:
         """States at uniformly spaced ``times`` (spacing ``period``), ``(T, 6)``, by repeated exact steps."""
         step = expm(self.A * period)

@@ -16,7 +16,6 @@ from quadsim.output.figures import write_run_figures
 from quadsim.output.metrics import compute_metrics
 from quadsim.scenario import Scenario
 from quadsim.sim import build
-from quadsim.sim.blas_threads import one_blas_thread
 from quadsim.sim.loop import RunResult, simulate
 from quadsim.sim.plugins import build_plugin, is_plugin
 
@@ -24,7 +23,6 @@ if TYPE_CHECKING:
     from quadsim.learning.cache import CacheSettings
 
 
-@one_blas_thread
 def resolve_policies(scenario: Scenario, progress: bool = False, cache: CacheSettings | None = None) -> PolicySet | None:
     """The policies the scenario's controller flies: the model's, a policy file's, or learned (cached).
 
@@ -43,7 +41,6 @@ def resolve_policies(scenario: Scenario, progress: bool = False, cache: CacheSet
     return learned_policies(scenario, progress=progress, cache=cache)
 
 
-@one_blas_thread
 def execute(
     scenario: Scenario,
     policies: PolicySet | None = None,
