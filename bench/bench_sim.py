@@ -38,10 +38,12 @@ def ring_scenario(n: int, duration: float) -> dict:
     }
 
 
-def bare_step_rate(n: int, timestep: float, seconds: float, forces: bool = False) -> float:
+def bare_step_rate(n: int, timestep: float, seconds: float, forces: bool = False, moving: bool = False) -> float:
     """Simulated seconds per wall second of ``mj_step`` alone on N paper airframes, hover commands
-    (:func:`common.bare_step_rate_of`); ``forces``: the team compiled without rotor actuators."""
-    return bare_step_rate_of(build_team("models/paper_quad/paper_quad.xml", n, timestep, actuators=not forces), seconds)
+    (:func:`common.bare_step_rate_of`); ``forces``: the team compiled without rotor actuators;
+    ``moving``: the bodies in motion, not at rest."""
+    team = build_team("models/paper_quad/paper_quad.xml", n, timestep, actuators=not forces)
+    return bare_step_rate_of(team, seconds, moving=moving)
 
 
 def main() -> None:

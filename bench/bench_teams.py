@@ -10,8 +10,9 @@ Per N it prints:
   Python loop around the compiled kernels (``compiled=False``; the same log to the bit);
 - a bare ``mj_step`` loop on the same team compiled for physics alone: N free airframes, the
   hover force written into ``qfrc_applied`` from numpy before every step, as the plant writes
-  the rotor forces (the floor of this design on one core); ``closed/bare`` is the closed loop's
-  share of it;
+  the rotor forces (the floor of this design on one core), the bodies at rest and, as the
+  formation flies, in motion (``common.bare_step_rate_of``'s ``moving``: MuJoCo's step costs
+  more for moving bodies); ``closed/bare`` is the closed loop's share of each;
 - the time ``build_team`` takes (and, with ``--old-builder``, dm_control attaching every copy);
 - crazyflow 0.4 (JAX on the CPU, after JIT warm-up) flying the same N in formation with its own
   Mellinger state controller at the same rates, timed in a subprocess in its own virtualenv:
@@ -236,16 +237,17 @@ def measure_round(ns: list[int], args, python: str | None, cf_out: dict | None) 
             cf_out["results"][n] = one["results"][n]
         dur = duration_for(n)
         auto = team_scenario(n, dur)
-        rtf_auto = rtf_py = bare = 0.0
+        rtf_auto = rtf_py = bare = moving = 0.0
         for _ in range(args.repeats):
             rtf_auto = max(rtf_auto, closed_loop_rate(auto, 1))
             rtf_py = max(rtf_py, closed_loop_rate(auto, 1, compiled=False))
             bare = max(bare, bare_step_rate(n, 1.0 / PHYSICS_HZ, min(dur, 4.0), forces=True))
+            moving = max(moving, bare_step_rate(n, 1.0 / PHYSICS_HZ, min(dur, 4.0), forces=True, moving=True))
         rtf_act = rtf_auto if not rotor_forces(auto) else closed_loop_rate(team_scenario(n, dur, "actuators"), 1)
         build = build_time(n, actuators=not rotor_forces(auto))
         old = old_build_time(n) if args.old_builder and n <= 100 else float("nan")
         c = cf_out["results"][n] if cf_out else {}
-        rows.append((n, rtf_auto, rtf_act, bare, build, old, c.get("rtf", np.nan), c.get("rtf_per_step", np.nan), c, rtf_py))
+        rows.append((n, rtf_auto, rtf_act, bare, build, old, c.get("rtf", np.nan), c.get("rtf_per_step", np.nan), c, rtf_py, moving))
         print(f"  N = {n}: done", file=sys.stderr, flush=True)
     return rows
 
@@ -254,17 +256,20 @@ def print_round(rows: list[tuple], ns: list[int], cf_out: dict | None) -> None:
     """The table of one round, crazyflow's details, and the fitted exponents."""
     head = (
         f"{'N':>4} {'closed loop':>12} {'(actuators)':>12} {'(Python loop)':>14} {'bare mj_step':>13} {'closed/bare':>12} "
+        f"{'(in motion)':>12} {'closed/bare':>12} "
         f"{'build':>8} "
         f"{'(dm_control)':>13} {'crazyflow':>10} {'(per step)':>11} {'quadsim/crazyflow':>18}"
     )
     print(head)
-    for n, auto, act, bare, build, old, cf_rtf, cf_step, _, py in rows:
+    for n, auto, act, bare, build, old, cf_rtf, cf_step, _, py, moving in rows:
         print(
             f"{n:>4} {fmt(auto):>12} {fmt(act):>12} {fmt(py):>14} {fmt(bare):>13} {fmt(auto / bare, '.2f', ''):>12} "
+            f"{fmt(moving):>12} {fmt(auto / moving, '.2f', ''):>12} "
             f"{fmt(build, '.2f', ' s'):>8} "
             f"{fmt(old, '.1f', ' s'):>13} {fmt(cf_rtf):>10} {fmt(cf_step, '.2f'):>11} {fmt(auto / cf_rtf, '.2f', ''):>18}"
         )
-    print("(× real time; closed loop: compiled whole, (Python loop): the same steps from Python; build: build_team, best of 3; "
+    print("(× real time; closed loop: compiled whole, (Python loop): the same steps from Python; bare mj_step: bodies at rest, "
+          "(in motion): moving and turning; build: build_team, best of 3; "
           "crazyflow: one state command and sim.step(5) per 100 Hz period, (per step): one sim.step(1) call per physics step)")  # fmt: skip
     if cf_out:
         errs = ", ".join(f"N={n}: {r['tracking_error_m']:.2f} m" for n, r in cf_out["results"].items())
@@ -275,6 +280,7 @@ def print_round(rows: list[tuple], ns: list[int], cf_out: dict | None) -> None:
         "closed loop (actuators)": [r[2] for r in rows],
         "Python loop": [r[9] for r in rows],
         "bare mj_step": [r[3] for r in rows],
+        "bare, in motion": [r[10] for r in rows],
         "crazyflow": [r[6] for r in rows],
     }
     fits = ", ".join(f"{name} {exponent(ns, rates):.2f}" for name, rates in series.items())
@@ -287,10 +293,15 @@ def print_spread(rounds: list[list[tuple]]) -> None:
     for i, n in enumerate(r[0] for r in rounds[0]):
         closed = np.array([rows[i][1] for rows in rounds])
         bare = np.array([rows[i][3] for rows in rounds])
+        moving = np.array([rows[i][10] for rows in rounds])
         cf = np.array([rows[i][6] for rows in rounds])
         py = np.array([rows[i][9] for rows in rounds])
         parts = []
-        for label, x in (("closed/bare", closed / bare), ("quadsim/crazyflow", closed / cf), ("compiled/Python loop", closed / py)):
+        ratios = (
+            ("closed/bare", closed / bare), ("closed/bare in motion", closed / moving), ("quadsim/crazyflow", closed / cf),
+            ("compiled/Python loop", closed / py),
+        )  # fmt: skip
+        for label, x in ratios:
             if np.isfinite(x).all():
                 parts.append(f"{label} {np.median(x):.2f} ({x.min():.2f}–{x.max():.2f})")
         print(f"  N = {n:>3}: " + ", ".join(parts))

@@ -42,13 +42,24 @@ def closed_loop_rate(scenario, repeats: int, compiled: bool = True) -> float:
     return scenario.duration / best
 
 
-def bare_step_rate_of(team, seconds: float, repeats: int = 1) -> float:
+#: The motion of :func:`bare_step_rate_of`'s bodies with ``moving``: the ring's leader velocity [m/s]
+#: and a slow turn [rad/s] about body axes, as a formation in flight has (both small, both non-zero).
+MOVING_VELOCITY, MOVING_BODY_RATE = (1.0, 0.5, 0.2), (0.2, -0.1, 0.3)
+
+
+def bare_step_rate_of(team, seconds: float, repeats: int = 1, moving: bool = False) -> float:
     """Best real-time factor of ``repeats`` runs of ``mj_step`` alone on ``team``'s model, hover commands.
 
     One ``mj_step`` call per physics step, as the plant makes them.  A team compiled without
     rotor actuators (``physics.actuation: forces``) has the hover force written into its free
     joints' generalised forces (``qfrc_applied``) from numpy before every step, as the plant
     writes the rotor forces; otherwise every ``ctrl`` holds the paper airframe's hover command.
+
+    ``moving``: every body starts with :data:`MOVING_VELOCITY` and :data:`MOVING_BODY_RATE`
+    instead of at rest.  MuJoCo's step costs more for bodies in motion than for bodies at rest
+    (15–20 % for 100 free bodies here; at rest, for one, the orientation's integration has no
+    rotation to apply), and a formation in flight is in motion: this is the bare step of the
+    closed loop's own physics.  Hover still balances gravity; nothing else acts.
     """
     import time
 
@@ -59,6 +70,10 @@ def bare_step_rate_of(team, seconds: float, repeats: int = 1) -> float:
     best = np.inf
     for _ in range(repeats):
         data = mujoco.MjData(model)
+        if moving:
+            for adr in team.qvel_adr:
+                data.qvel[adr : adr + 3] = MOVING_VELOCITY
+                data.qvel[adr + 3 : adr + 6] = MOVING_BODY_RATE
         if team.actuated:
             data.ctrl[:] = 9.81 / 4
             start = time.perf_counter()

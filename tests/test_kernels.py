@@ -154,6 +154,36 @@ def test_free_joint_state_kernel_reads_each_joint_and_converts_it():
     np.testing.assert_allclose(out[3], body_rates_to_euler_rates(euler[None], w[None, :, 3:])[0], atol=1e-12)
 
 
+def test_measured_rates_from_the_quaternion_invert_W_and_keep_the_angles():
+    """free_joints_to_state takes sin φ, cos φ, sin θ and cos θ off the quaternion, not from the angles.
+
+    Oracles: the angles bit for bit those of quat_to_euler; W(Θ) dΘ = ω, the body rates back (W
+    from the angles); and the rates of body_rates_to_euler_rates (sines and cosines of the angles).
+    Tolerances, relative to the rates' size, over tilts up to cos θ = 0.03: θ = asin s carries
+    the rounding of s magnified by 1/cos θ, which W's 1/cos θ turns into ``eps / cos θ`` against
+    the body rates and, between the two forms of cos θ, into ``eps / cos² θ`` (each 8 eps here;
+    up to 4 eps measured over five seeds).
+    """
+    from quadsim.sim.kernels import free_joints_to_state
+
+    n = 500
+    euler = np.column_stack([RNG.uniform(-np.pi, np.pi, n), RNG.uniform(-1.54, 1.54, n), RNG.uniform(-np.pi, np.pi, n)])
+    quat = Rotation.from_euler("ZYX", euler[:, ::-1]).as_quat()[:, [3, 0, 1, 2]]
+    qpos, qvel = np.zeros(7 * n), RNG.normal(0, 1, 6 * n)
+    qpos.reshape(n, 7)[:, 3:] = quat
+    out = [np.empty((n, 3)) for _ in range(4)]
+    free_joints_to_state(*out, qpos, qvel, np.arange(n) * 7, np.arange(n) * 6)
+    omega = qvel.reshape(n, 6)[:, 3:]
+    np.testing.assert_array_equal(out[2], quat_to_euler(quat))
+    eps, cos_theta = np.finfo(float).eps, np.cos(out[2][:, 1:2])
+    scale = np.abs(out[3]).max(axis=1, keepdims=True)
+    back = np.einsum("nij,nj->ni", euler_rate_matrix(out[2]), out[3])
+    assert np.all(np.abs(back - omega) <= 8 * eps / cos_theta * scale)
+    from_angles = body_rates_to_euler_rates(out[2][None], omega[None])[0]
+    assert np.all(np.abs(out[3] - from_angles) <= 8 * eps / cos_theta**2 * scale)
+    assert not np.array_equal(out[3], from_angles)  # the two forms round apart: this test sees the quaternion form
+
+
 def test_screened_free_joints_measures_as_before_and_screens_warnings_and_bounds():
     """The plant's one call per step: the same state as free_joints_to_state, True only with no
     MuJoCo warning counted and every component within surely_sane's limits."""

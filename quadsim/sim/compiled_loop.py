@@ -112,7 +112,8 @@ def _fly(
     ctl : ``(pos, att, eff, has_eff, sigma_pos, sigma_att, position_every, samples0)`` of :func:`formation_step`
     observer : ``(zeta, is_factored, dense, factored)`` of :func:`~quadsim.controllers.formation_kernels.advance_observer`
     signals : ``(u_p, u_tau, euler_ref, u_hat_position, u_hat_attitude, estimate, detected, level, commands)``:
-        ``detected`` and ``level`` float buffers the loop fills from the estimator (``has_eff``)
+        ``detected`` and ``level`` float buffers the loop fills from the estimator (``has_eff``); the
+        last three reach the log only with one (:func:`~quadsim.sim.recorder.record_row`'s ``realloc``)
 
     Every argument has the same type whichever the plant's rotors, observer and controller: one
     compilation (tens of seconds, then cached on disk) serves every run.
@@ -146,7 +147,7 @@ def _fly(
         resume = 0
         done = record_row(
             log[k], times[k], p, v, euler, rate, commands, leaders[k], truth, zeta, u_p, u_tau, euler_ref, u_hat_p, u_hat_a,
-            estimate, detected, level,
+            estimate, detected, level, has_eff,
         )  # fmt: skip
         if done != FINITE:
             io[STEP], io[STATUS] = k, NOT_FINITE

@@ -39,6 +39,27 @@ def _euler_rates_of(phi, theta, p, q, r):
 
 
 @compiled
+def _euler_rates_of_quat(w, x, y, z, p, q, r):
+    """:func:`_euler_rates_of` at the angles of the unit quaternion ``[w, x, y, z]`` (:func:`_euler_of`),
+    with no sine or cosine: ``a = 2(wx + yz) = sin φ cos θ`` and ``b = 1 − 2(x² + y²) = cos φ cos θ``
+    (the arguments of ``φ = atan2(a, b)``), so ``cos θ = √(a² + b²)``, ``sin φ = a / cos θ`` and
+    ``cos φ = b / cos θ``; ``sin θ = s``, the (clipped) argument of ``θ = asin s``.
+
+    The same rates as :func:`_euler_rates_of` to rounding (a few ulps relative to their size,
+    ``tests/test_kernels.py``) at two thirds of the cost: the two sine-cosine pairs were a third of
+    a measurement.  Singular, as the chart is, at ``cos θ = 0`` (a NaN or an infinity, which the
+    plant's screen rejects).
+    """
+    a = 2.0 * (w * x + y * z)
+    b = 1.0 - 2.0 * (x * x + y * y)
+    ct = math.sqrt(a * a + b * b)
+    sf, cf = a / ct, b / ct
+    s = min(max(2.0 * (w * y - z * x), -1.0), 1.0)
+    psi_rate = (sf * q + cf * r) / ct
+    return p + s * psi_rate, cf * q - sf * r, psi_rate
+
+
+@compiled
 def quat_to_euler_into(out, quat):
     """ZYX Euler angles of unit quaternions ``[w, x, y, z]``, ``(N, 3)`` from ``(N, 4)``, in place.
 
@@ -75,17 +96,20 @@ def free_joints_to_state(p, v, euler, euler_rate, qpos, qvel, qpos_adr, qvel_adr
     """The paper's ``p, ṗ, Θ (ZYX), dΘ`` of N free joints, each ``(N, 3)``, in place.
 
     ``qpos[a:a+7]`` is position and quaternion ``[w, x, y, z]``, ``qvel[b:b+6]`` world linear
-    and body angular velocity (MuJoCo's free joint); the conversions are those of
-    :func:`quat_to_euler_into` and :func:`body_rates_to_euler_rates_into`, one quadrotor at a time.
+    and body angular velocity (MuJoCo's free joint); the angles are those of
+    :func:`quat_to_euler_into` (the same operations, the same bits), the rates those of
+    :func:`body_rates_to_euler_rates_into` with the sines and cosines of ``φ`` and ``θ`` read off
+    the quaternion (:func:`_euler_rates_of_quat`), one quadrotor at a time.
     """
     for i in range(qpos_adr.shape[0]):
         a, b = qpos_adr[i], qvel_adr[i]
         for k in range(3):
             p[i, k] = qpos[a + k]
             v[i, k] = qvel[b + k]
-        phi, theta, psi = _euler_of(qpos[a + 3], qpos[a + 4], qpos[a + 5], qpos[a + 6])
+        w, x, y, z = qpos[a + 3], qpos[a + 4], qpos[a + 5], qpos[a + 6]
+        phi, theta, psi = _euler_of(w, x, y, z)
         euler[i, 0], euler[i, 1], euler[i, 2] = phi, theta, psi
-        euler_rate[i, 0], euler_rate[i, 1], euler_rate[i, 2] = _euler_rates_of(phi, theta, qvel[b + 3], qvel[b + 4], qvel[b + 5])
+        euler_rate[i, 0], euler_rate[i, 1], euler_rate[i, 2] = _euler_rates_of_quat(w, x, y, z, qvel[b + 3], qvel[b + 4], qvel[b + 5])
 
 
 @compiled

@@ -64,7 +64,7 @@ class LogRecorder:
                     g("zeta", a["zeta"]), g("u_p", a["u_p"]), g("u_tau", a["u_tau"]), g("euler_ref", a["euler_ref"]),
                     g("u_hat_position", a["u_hat_position"]), g("u_hat_attitude", a["u_hat_attitude"]),
                     g("effectiveness_estimate", a["effectiveness_estimate"]), g("fault_detected", a["fault_detected"]),
-                    g("allocation_level", a["allocation_level"]),
+                    g("allocation_level", a["allocation_level"]), True,
                 )  # fmt: skip
             except (NumbaError, TypeError, ValueError):  # a signal numba cannot type (a list, a None): numpy from now on
                 self._compiled, done = False, FIT_FAILED
@@ -113,10 +113,15 @@ def _put(row, at, src, width, n):
 @compiled
 def record_row(
     row, t, p, v, euler, euler_rate, commands, leader, effectiveness,
-    zeta, u_p, u_tau, euler_ref, u_hat_position, u_hat_attitude, estimate, detected, level,
+    zeta, u_p, u_tau, euler_ref, u_hat_position, u_hat_attitude, estimate, detected, level, realloc,
 ):  # fmt: skip
     """One sample into ``row``, in the order of :data:`ROW_FIELDS`: :data:`FINITE` or :data:`NOT_FINITE`
-    (the commands), or :data:`FIT_FAILED` (the row partly written) if a shape does not fit."""
+    (the commands), or :data:`FIT_FAILED` (the row partly written) if a shape does not fit.
+
+    ``realloc`` False leaves the row's ``effectiveness_estimate``, ``fault_detected`` and
+    ``allocation_level`` as they are (NaN in a fresh :class:`LogRecorder`): a compiled loop whose
+    controller has none of them (a fifth of a row at N = 100) writes nothing there, rather than NaN
+    copied from stand-ins (``estimate``, ``detected`` and ``level`` are then not read)."""
     n = p.shape[0]
     if leader.shape[0] != 6 or level.shape[0] != n:
         return FIT_FAILED
@@ -141,10 +146,13 @@ def record_row(
     at = _put(row, at, euler_ref, 3, n)
     at = _put(row, at, u_hat_position, 3, n)
     at = _put(row, at, u_hat_attitude, 3, n)
-    at = _put(row, at, estimate, 4, n)
-    at = _put(row, at, detected, 4, n)
     if at < 0:
         return FIT_FAILED
-    for i in range(n):
-        row[at + i] = level[i]
+    if realloc:
+        at = _put(row, at, estimate, 4, n)
+        at = _put(row, at, detected, 4, n)
+        if at < 0:
+            return FIT_FAILED
+        for i in range(n):
+            row[at + i] = level[i]
     return FINITE if finite else NOT_FINITE
