@@ -14,7 +14,8 @@ per-call overhead on a small team):
   allocation ``ω² = diag(ρ̂)⁻¹ G_m⁻¹ v``;
 * :func:`formation_step` and :func:`advance_observer` — the whole controller step from the
   three chains' argument tuples (:meth:`.formation.FormationController.compiled_plan`), for a
-  loop that is itself compiled (``quadsim.sim.compiled_loop``).
+  loop that is itself compiled (``quadsim.sim.compiled_loop``); :func:`position_attitude_step`
+  is that step for a controller without the estimator.
 
 The numpy functions stay the documentation and the reference: :func:`.attitude_reference.
 limit_thrust_vector`, :func:`.attitude_reference.exact_attitude_reference`,
@@ -46,7 +47,7 @@ from .kernels import (
 
 __all__ = [
     "NO_COMPENSATION", "BOUND", "SIGNED", "position_chain", "attitude_chain", "effectiveness_chain", "formation_step",
-    "advance_observer",
+    "position_attitude_step", "advance_observer",
 ]  # fmt: skip
 
 #: Compensation kinds of the chains: none, the bound law (14)/(22) with estimator (15)/(23), the signed variant.
@@ -264,6 +265,21 @@ def formation_step(k, t, pos, att, eff, has_eff, sigma_pos, sigma_att, position_
     :meth:`.formation.FormationController._estimate_step` swaps them.  Returns False when the
     fault-aware allocation was not attainable (the caller then allocates, as the controller does).
     """
+    position_attitude_step(k, pos, att, sigma_pos, sigma_att, position_every)
+    if not has_eff:
+        return True
+    return effectiveness_chain(*(eff[:7] + (k > 0,) + eff[8:20] + (samples0 + k,) + eff[21:30] + (t,) + eff[31:]))
+
+
+@compiled
+def position_attitude_step(k, pos, att, sigma_pos, sigma_att, position_every):
+    """:func:`formation_step` without the estimator: the position chain on its steps, the attitude chain.
+
+    A loop whose controller has no estimator calls this instead of :func:`formation_step`, so
+    as not to hand the estimator's ~30 stand-in arrays to a call every step: numba counts a
+    reference to every array of an argument tuple on entry and exit, each an atomic
+    instruction (about 0.3 µs a step for that tuple).
+    """
     if k % position_every == 0:
         if pos[15] != NO_COMPENSATION:
             pos[17][:, :] = pos[4]
@@ -271,9 +287,6 @@ def formation_step(k, t, pos, att, eff, has_eff, sigma_pos, sigma_att, position_
     if att[8] != NO_COMPENSATION:
         att[10][:, :] = att[11]
     attitude_chain(*(att[:12] + (sigma_att[k],) + att[13:]))
-    if not has_eff:
-        return True
-    return effectiveness_chain(*(eff[:7] + (k > 0,) + eff[8:20] + (samples0 + k,) + eff[21:30] + (t,) + eff[31:]))
 
 
 @compiled

@@ -217,6 +217,33 @@ def test_passive_forces_are_skipped_only_where_there_are_none(tmp_path):
     assert build_team(lifted, 2, actuators=False).model.opt.disableflags & off == 0
 
 
+def test_the_constraint_stage_is_skipped_only_where_nothing_could_make_a_constraint():
+    """With contacts off and no equality, limit or dry friction, MuJoCo's constraint stage is
+    disabled: the same numbers bit for bit (qacc is qacc_smooth either way); contacts on keep it,
+    and so would a limit, dry friction or an equality (:func:`has_constraints` on small models)."""
+    bare = build_team(AIRFRAMES["paper_quad"], 3, actuators=False).model
+    off = int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    assert bare.opt.disableflags & off
+    solved = copy.copy(bare)  # the same model with the constraint stage run
+    solved.opt.disableflags &= ~off
+    for a, b in zip(fly_free(bare, 300, 2), fly_free(solved, 300, 2)):
+        np.testing.assert_array_equal(a, b)
+    assert not build_team(AIRFRAMES["paper_quad"], 3, contacts=True, actuators=False).model.opt.disableflags & off
+    from quadsim.sim.team import has_constraints
+
+    def model(body: str, extra: str = "") -> mujoco.MjModel:
+        return mujoco.MjModel.from_xml_string(
+            f'<mujoco><option><flag contact="disable"/></option><worldbody>{body}</worldbody>{extra}</mujoco>'
+        )
+
+    free = '<body name="a"><freejoint/><geom size="0.1"/></body>'
+    assert not has_constraints(model(free))
+    assert has_constraints(model('<body><joint type="hinge" range="-1 1" limited="true"/><geom size="0.1"/></body>'))
+    assert has_constraints(model('<body><joint type="hinge" frictionloss="0.1"/><geom size="0.1"/></body>'))
+    assert has_constraints(model(free + '<body name="b" pos="1 0 0"><freejoint/><geom size="0.1"/></body>',
+                                 '<equality><weld body1="a" body2="b"/></equality>'))
+
+
 def test_team_xml_loads_back(tmp_path):
     team = build_team(AIRFRAMES["f450"], 5, actuators=False)
     (tmp_path / "team.xml").write_text(team.xml)

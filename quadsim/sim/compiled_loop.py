@@ -41,7 +41,7 @@ from numba import types
 from numba.extending import intrinsic
 
 from quadsim.controllers.formation import CompiledPlan, FormationController
-from quadsim.controllers.formation_kernels import advance_observer, formation_step
+from quadsim.controllers.formation_kernels import advance_observer, formation_step, position_attitude_step
 from quadsim.controllers.jit import compiled
 from quadsim.sim.kernels import screened_free_joints
 from quadsim.sim.plants.mujoco_plant import MujocoPlant
@@ -92,7 +92,8 @@ def _fly(
     Per step, as :func:`quadsim.sim.loop.simulate` and the plant take it: measure the free joints
     (:func:`~quadsim.sim.kernels.screened_free_joints`; from the second step on, a failed screen
     or a bad rotor command stops with :data:`CHECK`, unless ``screen`` is False for this first
-    step); the controller (:func:`~quadsim.controllers.formation_kernels.formation_step`); the
+    step); the controller (:func:`~quadsim.controllers.formation_kernels.formation_step`, or its
+    :func:`~quadsim.controllers.formation_kernels.position_attitude_step` without an estimator); the
     log row (:func:`~quadsim.sim.recorder.record_row`); the observer; then the physics: the
     commands into the rotor forces (:func:`~quadsim.sim.plants.rotor_forces._body_wrench_into`,
     then per physics step the generalised forces and ``mj_step``) or into ``ctrl`` (``mj_step``
@@ -133,12 +134,14 @@ def _fly(
                 io[STEP], io[STATUS] = k, CHECK
                 return
             screen = True
-            attained = formation_step(k, times[k], pos, att, eff, has_eff, sigma_pos, sigma_att, position_every, samples0)
-            if not attained:
-                io[STEP], io[STATUS] = k, ALLOCATE
-                return
             if has_eff:
+                attained = formation_step(k, times[k], pos, att, eff, has_eff, sigma_pos, sigma_att, position_every, samples0)
+                if not attained:
+                    io[STEP], io[STATUS] = k, ALLOCATE
+                    return
                 level[:] = 0.0
+            else:
+                position_attitude_step(k, pos, att, sigma_pos, sigma_att, position_every)
         if has_eff:
             flags = eff[27]
             for i in range(flags.shape[0]):

@@ -315,8 +315,9 @@ def compile_physics(xml: str, assets: dict | None = None) -> mujoco.MjModel:
     the airframe into the frame that carries its free joint).  Half the bodies and a ninth of
     the geoms of the paper team remain, and ``mj_step`` need not place the rest every step.
     Where nothing could make a passive force (:func:`has_passive_forces`), MuJoCo's springs and
-    dampers are disabled, which skips computing them.  The free joints, and so ``qpos``/``qvel``,
-    are those of the full model; rendering uses the full model (``team.xml``).
+    dampers are disabled, which skips computing them; where nothing could make a constraint
+    (:func:`has_constraints`), so is the constraint stage.  The free joints, and so
+    ``qpos``/``qvel``, are those of the full model; rendering uses the full model (``team.xml``).
     """
     spec = mujoco.MjSpec.from_string(xml, assets=assets or {})
     spec.compiler.discardvisual = True
@@ -324,7 +325,19 @@ def compile_physics(xml: str, assets: dict | None = None) -> mujoco.MjModel:
     model = spec.compile()
     if not has_passive_forces(model):  # mj_passive would add zeros: skip it (the same numbers, ~12 % of mj_step at N = 100)
         model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_SPRING | mujoco.mjtDisableBit.mjDSBL_DAMPER
+    if not has_constraints(model):  # no constraint to make or solve: qacc is qacc_smooth either way (~7 % of mj_step at N = 100)
+        model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
     return model
+
+
+def has_constraints(model: mujoco.MjModel) -> bool:
+    """Whether MuJoCo could make a constraint row: contacts on, an equality, a joint or tendon
+    limit, dry friction on a dof or tendon, or a flex (which makes its own contacts and edges)."""
+    m = model
+    return bool(
+        not m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT or m.neq or m.jnt_limited.any()
+        or m.tendon_limited.any() or m.dof_frictionloss.any() or m.tendon_frictionloss.any() or m.nflex
+    )  # fmt: skip
 
 
 def has_passive_forces(model: mujoco.MjModel) -> bool:
