@@ -444,7 +444,7 @@ class FormationController:
         else:
             dense = (T, self._integrator._stacked)
         sigma = [
-            np.array([1.0 if comp is None or comp.config.signed else comp.sigma(t) for t in times])
+            np.ones(len(times)) if comp is None or comp.config.signed else comp.sigmas(times)
             for comp in (self.pos_comp, self.att_comp)
         ]  # fmt: skip
         has_eff = self._eff_args is not None

@@ -101,6 +101,13 @@ class Compensator:
         s = float(np.exp(-self.config.sigma_rate * t))
         return max(s, self.config.sigma_floor) if self.config.mode == "practical" else s
 
+    def sigmas(self, times: np.ndarray) -> np.ndarray:
+        """:meth:`sigma` at every time of ``times`` in one array operation (the same numbers:
+        numpy's exponential rounds an array as it rounds each element, ``tests/test_ftc_laws.py``).
+        A compiled loop takes σ of all its steps at once; one call per step cost 1 µs each."""
+        s = np.exp(-self.config.sigma_rate * np.asarray(times, dtype=float))
+        return np.maximum(s, self.config.sigma_floor) if self.config.mode == "practical" else s
+
     def hold(self, mask: np.ndarray) -> None:
         """Anti-windup: undo the last estimator update of the quadrotors in ``mask`` (N,) bool.
 

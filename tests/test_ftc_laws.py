@@ -117,6 +117,15 @@ def test_sigma_schedule_paper_and_practical():
     assert paper.sigma(30.0) < 1e-25  # the paper's σ really vanishes (E12)
 
 
+def test_sigma_of_many_times_at_once_is_sigma_of_each_bit_for_bit():
+    """Compensator.sigmas (what the compiled loop takes for all its steps) against sigma per time,
+    in both modes, over a 20 s run at 200 Hz and a few odd times: np.array_equal, no tolerance."""
+    times = np.concatenate([np.arange(4001) / 200.0, [1e-300, 0.1 + 1e-12, 1e3]])
+    for config in (CompensatorConfig(0.1, 0.1, sigma_rate=0.7), CompensatorConfig(0.1, 0.1, 2.0, "practical", sigma_floor=0.05)):
+        comp = Compensator(3, np.ones(3), config)
+        np.testing.assert_array_equal(comp.sigmas(times), np.array([comp.sigma(t) for t in times]))
+
+
 def test_practical_projection_clips_estimate_to_bounds():
     """Forward Euler can overshoot; the practical mode projects û onto [0, û_max], the paper does not.
 
