@@ -59,7 +59,8 @@ def bare_step_rate_of(team, seconds: float, repeats: int = 1, moving: bool = Fal
     instead of at rest.  MuJoCo's step costs more for bodies in motion than for bodies at rest
     (15–20 % for 100 free bodies here; at rest, for one, the orientation's integration has no
     rotation to apply), and a formation in flight is in motion: this is the bare step of the
-    closed loop's own physics.  Hover still balances gravity; nothing else acts.
+    closed loop's own physics.  With the rotors as forces (the teams ``moving`` is used with), the
+    hover force along world z still balances gravity; an actuated team's thrust would turn with it.
     """
     import time
 

@@ -396,7 +396,7 @@ class FormationController:
 
         Call right after :meth:`reset`.  ``p, v, euler, euler_rate`` (N, 3) are the buffers a
         compiled loop measures into; ``times`` the times of all the steps it will take (σ(t) of
-        the compensators is taken per step from them, by :meth:`.Compensator.sigma` itself).
+        the compensators is taken for every step from them, by :meth:`.Compensator.sigmas`, σ(t) of each).
         None for a configuration the chains do not cover (not :attr:`fused`: a policy that is
         not affine, an exploration input, a reference override; or an RK4 observer).
         """

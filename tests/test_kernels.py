@@ -184,6 +184,23 @@ def test_measured_rates_from_the_quaternion_invert_W_and_keep_the_angles():
     assert not np.array_equal(out[3], from_angles)  # the two forms round apart: this test sees the quaternion form
 
 
+def test_measured_rates_at_gimbal_lock_are_nan_and_fail_the_screen():
+    """At exact gimbal lock (pitch 90°, ``a = b = 0`` in the quaternion) the rates are undefined:
+    NaN, which the screen rejects, with no division error out of the kernel; the angles stay finite."""
+    from quadsim.sim.kernels import free_joints_to_state, screened_free_joints
+    from quadsim.sim.plants.base import screen_limits
+
+    qpos = np.array([0.0, 0.0, 1.0, 0.5, 0.5, 0.5, -0.5])  # 2(wx + yz) = 0 and 1 − 2(x² + y²) = 0
+    qvel = np.array([0.0, 0.0, 0.0, 0.1, 0.2, 0.3])
+    adr = np.zeros(1, dtype=np.int64)
+    out = [np.empty((1, 3)) for _ in range(4)]
+    free_joints_to_state(*out, qpos, qvel, adr, adr)
+    assert np.isfinite(out[2]).all() and abs(out[2][0, 1]) == pytest.approx(np.pi / 2)
+    assert np.isnan(out[3]).all()
+    limits = screen_limits(**SANE_BOUNDS)
+    assert screened_free_joints(*out, qpos, qvel, adr, adr, np.zeros(8, dtype=np.int32), *limits) is False
+
+
 def test_screened_free_joints_measures_as_before_and_screens_warnings_and_bounds():
     """The plant's one call per step: the same state as free_joints_to_state, True only with no
     MuJoCo warning counted and every component within surely_sane's limits."""

@@ -229,7 +229,7 @@ def test_the_constraint_stage_is_skipped_only_where_nothing_could_make_a_constra
     for a, b in zip(fly_free(bare, 300, 2), fly_free(solved, 300, 2)):
         np.testing.assert_array_equal(a, b)
     assert not build_team(AIRFRAMES["paper_quad"], 3, contacts=True, actuators=False).model.opt.disableflags & off
-    from quadsim.sim.team import has_constraints
+    from quadsim.sim.team import CONSTRAINT_SOURCES, has_constraints
 
     def model(body: str, extra: str = "") -> mujoco.MjModel:
         return mujoco.MjModel.from_xml_string(
@@ -242,6 +242,19 @@ def test_the_constraint_stage_is_skipped_only_where_nothing_could_make_a_constra
     assert has_constraints(model('<body><joint type="hinge" frictionloss="0.1"/><geom size="0.1"/></body>'))
     assert has_constraints(model(free + '<body name="b" pos="1 0 0"><freejoint/><geom size="0.1"/></body>',
                                  '<equality><weld body1="a" body2="b"/></equality>'))
+    rope = '<site name="anchor" pos="0 0 2"/><site name="post" pos="0.5 0 2.2"/>' + free.replace("</body>", '<site name="hook"/></body>')
+
+    def tendon(attributes: str = "", post: str = "") -> str:
+        sites = f'<site site="anchor"/><site site="post" {post}/><site site="hook"/>'
+        return f'<tendon><spatial name="rope" stiffness="100" springlength="0.5" {attributes}>{sites}</spatial></tendon>'
+
+    assert not has_constraints(model(rope, tendon()))
+    assert has_constraints(model(rope, tendon('limited="true" range="0 1"')))
+    assert has_constraints(model(rope, tendon('frictionloss="0.1"')))
+    assert has_constraints(model(rope, tendon(post='capstan="0.5"')))
+    # every constraint type MuJoCo knows has its source checked: a new one fails here until it is
+    names = {name for name in dir(mujoco.mjtConstraint) if name.startswith("mjCNSTR_")}
+    assert names == set(CONSTRAINT_SOURCES), names ^ set(CONSTRAINT_SOURCES)
 
 
 def test_team_xml_loads_back(tmp_path):

@@ -45,14 +45,17 @@ def _euler_rates_of_quat(w, x, y, z, p, q, r):
     (the arguments of ``φ = atan2(a, b)``), so ``cos θ = √(a² + b²)``, ``sin φ = a / cos θ`` and
     ``cos φ = b / cos θ``; ``sin θ = s``, the (clipped) argument of ``θ = asin s``.
 
-    The same rates as :func:`_euler_rates_of` to rounding (a few ulps relative to their size,
-    ``tests/test_kernels.py``) at two thirds of the cost: the two sine-cosine pairs were a third of
-    a measurement.  Singular, as the chart is, at ``cos θ = 0`` (a NaN or an infinity, which the
-    plant's screen rejects).
+    The same rates as :func:`_euler_rates_of` to rounding (up to ~eps / cos² θ of their size,
+    what ``asin``'s rounding becomes there; ``tests/test_kernels.py``), and a measurement costs
+    55–63 % of what it did with the sine-cosine pairs.  Singular, as the chart is, at
+    ``cos θ = 0``: where ``a = b = 0`` exactly the rates are NaN (the angle form gave ~1e15 there),
+    which the plant's screen rejects; near it they are huge, as before.
     """
     a = 2.0 * (w * x + y * z)
     b = 1.0 - 2.0 * (x * x + y * y)
     ct = math.sqrt(a * a + b * b)
+    if ct == 0.0:  # gimbal lock: the rates are undefined (numba would raise on the division)
+        return math.nan, math.nan, math.nan
     sf, cf = a / ct, b / ct
     s = min(max(2.0 * (w * y - z * x), -1.0), 1.0)
     psi_rate = (sf * q + cf * r) / ct

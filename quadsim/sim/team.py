@@ -330,13 +330,30 @@ def compile_physics(xml: str, assets: dict | None = None) -> mujoco.MjModel:
     return model
 
 
+#: MuJoCo's constraint types (``mjtConstraint``) and what makes each, as :func:`has_constraints` checks them;
+#: ``tests/test_team_build.py`` fails if MuJoCo gains a type that is not here.
+CONSTRAINT_SOURCES = {
+    "mjCNSTR_EQUALITY": "an equality",
+    "mjCNSTR_FRICTION_DOF": "dry friction on a dof (frictionloss)",
+    "mjCNSTR_FRICTION_TENDON": "dry friction on a tendon (frictionloss)",
+    "mjCNSTR_FRICTION_CAPSTAN": "capstan friction where a spatial tendon wraps (capstan)",
+    "mjCNSTR_LIMIT_JOINT": "a joint limit",
+    "mjCNSTR_LIMIT_TENDON": "a tendon limit",
+    "mjCNSTR_CONTACT_FRICTIONLESS": "contacts on, or a flex",
+    "mjCNSTR_CONTACT_PYRAMIDAL": "contacts on, or a flex",
+    "mjCNSTR_CONTACT_ELLIPTIC": "contacts on, or a flex",
+}
+
+
 def has_constraints(model: mujoco.MjModel) -> bool:
-    """Whether MuJoCo could make a constraint row: contacts on, an equality, a joint or tendon
-    limit, dry friction on a dof or tendon, or a flex (which makes its own contacts and edges)."""
+    """Whether MuJoCo could make a constraint row (one of :data:`CONSTRAINT_SOURCES`): contacts on,
+    an equality, a joint or tendon limit, dry friction on a dof or tendon, capstan friction on a
+    tendon's wrap, or a flex (which makes its own contacts and edges)."""
     m = model
     return bool(
         not m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT or m.neq or m.jnt_limited.any()
-        or m.tendon_limited.any() or m.dof_frictionloss.any() or m.tendon_frictionloss.any() or m.nflex
+        or m.tendon_limited.any() or m.dof_frictionloss.any() or m.tendon_frictionloss.any()
+        or m.wrap_capstan.any() or m.nflex
     )  # fmt: skip
 
 

@@ -144,7 +144,7 @@ class MujocoPlant(Plant):
             return self._measured
         n = self.n_quads
         state = TeamState(np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)))
-        # quat_to_euler and body_rates_to_euler_rates of the free joints, and the screen of check(), in one compiled call
+        # quat_to_euler of the free joints, their Euler rates (read off the quaternion), and the screen of check(), in one compiled call
         d = self.data
         self._screened = screened_free_joints(
             state.p, state.v, state.euler, state.euler_rate, d.qpos, d.qvel, self._qpos_adr, self._qvel_adr,
