@@ -252,11 +252,11 @@ def effectiveness_chain(
 
 
 @compiled
-def formation_step(k, t, pos, att, eff, has_eff, sigma_pos, sigma_att, position_every, samples0):
-    """Attitude step ``k`` (time ``t``) of :class:`.formation.FormationController` with its chains, in place.
+def formation_step(k, t, pos, att, eff, sigma_pos, sigma_att, position_every, samples0):
+    """Attitude step ``k`` (time ``t``) of a :class:`.formation.FormationController` with the estimator, in place.
 
     ``pos``, ``att`` are the argument tuples of :func:`position_chain` and :func:`attitude_chain`,
-    ``eff`` that of :func:`effectiveness_chain` (used if ``has_eff``), each holding the controller's buffers
+    ``eff`` that of :func:`effectiveness_chain`, each holding the controller's buffers
     (:meth:`.formation.FormationController.compiled_plan`); the slots that change per step are
     set here: ``σ(t_k)`` from ``sigma_pos``/``sigma_att`` (per step), the first step, and for the
     estimator whether an interval lies behind (``k > 0``) and its sample count ``samples0 + k``.
@@ -264,21 +264,20 @@ def formation_step(k, t, pos, att, eff, has_eff, sigma_pos, sigma_att, position_
     writes (``û_next``): ``û`` takes ``û_next`` before each of its steps, as
     :meth:`.formation.FormationController._estimate_step` swaps them.  Returns False when the
     fault-aware allocation was not attainable (the caller then allocates, as the controller does).
+    A controller without the estimator takes :func:`position_attitude_step` alone.
     """
     position_attitude_step(k, pos, att, sigma_pos, sigma_att, position_every)
-    if not has_eff:
-        return True
     return effectiveness_chain(*(eff[:7] + (k > 0,) + eff[8:20] + (samples0 + k,) + eff[21:30] + (t,) + eff[31:]))
 
 
 @compiled
 def position_attitude_step(k, pos, att, sigma_pos, sigma_att, position_every):
-    """:func:`formation_step` without the estimator: the position chain on its steps, the attitude chain.
+    """The attitude step of a controller without the estimator (and the first part of
+    :func:`formation_step`): the position chain on its steps, then the attitude chain.
 
-    A loop whose controller has no estimator calls this instead of :func:`formation_step`, so
-    as not to hand the estimator's ~30 stand-in arrays to a call every step: numba counts a
-    reference to every array of an argument tuple on entry and exit, each an atomic
-    instruction (about 0.3 µs a step for that tuple).
+    Kept apart so that such a controller's loop does not hand the estimator's ~30 stand-in
+    arrays to a call every step: numba counts a reference to every array of an argument tuple on
+    entry and exit, each an atomic instruction (about 0.3 µs a step for that tuple).
     """
     if k % position_every == 0:
         if pos[15] != NO_COMPENSATION:

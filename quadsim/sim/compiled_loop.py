@@ -92,8 +92,8 @@ def _fly(
     Per step, as :func:`quadsim.sim.loop.simulate` and the plant take it: measure the free joints
     (:func:`~quadsim.sim.kernels.screened_free_joints`; from the second step on, a failed screen
     or a bad rotor command stops with :data:`CHECK`, unless ``screen`` is False for this first
-    step); the controller (:func:`~quadsim.controllers.formation_kernels.formation_step`, or its
-    :func:`~quadsim.controllers.formation_kernels.position_attitude_step` without an estimator); the
+    step); the controller (:func:`~quadsim.controllers.formation_kernels.formation_step` with the
+    estimator, :func:`~quadsim.controllers.formation_kernels.position_attitude_step` without); the
     log row (:func:`~quadsim.sim.recorder.record_row`); the observer; then the physics: the
     commands into the rotor forces (:func:`~quadsim.sim.plants.rotor_forces._body_wrench_into`,
     then per physics step the generalised forces and ``mj_step``) or into ``ctrl`` (``mj_step``
@@ -110,7 +110,8 @@ def _fly(
     use_forces, forces, actuators : ``(body_wrench, params, wrench, qfrc, com, no_extra)`` of the rotor
         forces if ``use_forces``, else ``(ctrl, actuator ids (4N,))`` (the other an empty stand-in)
     meas : ``(p, v, euler, euler_rate)`` buffers, which ``ctl``'s tuples hold too
-    ctl : ``(pos, att, eff, has_eff, sigma_pos, sigma_att, position_every, samples0)`` of :func:`formation_step`
+    ctl : ``(pos, att, eff, has_eff, sigma_pos, sigma_att, position_every, samples0)``: :func:`formation_step`'s
+        arguments and ``has_eff``, whether the controller has the estimator
     observer : ``(zeta, is_factored, dense, factored)`` of :func:`~quadsim.controllers.formation_kernels.advance_observer`
     signals : ``(u_p, u_tau, euler_ref, u_hat_position, u_hat_attitude, estimate, detected, level, commands)``:
         ``detected`` and ``level`` float buffers the loop fills from the estimator (``has_eff``); the
@@ -135,7 +136,7 @@ def _fly(
                 return
             screen = True
             if has_eff:
-                attained = formation_step(k, times[k], pos, att, eff, has_eff, sigma_pos, sigma_att, position_every, samples0)
+                attained = formation_step(k, times[k], pos, att, eff, sigma_pos, sigma_att, position_every, samples0)
                 if not attained:
                     io[STEP], io[STATUS] = k, ALLOCATE
                     return
