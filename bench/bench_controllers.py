@@ -31,8 +31,6 @@ from quadsim.sim.team import build_team  # noqa: E402
 CONTROLLERS = ("ftc", "ftc_practical", "realloc", "model_based", "nominal")
 
 
-
-
 def bare_rate(scenario, seconds: float, repeats: int) -> float:
     """Simulated seconds per wall second of ``mj_step`` alone on the scenario's team at hover commands."""
     ph = scenario.physics

@@ -35,8 +35,6 @@ HOLD = 5  # physics steps per attitude step: 1 kHz / 200 Hz
 CONTROLLERS = ("model_based", "ftc", "ftc_practical", "realloc")
 
 
-
-
 def flying_plant(n: int, model: str, backend: str) -> tuple[PaperPlant, TeamState, np.ndarray]:
     """A plant with N quadrotors, a start tilted and turning, and rotor commands a little off hover."""
     rng = np.random.default_rng(0)

@@ -65,8 +65,6 @@ def synthetic_run(run_dir: Path) -> Path:
     return run_dir
 
 
-
-
 def gl_renderer(model: mujoco.MjModel) -> str:
     """The OpenGL renderer string (e.g. Mesa llvmpipe: software rendering on the CPU)."""
     with mujoco.Renderer(model, 16, 16):
@@ -105,9 +103,7 @@ def bench_size(run_dir: Path, team: Team, log: RunLog, width: int, height: int) 
     The stages are timed frame by frame, interleaved, and summarised by their medians,
     which a burst of other work on the machine does not move.
     """
-    whole_s = best_seconds(
-        lambda: render_run(run_dir, out=run_dir / "video.mp4", width=width, height=height, fps=FPS, progress=False)
-    )
+    whole_s = best_seconds(lambda: render_run(run_dir, out=run_dir / "video.mp4", width=width, height=height, fps=FPS, progress=False))
     with RunRenderer(team, log, "follow", width, height, FPS) as frames:
         n = len(frames)
         frames.render(0)  # the first frame compiles llvmpipe's shaders

@@ -58,8 +58,12 @@ def rate(workers: int, sweep: dict, repeats: int) -> tuple[float, float, float]:
 
     start = time.perf_counter()
     cluster = LocalCluster(
-        n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-        silence_logs=logging.ERROR, env={"MUJOCO_GL": os.environ["MUJOCO_GL"]},
+        n_workers=workers,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        silence_logs=logging.ERROR,
+        env={"MUJOCO_GL": os.environ["MUJOCO_GL"]},
     )
     client = Client(cluster)
     client.run(_warm)
@@ -107,7 +111,9 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=4.0, help="simulated seconds per point")
     ap.add_argument("--repeats", type=int, default=1, help="sweeps per cluster; the best rate counts")
     ap.add_argument(
-        "--no-control", dest="control", action="store_false",
+        "--no-control",
+        dest="control",
+        action="store_false",
         help="skip the control: the same flights in 1 and 2 plain processes, the machine's own scaling",
     )
     args = ap.parse_args()

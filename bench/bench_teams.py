@@ -134,8 +134,6 @@ def duration_for(n: int) -> float:
     return 10.0 if n <= 30 else 4.0 if n <= 100 else 2.0
 
 
-
-
 def build_time(n: int, actuators: bool, repeats: int = 3) -> float:
     best = np.inf
     for _ in range(repeats):

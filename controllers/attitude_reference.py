@@ -28,9 +28,7 @@ def paper_attitude_reference(u_p: np.ndarray, euler: np.ndarray) -> tuple[np.nda
     u_z = u_p[:, 2] / np.cos(theta) / np.cos(phi)
     u_z = np.where(np.abs(u_z) < _MIN_THRUST, _MIN_THRUST, u_z)
     phi_r = np.arcsin(np.clip((np.cos(phi) * np.sin(theta) * np.sin(psi) - u_p[:, 1] / u_z) / np.cos(psi), -1.0, 1.0))
-    theta_r = np.arcsin(
-        np.clip((u_p[:, 0] / u_z - np.sin(phi) * np.sin(psi)) / np.cos(psi) / np.cos(phi), -1.0, 1.0)
-    )
+    theta_r = np.arcsin(np.clip((u_p[:, 0] / u_z - np.sin(phi) * np.sin(psi)) / np.cos(psi) / np.cos(phi), -1.0, 1.0))
     return u_z, phi_r, theta_r
 
 

@@ -57,12 +57,10 @@ class PolynomialBasis:
         self.degrees = tuple(sorted({int(d) for d in degrees}))
         # One (n_features_d, d) array of state indices per degree: a monomial of
         # degree d is the product of the d state components it lists.
-        self._index_tuples = [self._index_tuples_of_degree(self.n_states, d)
-                              for d in self.degrees]
-        self.exponents = np.concatenate([
-            np.stack([np.bincount(row, minlength=self.n_states) for row in idx])
-            for idx in self._index_tuples
-        ]).astype(int)
+        self._index_tuples = [self._index_tuples_of_degree(self.n_states, d) for d in self.degrees]
+        self.exponents = np.concatenate(
+            [np.stack([np.bincount(row, minlength=self.n_states) for row in idx]) for idx in self._index_tuples]
+        ).astype(int)
         self.n_features = int(self.exponents.shape[0])
 
     @staticmethod
@@ -86,10 +84,8 @@ class PolynomialBasis:
         """
         X = np.asarray(X, dtype=float)
         if X.ndim == 0 or X.shape[-1] != self.n_states:
-            raise ValueError(
-                f"expected states with last dimension {self.n_states}, got shape {X.shape}")
-        return np.concatenate([self._monomials(X, idx) for idx in self._index_tuples],
-                              axis=-1)
+            raise ValueError(f"expected states with last dimension {self.n_states}, got shape {X.shape}")
+        return np.concatenate([self._monomials(X, idx) for idx in self._index_tuples], axis=-1)
 
     @staticmethod
     def _monomials(X: np.ndarray, idx: np.ndarray) -> np.ndarray:
@@ -149,5 +145,4 @@ class PolynomialBasis:
         return hash((self.n_states, self.degrees))
 
     def __repr__(self) -> str:
-        return (f"PolynomialBasis(n_states={self.n_states}, degrees={self.degrees}, "
-                f"n_features={self.n_features})")
+        return f"PolynomialBasis(n_states={self.n_states}, degrees={self.degrees}, n_features={self.n_features})"

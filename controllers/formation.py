@@ -180,9 +180,7 @@ class FormationController:
         # a near-perfect fit (noiseless simulation) from being trusted beyond the model's fidelity
         hover_scale = np.abs(e.B).sum(axis=2) * np.mean(self.config.hover_command) / 4.0
         sigma = np.maximum(np.asarray(e.residual_std, dtype=float), 0.01 * hover_scale)
-        self.estimator = EffectivenessEstimator(
-            e.B, e.offset, e.forgetting_time, self.config.attitude_period, residual_std=sigma
-        )
+        self.estimator = EffectivenessEstimator(e.B, e.offset, e.forgetting_time, self.config.attitude_period, residual_std=sigma)
         self.detector = FaultDetector(self.n, e.threshold, e.dwell, e.release_ratio)
         self._outputs, self._weight = np.empty((self.n, 4)), np.empty(self.n)
 

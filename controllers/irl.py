@@ -91,13 +91,11 @@ class IntervalData:
     alpha: float
 
     def __post_init__(self) -> None:
-        for name in ("critic_start", "critic_end", "discount", "state_cost",
-                     "psi_psi", "psi_u"):
+        for name in ("critic_start", "critic_end", "discount", "state_cost", "psi_psi", "psi_u"):
             setattr(self, name, np.asarray(getattr(self, name), dtype=float))
         self.alpha = float(self.alpha)
         if self.critic_start.ndim != 2 or self.psi_psi.ndim != 3 or self.psi_u.ndim != 3:
-            raise ValueError("IntervalData needs critic_start (K, n_phi), psi_psi "
-                             "(K, n_psi, n_psi) and psi_u (K, n_psi, m)")
+            raise ValueError("IntervalData needs critic_start (K, n_phi), psi_psi (K, n_psi, n_psi) and psi_u (K, n_psi, m)")
         K, n_phi = self.critic_start.shape
         n_psi, m = self.psi_psi.shape[2], self.psi_u.shape[2]
         expected = {
@@ -109,8 +107,9 @@ class IntervalData:
         }
         for name, shape in expected.items():
             if getattr(self, name).shape != shape:
-                raise ValueError(f"IntervalData.{name} has shape {getattr(self, name).shape}, "
-                                 f"expected {shape} (K intervals, n_phi, n_psi, m)")
+                raise ValueError(
+                    f"IntervalData.{name} has shape {getattr(self, name).shape}, expected {shape} (K intervals, n_phi, n_psi, m)"
+                )
         if self.alpha < 0:
             raise ValueError(f"alpha must be >= 0, got {self.alpha}")
 
@@ -137,8 +136,13 @@ class IntervalData:
     def select(self, index: Any) -> "IntervalData":
         """The intervals ``index`` (an index array or a boolean mask) as their own data set."""
         return IntervalData(
-            critic_start=self.critic_start[index], critic_end=self.critic_end[index], discount=self.discount[index],
-            state_cost=self.state_cost[index], psi_psi=self.psi_psi[index], psi_u=self.psi_u[index], alpha=self.alpha,
+            critic_start=self.critic_start[index],
+            critic_end=self.critic_end[index],
+            discount=self.discount[index],
+            state_cost=self.state_cost[index],
+            psi_psi=self.psi_psi[index],
+            psi_u=self.psi_u[index],
+            alpha=self.alpha,
         )
 
     @classmethod
@@ -160,30 +164,33 @@ class IntervalData:
         first = parts[0]
         for part in parts[1:]:
             if not np.isclose(part.alpha, first.alpha, rtol=1e-12, atol=0.0):
-                raise ValueError(f"cannot concatenate data with alpha {first.alpha} "
-                                 f"and {part.alpha}")
-            if (part.n_critic, part.n_actor, part.n_inputs) != (
-                    first.n_critic, first.n_actor, first.n_inputs):
+                raise ValueError(f"cannot concatenate data with alpha {first.alpha} and {part.alpha}")
+            if (part.n_critic, part.n_actor, part.n_inputs) != (first.n_critic, first.n_actor, first.n_inputs):
                 raise ValueError("cannot concatenate data with different bases or inputs")
-        stacked = {name: np.concatenate([getattr(p, name) for p in parts])
-                   for name in ("critic_start", "critic_end", "discount", "state_cost",
-                                "psi_psi", "psi_u")}
+        stacked = {
+            name: np.concatenate([getattr(p, name) for p in parts])
+            for name in ("critic_start", "critic_end", "discount", "state_cost", "psi_psi", "psi_u")
+        }
         return cls(alpha=first.alpha, **stacked)
 
 
-def _validate_samples(X: np.ndarray, U: np.ndarray, sample_time: float, alpha: float,
-                      state_weight: np.ndarray, critic_basis: PolynomialBasis,
-                      actor_basis: PolynomialBasis) -> None:
+def _validate_samples(
+    X: np.ndarray,
+    U: np.ndarray,
+    sample_time: float,
+    alpha: float,
+    state_weight: np.ndarray,
+    critic_basis: PolynomialBasis,
+    actor_basis: PolynomialBasis,
+) -> None:
     """Raise ValueError unless the arguments of :func:`integrate_intervals` fit together."""
     if X.ndim != 3 or X.shape[1] < 2:
         raise ValueError(f"X must have shape (K, S+1, n) with S >= 1, got {X.shape}")
     K, S1, n = X.shape
     if U.ndim != 3 or U.shape[:2] != (K, S1 - 1):
-        raise ValueError(f"U must have shape (K, S, m) = ({K}, {S1 - 1}, m) to match X "
-                         f"{X.shape}, got {U.shape}")
+        raise ValueError(f"U must have shape (K, S, m) = ({K}, {S1 - 1}, m) to match X {X.shape}, got {U.shape}")
     if critic_basis.n_states != n or actor_basis.n_states != n:
-        raise ValueError(f"bases are for {critic_basis.n_states} (critic) and "
-                         f"{actor_basis.n_states} (actor) states, X has {n}")
+        raise ValueError(f"bases are for {critic_basis.n_states} (critic) and {actor_basis.n_states} (actor) states, X has {n}")
     if state_weight.shape != (n, n):
         raise ValueError(f"state_weight must have shape ({n}, {n}), got {state_weight.shape}")
     if not np.allclose(state_weight, state_weight.T, rtol=1e-12, atol=1e-14):
@@ -196,9 +203,9 @@ def _validate_samples(X: np.ndarray, U: np.ndarray, sample_time: float, alpha: f
         raise ValueError("X and U must be finite")
 
 
-def integrate_intervals(X: Any, U: Any, sample_time: float, alpha: float, state_weight: Any,
-                        critic_basis: PolynomialBasis,
-                        actor_basis: PolynomialBasis) -> IntervalData:
+def integrate_intervals(
+    X: Any, U: Any, sample_time: float, alpha: float, state_weight: Any, critic_basis: PolynomialBasis, actor_basis: PolynomialBasis
+) -> IntervalData:
     """Build the integrals of equations (16)/(24) from sampled data.
 
     Parameters
@@ -238,10 +245,10 @@ def integrate_intervals(X: Any, U: Any, sample_time: float, alpha: float, state_
     state_weight = np.asarray(state_weight, dtype=float)
     _validate_samples(X, U, sample_time, alpha, state_weight, critic_basis, actor_basis)
     steps = X.shape[1] - 1
-    weight = np.exp(-alpha * sample_time * np.arange(steps + 1))       # (S+1,)
+    weight = np.exp(-alpha * sample_time * np.arange(steps + 1))  # (S+1,)
     trapezoid = sample_time * weight
     trapezoid[[0, -1]] *= 0.5
-    psi = actor_basis(X)                                               # (K, S+1, n_psi)
+    psi = actor_basis(X)  # (K, S+1, n_psi)
     weighted_psi = weight[:, None] * psi
     step_mean_psi = 0.5 * (weighted_psi[:, :-1] + weighted_psi[:, 1:])  # (K, S, n_psi)
     cost = np.einsum("ksi,ij,ksj->ks", X, state_weight, X)
@@ -297,8 +304,7 @@ class ExcitationError(ValueError):
         Condition number of the column-equilibrated matrix (inf if singular).
     """
 
-    def __init__(self, rank: int, n_unknowns: int, condition_number: float,
-                 n_equations: int, max_condition: float) -> None:
+    def __init__(self, rank: int, n_unknowns: int, condition_number: float, n_equations: int, max_condition: float) -> None:
         self.rank = int(rank)
         self.n_unknowns = int(n_unknowns)
         self.condition_number = float(condition_number)
@@ -309,7 +315,8 @@ class ExcitationError(ValueError):
             f"intervals (at least {self.n_unknowns}, preferably several times more), use a "
             f"richer exploration signal (a sum of many sinusoids with random frequencies on "
             f"every input), and excite the reference part of the state (vary the "
-            f"reference's motion during learning).")
+            f"reference's motion during learning)."
+        )
 
 
 # Every column of the LS matrix is a difference (``gamma phi_end - phi_start``,
@@ -321,8 +328,7 @@ class ExcitationError(ValueError):
 _CANCELLATION_RTOL = 1e-12
 
 
-def _policy_iteration_system(data: IntervalData, R: np.ndarray, W_actor: np.ndarray
-                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _policy_iteration_system(data: IntervalData, R: np.ndarray, W_actor: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Least-squares system of iteration ``n`` (one row per interval).
 
     Unknowns are ``[W_c, vec(W_a^{n+1})]`` with ``vec`` in row-major order.
@@ -330,20 +336,17 @@ def _policy_iteration_system(data: IntervalData, R: np.ndarray, W_actor: np.ndar
     """
     critic_rows = data.discount[:, None] * data.critic_end - data.critic_start
     critic_terms = data.discount[:, None] * np.abs(data.critic_end) + np.abs(data.critic_start)
-    exploration = (data.psi_u - data.psi_psi @ W_actor) @ R           # (I_pu - I_pp W^n) R
+    exploration = (data.psi_u - data.psi_psi @ W_actor) @ R  # (I_pu - I_pp W^n) R
     exploration_terms = (np.abs(data.psi_u) + np.abs(data.psi_psi) @ np.abs(W_actor)) @ np.abs(R)
     K = data.n_intervals
     A = np.hstack([critic_rows, 2.0 * exploration.reshape(K, -1)])
-    term_norms = np.linalg.norm(
-        np.hstack([critic_terms, 2.0 * exploration_terms.reshape(K, -1)]), axis=0)
-    cancellation = np.divide(np.linalg.norm(A, axis=0), term_norms,
-                             out=np.zeros(A.shape[1]), where=term_norms > 0)
+    term_norms = np.linalg.norm(np.hstack([critic_terms, 2.0 * exploration_terms.reshape(K, -1)]), axis=0)
+    cancellation = np.divide(np.linalg.norm(A, axis=0), term_norms, out=np.zeros(A.shape[1]), where=term_norms > 0)
     policy_cost = np.einsum("kij,ij->k", data.psi_psi, W_actor @ R @ W_actor.T)
     return A, -(data.state_cost + policy_cost), cancellation
 
 
-def _equilibrated_lstsq(A: np.ndarray, b: np.ndarray, noise: np.ndarray
-                        ) -> tuple[np.ndarray, int, float]:
+def _equilibrated_lstsq(A: np.ndarray, b: np.ndarray, noise: np.ndarray) -> tuple[np.ndarray, int, float]:
     """Solve ``min |A x - b|`` after scaling every column of ``A`` to unit norm.
 
     Columns flagged in ``noise`` are zeroed first.  Returns the solution, the
@@ -366,12 +369,12 @@ def _validate_problem(data: IntervalData, R: np.ndarray, W_actor: np.ndarray) ->
     if not np.allclose(R, R.T, rtol=1e-12, atol=1e-14) or np.any(np.linalg.eigvalsh(R) <= 0):
         raise ValueError("R must be symmetric positive definite")
     if W_actor.shape != (data.n_actor, m):
-        raise ValueError(f"initial_actor must have shape ({data.n_actor}, {m}), "
-                         f"got {W_actor.shape}")
+        raise ValueError(f"initial_actor must have shape ({data.n_actor}, {m}), got {W_actor.shape}")
 
 
-def solve_off_policy_irl(data: IntervalData, R: Any, initial_actor: Any, tol: float = 1e-8,
-                         max_iter: int = 30, max_condition: float = 1e10) -> IRLResult:
+def solve_off_policy_irl(
+    data: IntervalData, R: Any, initial_actor: Any, tol: float = 1e-8, max_iter: int = 30, max_condition: float = 1e10
+) -> IRLResult:
     """Off-policy policy iteration, equations (16)/(24) with decision E5 of docs/decisions.md.
 
     At iteration ``n`` the critic ``W_c`` of ``V^n`` and the improved actor
@@ -420,12 +423,11 @@ def solve_off_policy_irl(data: IntervalData, R: Any, initial_actor: Any, tol: fl
         A, b, cancellation = _policy_iteration_system(data, R, W_actor)
         theta, rank, condition = _equilibrated_lstsq(A, b, cancellation <= _CANCELLATION_RTOL)
         if rank < n_unknowns or condition > max_condition:
-            raise ExcitationError(rank, n_unknowns, condition, data.n_intervals,
-                                  max_condition)
+            raise ExcitationError(rank, n_unknowns, condition, data.n_intervals, max_condition)
         residuals.append(float(np.sqrt(np.mean((A @ theta - b) ** 2))))
-        W_next = theta[data.n_critic:].reshape(W_actor.shape)
+        W_next = theta[data.n_critic :].reshape(W_actor.shape)
         changes.append(float(np.max(np.abs(W_next - W_actor))))
-        result.critic_weights.append(theta[:data.n_critic])
+        result.critic_weights.append(theta[: data.n_critic])
         result.actor_weights.append(W_next)
         W_actor = W_next
         if changes[-1] < tol * max(1.0, float(np.max(np.abs(W_next)))):

@@ -92,7 +92,6 @@ def measured_outputs_into(out, rate_weight, v_prev, v, euler_prev, euler, rate_p
         rate_weight[i] = 1.0 / (1.0 + (wx * wx + wy * wy + wz * wz) / (rate_scale * rate_scale))
 
 
-
 @compiled
 def _solve_small(A, B):
     """Solve ``A X = B`` in place (``B`` becomes ``X``) by Gaussian elimination with partial pivoting.
@@ -123,6 +122,7 @@ def _solve_small(A, B):
             for r in range(c + 1, n):
                 acc -= A[c, r] * B[r, j]
             B[c, j] = acc / A[c, c]
+
 
 @compiled
 def rls_update(rho, P, resid_var, Bw, cw, sigma, y, u, weight, samples, lam, rho_min, rho_max, p_min, p_max):

@@ -130,7 +130,6 @@ class ObserverIntegrator:
         return zeta
 
 
-
 @dataclass(frozen=True)
 class FactoredTransition:
     """One observer period of a large sparse team, in factors (:meth:`of`)::

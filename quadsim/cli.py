@@ -80,8 +80,15 @@ def cmd_compare(args) -> int:
     scenario = _load(args)
     out = _out_dir(args, scenario, "compare")
     report = compare(
-        scenario, _csv(args.controllers), _csv(args.plants), out, progress=not args.quiet, cache=_cache(args),
-        threshold=args.threshold, workers=args.workers, scheduler=args.scheduler,
+        scenario,
+        _csv(args.controllers),
+        _csv(args.plants),
+        out,
+        progress=not args.quiet,
+        cache=_cache(args),
+        threshold=args.threshold,
+        workers=args.workers,
+        scheduler=args.scheduler,
     )
     print(comparison_table(report))
     print(f"outputs in {out}/")
@@ -125,9 +132,7 @@ def cmd_sweep(args) -> int:
     from quadsim.experiments.sweep import find_sweep, run_sweep
 
     out = Path(args.out) if args.out else Path("runs") / f"{find_sweep(args.sweep).stem}_sweep"
-    summary = run_sweep(
-        args.sweep, out, workers=args.workers, scheduler=args.scheduler, progress=not args.quiet, cache=_cache(args)
-    )
+    summary = run_sweep(args.sweep, out, workers=args.workers, scheduler=args.scheduler, progress=not args.quiet, cache=_cache(args))
     print(summary["summary"])
     print(f"outputs in {out}/ (sweep.md, results.parquet, results.csv, figures/; one row per point in points/)")
     return EXIT_ERROR if summary["interrupted"] or summary["failed"] else EXIT_OK
@@ -137,9 +142,7 @@ def _render(run_dir: Path, out, camera, width, height, fps, progress: bool, qual
     from quadsim.output.render import RenderBackendError, render_run
 
     try:
-        path = render_run(
-            run_dir, out=out, camera=camera, width=width, height=height, fps=fps, progress=progress, quality=quality
-        )
+        path = render_run(run_dir, out=out, camera=camera, width=width, height=height, fps=fps, progress=progress, quality=quality)
     except RenderBackendError as exc:
         _err(str(exc))
         return EXIT_RENDER
@@ -166,9 +169,7 @@ def cmd_render(args) -> int:
             _err(f"{run_dir}: not a run directory (no {needed})")
             return EXIT_BAD_INPUT
     try:
-        return _render(
-            run_dir, args.out, args.camera, args.width, args.height, args.fps, progress=not args.quiet, quality=args.quality
-        )
+        return _render(run_dir, args.out, args.camera, args.width, args.height, args.fps, progress=not args.quiet, quality=args.quality)
     except (ValueError, KeyError, zipfile.BadZipFile) as exc:  # bad camera/size/fps, or a damaged log
         _err(f"{run_dir}: {exc}")
         return EXIT_BAD_INPUT
@@ -222,28 +223,36 @@ def build_parser() -> argparse.ArgumentParser:
 
     def parallel_args(sp, what: str, note: str = ""):
         sp.add_argument(
-            "--workers", type=int, default=None, metavar="N",
+            "--workers",
+            type=int,
+            default=None,
+            metavar="N",
             help=f"worker processes of the embedded Dask cluster, one thread each, flying the {what} "
             "(default: one per core; 0: in this process, no Dask)",
         )
         sp.add_argument(
-            "--scheduler", default=None, metavar="ADDRESS",
-            help="address of a running `dask scheduler` (tcp://host:8786) to use instead of an embedded cluster "
-            f"(--workers ignored){note}",
+            "--scheduler",
+            default=None,
+            metavar="ADDRESS",
+            help=f"address of a running `dask scheduler` (tcp://host:8786) to use instead of an embedded cluster (--workers ignored){note}",
         )
 
     def scenario_args(sp, learns: bool = True):
         sp.add_argument("scenario", help="scenario YAML file, or the name of a shipped scenario (see `quadsim scenarios`)")
         sp.add_argument("--out", help="output folder (default: runs/<scenario name>[_<command>] in the working folder)")
         sp.add_argument(
-            "--set", action="append", default=[], metavar="KEY.PATH=VALUE",
+            "--set",
+            action="append",
+            default=[],
+            metavar="KEY.PATH=VALUE",
             help="override a field (the value is YAML; sibling defaults are kept); repeatable",
         )
         sp.add_argument("--quiet", action="store_true", help="no progress bars")
         if learns:
             sp.add_argument("--no-cache", action="store_true", help="learn afresh: neither read nor write the policy cache")
             sp.add_argument(
-                "--cache-dir", default=None,
+                "--cache-dir",
+                default=None,
                 help="policy cache folder (default: $QUADSIM_CACHE_DIR, else ~/.cache/quadsim/policies)",
             )
 
@@ -254,9 +263,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp = add("learn", "learn the position and attitude policies from flight data (off-policy IRL)", cmd_learn)
     scenario_args(sp)
 
-    sp = add(
-        "compare", "fly several controllers on several plants under the scenario's faults (in parallel on Dask)", cmd_compare
-    )
+    sp = add("compare", "fly several controllers on several plants under the scenario's faults (in parallel on Dask)", cmd_compare)
     scenario_args(sp)
     sp.add_argument(
         "--controllers", default="ftc,ftc_practical,nominal,model_based,realloc,ftc_realloc", help="comma-separated controller names"
@@ -268,7 +275,8 @@ def build_parser() -> argparse.ArgumentParser:
     parallel_args(sp, "runs", note="; each run's directory is written by its worker, so the workers must see --out")
 
     sp = add(
-        "envelope", "sweep one rotor's effectiveness: down to which level does each controller hold? (in parallel on Dask)",
+        "envelope",
+        "sweep one rotor's effectiveness: down to which level does each controller hold? (in parallel on Dask)",
         cmd_envelope,
     )
     scenario_args(sp)
@@ -277,9 +285,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--quad", type=int, default=1, help="faulty quadrotor (1-based)")
     sp.add_argument("--rotor", type=int, default=1, help="faulty rotor (1-4)")
     sp.add_argument("--levels", default=None, help="comma-separated effectiveness values (default: 1.0, 0.9, ..., 0.1, 0.05)")
-    sp.add_argument(
-        "--threshold", type=float, default=0.2, help="a level passes at or below this worst post-fault RMS error [m]"
-    )
+    sp.add_argument("--threshold", type=float, default=0.2, help="a level passes at or below this worst post-fault RMS error [m]")
     parallel_args(sp, "runs")
 
     sp = add(
@@ -293,9 +299,7 @@ def build_parser() -> argparse.ArgumentParser:
     parallel_args(sp, "points")
     sp.add_argument("--quiet", action="store_true", help="no progress bars")
     sp.add_argument("--no-cache", action="store_true", help="learn afresh: neither read nor write the policy cache")
-    sp.add_argument(
-        "--cache-dir", default=None, help="policy cache folder (default: $QUADSIM_CACHE_DIR, else ~/.cache/quadsim/policies)"
-    )
+    sp.add_argument("--cache-dir", default=None, help="policy cache folder (default: $QUADSIM_CACHE_DIR, else ~/.cache/quadsim/policies)")
 
     sp = add(
         "validate",

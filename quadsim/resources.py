@@ -44,7 +44,7 @@ def resolve_model_path(name: str | Path, base_dir: Path | None = None) -> Path:
     if first.is_file():
         return first
     text = path.as_posix()
-    shipped = models_dir() / (text[len(MODELS_PREFIX):] if text.startswith(MODELS_PREFIX) else text)
+    shipped = models_dir() / (text[len(MODELS_PREFIX) :] if text.startswith(MODELS_PREFIX) else text)
     return shipped if shipped.is_file() else first
 
 

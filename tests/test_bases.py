@@ -13,7 +13,7 @@ from quadsim.controllers.bases import PolynomialBasis
 
 def direct_monomials(X: np.ndarray, exponents: np.ndarray) -> np.ndarray:
     """Reference evaluation: prod_i x_i^{e_i}, one feature at a time."""
-    return np.stack([np.prod(X ** e, axis=-1) for e in exponents], axis=-1)
+    return np.stack([np.prod(X**e, axis=-1) for e in exponents], axis=-1)
 
 
 @pytest.mark.parametrize("n", [1, 2, 3, 6, 12])
@@ -34,8 +34,7 @@ def test_quadratic_count_and_mixed_degrees():
 
 def test_ordering():
     basis = PolynomialBasis(3, (0, 1, 2))
-    expected = [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1],
-                [2, 0, 0], [1, 1, 0], [1, 0, 1], [0, 2, 0], [0, 1, 1], [0, 0, 2]]
+    expected = [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [2, 0, 0], [1, 1, 0], [1, 0, 1], [0, 2, 0], [0, 1, 1], [0, 0, 2]]
     np.testing.assert_array_equal(basis.exponents, expected)
     cubic = PolynomialBasis(3, (3,))
     order = [tuple(np.repeat(np.arange(3), e)) for e in cubic.exponents]
@@ -49,8 +48,7 @@ def test_values_match_direct_product_of_powers(degrees):
     basis = PolynomialBasis(4, degrees)
     values = basis(X)
     assert values.shape == (5, 7, basis.n_features)
-    np.testing.assert_allclose(values, direct_monomials(X, basis.exponents),
-                               rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(values, direct_monomials(X, basis.exponents), rtol=1e-13, atol=1e-15)
     np.testing.assert_allclose(basis(X[0, 0]), values[0, 0], rtol=0, atol=0)
 
 

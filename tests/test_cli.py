@@ -30,10 +30,24 @@ REQUIRED_METRICS = (
     "wall_time_s real_time_factor"
 ).split()
 T_S = 0.25  # fault time of the good run: early, while the observer still errs by ~1e-2 m
-GOOD = ["--quiet", "--set", "controller.policy=model", "--set", "duration=3",
-        "--set", f"faults=[{{quad: 1, rotor: 1, effectiveness: 0.8, time: {T_S}}}]"]
-DIVERGING = ["--quiet", "--set", "controller.name=model_based", "--set", "duration=3",
-             "--set", "faults=[{quad: 2, rotor: 1, effectiveness: 0.05, time: 0.5}]"]
+GOOD = [
+    "--quiet",
+    "--set",
+    "controller.policy=model",
+    "--set",
+    "duration=3",
+    "--set",
+    f"faults=[{{quad: 1, rotor: 1, effectiveness: 0.8, time: {T_S}}}]",
+]
+DIVERGING = [
+    "--quiet",
+    "--set",
+    "controller.name=model_based",
+    "--set",
+    "duration=3",
+    "--set",
+    "faults=[{quad: 2, rotor: 1, effectiveness: 0.05, time: 0.5}]",
+]
 
 
 def true_reference(t, leader0):
@@ -74,7 +88,10 @@ def test_bad_input_exit_code_of_the_process(tmp_path):
     out = tmp_path / "out"
     proc = subprocess.run(
         [sys.executable, "-m", "quadsim.cli", "run", PAPER, "--out", str(out), "--set", "plant=gazebo"],
-        capture_output=True, text=True, cwd=REPO, timeout=120,
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=120,
     )
     assert proc.returncode == 2, proc.stderr
     assert "plant" in proc.stderr and PAPER in proc.stderr and not out.exists()
@@ -82,8 +99,23 @@ def test_bad_input_exit_code_of_the_process(tmp_path):
 
 def test_singular_input_weight_exits_2(tmp_path, capsys):
     out = tmp_path / "out"
-    rc = main(["run", PAPER, "--out", str(out), "--quiet", "--set", "controller.policy=model", "--set", "duration=1",
-               "--set", "faults=[]", "--set", "controller.position.R=[0, 1, 1]"])
+    rc = main(
+        [
+            "run",
+            PAPER,
+            "--out",
+            str(out),
+            "--quiet",
+            "--set",
+            "controller.policy=model",
+            "--set",
+            "duration=1",
+            "--set",
+            "faults=[]",
+            "--set",
+            "controller.position.R=[0, 1, 1]",
+        ]
+    )
     assert rc == 2 and "controller.position.R" in capsys.readouterr().err and not out.exists()
 
 

@@ -455,9 +455,7 @@ def test_literal_gravity_puts_hover_through_the_law():
     ctrl.reset(zeta0=zeta)
     ctrl.step(0.0, _zero_error_measurement(zeta), np.zeros(6))
     u_star = np.tile([0.0, 0.0, HOVER], (2, 1))
-    np.testing.assert_allclose(
-        ctrl.signals["u_p"], compensated_input(u_star, np.ones(3), np.full(2, 0.1), 1.0), rtol=1e-15
-    )
+    np.testing.assert_allclose(ctrl.signals["u_p"], compensated_input(u_star, np.ones(3), np.full(2, 0.1), 1.0), rtol=1e-15)
     by_hand = HOVER / 2 + 0.01 * HOVER / (HOVER * 0.1 + 1.0)
     np.testing.assert_allclose(ctrl.signals["u_p"][:, 2], by_hand, rtol=1e-14)
     np.testing.assert_allclose(ctrl.signals["u_p"][:, :2], 0.0, atol=0)

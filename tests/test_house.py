@@ -145,6 +145,7 @@ def test_every_learning_source_file_changes_the_key(load_paper):
     targets = sources + learning_key_module.model_files(scenario)
     assert resources.arena_path() in targets
     for target in targets:
+
         def read(path, target=target):
             data = path.read_bytes()
             return data + b"\n# edited" if path == target else data
@@ -196,7 +197,10 @@ def test_importing_quadsim_sets_nothing():
     assert out.stdout.split() == ["None", "None"]
     bare = subprocess.run(
         [sys.executable, "-c", "import sys, quadsim; print(sorted(m for m in sys.modules if m.startswith('quadsim')))"],
-        env=env, capture_output=True, text=True, timeout=60,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert bare.stdout.strip() == "['quadsim']", bare.stdout + bare.stderr
 

@@ -38,17 +38,46 @@ MODULE_FILES = sorted(CONTROLLERS.glob("*.py"))
 FORBIDDEN_ROOTS = {"quadsim", "mujoco", "dm_control"}
 #: What the learner and the controller may import: numerics and pure-language helpers.
 ALLOWED_ROOTS = {
-    "__future__", "numpy", "scipy", "numba", "controllers",
-    "dataclasses", "typing", "itertools", "math", "functools", "collections", "abc", "enum", "numbers", "warnings",
-    "hashlib", "types",  # jit.py's cache key: digests of code objects, nothing read from disk
+    "__future__",
+    "numpy",
+    "scipy",
+    "numba",
+    "controllers",
+    "dataclasses",
+    "typing",
+    "itertools",
+    "math",
+    "functools",
+    "collections",
+    "abc",
+    "enum",
+    "numbers",
+    "warnings",
+    "hashlib",
+    "types",  # jit.py's cache key: digests of code objects, nothing read from disk
 }
 #: Calls that import by name or run code from strings.
 DYNAMIC_NAMES = {"__import__", "exec", "eval", "compile"}
 #: Names that read or write files when called, bare or as attributes (np.load, Path.read_text, io.open…).
 FILE_NAMES = {
-    "open", "load", "loadtxt", "genfromtxt", "fromfile", "memmap", "read_text", "read_bytes", "readlines",
-    "save", "savez", "savez_compressed", "savetxt", "tofile", "write_text", "write_bytes",
-    "import_module", "exec_module",
+    "open",
+    "load",
+    "loadtxt",
+    "genfromtxt",
+    "fromfile",
+    "memmap",
+    "read_text",
+    "read_bytes",
+    "readlines",
+    "save",
+    "savez",
+    "savez_compressed",
+    "savetxt",
+    "tofile",
+    "write_text",
+    "write_bytes",
+    "import_module",
+    "exec_module",
 }
 
 
@@ -245,9 +274,7 @@ CHILD = textwrap.dedent(
 @pytest.fixture(scope="module")
 def child_report():
     modules = ["quadsim.controllers"] + [f"quadsim.controllers.{p.stem}" for p in MODULE_FILES if p.stem != "__init__"]
-    proc = subprocess.run(
-        [sys.executable, "-c", CHILD, *modules], cwd=REPO, capture_output=True, text=True, timeout=120
-    )
+    proc = subprocess.run([sys.executable, "-c", CHILD, *modules], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr[-4000:]
     return modules, json.loads(proc.stdout.strip().splitlines()[-1])
 

@@ -20,10 +20,10 @@ from quadsim.controllers.bases import PolynomialBasis
 from quadsim.controllers.irl import ExcitationError, IntervalData, actor_gain, actor_offset, integrate_intervals, solve_off_policy_irl
 from scipy.linalg import expm, solve_continuous_are
 
-ALPHA = 0.1          # small discount (docs/paper-notes.md §6: large alpha erodes margins)
-INTERVAL = 0.05      # IRL interval dt of the paper's section 4
-RK4_STEP = 1e-3      # step of the "exact integrals" augmented ODE
-N_SINES = 10         # sinusoids per input in the exploration signal
+ALPHA = 0.1  # small discount (docs/paper-notes.md §6: large alpha erodes margins)
+INTERVAL = 0.05  # IRL interval dt of the paper's section 4
+RK4_STEP = 1e-3  # step of the "exact integrals" augmented ODE
+N_SINES = 10  # sinusoids per input in the exploration signal
 MAX_FREQUENCY = 10.0  # rad/s, highest exploration frequency
 
 QUADRATIC_CRITIC = (2,)
@@ -97,10 +97,18 @@ class Exploration:
 Jump = Callable[[np.ndarray, np.random.Generator], np.ndarray]
 
 
-def exact_interval_data(plant: Plant, critic: PolynomialBasis, actor: PolynomialBasis,
-                        state_weight: np.ndarray, n_traj: int, n_intervals: int, seed: int,
-                        exploration_scale: float = 1.0, jump: Jump | None = None,
-                        step: float = RK4_STEP) -> IntervalData:
+def exact_interval_data(
+    plant: Plant,
+    critic: PolynomialBasis,
+    actor: PolynomialBasis,
+    state_weight: np.ndarray,
+    n_traj: int,
+    n_intervals: int,
+    seed: int,
+    exploration_scale: float = 1.0,
+    jump: Jump | None = None,
+    step: float = RK4_STEP,
+) -> IntervalData:
     """IntervalData whose integrals are extra ODE states, integrated with RK4 with the plant.
 
     ``n_traj`` trajectories from random initial states under the behaviour input
@@ -118,12 +126,14 @@ def exact_interval_data(plant: Plant, critic: PolynomialBasis, actor: Polynomial
         psi = actor(x)
         u = -x @ plant.K0.T + explore(t)
         w = np.exp(-ALPHA * tau)
-        return np.hstack([
-            x @ plant.A.T + u @ plant.B.T + plant.drift,
-            w * np.einsum("ki,kj->kij", psi, psi).reshape(n_traj, -1),
-            w * np.einsum("ki,kj->kij", psi, u).reshape(n_traj, -1),
-            w * np.einsum("ki,ij,kj->k", x, state_weight, x)[:, None],
-        ])
+        return np.hstack(
+            [
+                x @ plant.A.T + u @ plant.B.T + plant.drift,
+                w * np.einsum("ki,kj->kij", psi, psi).reshape(n_traj, -1),
+                w * np.einsum("ki,kj->kij", psi, u).reshape(n_traj, -1),
+                w * np.einsum("ki,ij,kj->k", x, state_weight, x)[:, None],
+            ]
+        )
 
     x = rng.standard_normal((n_traj, n))
     parts = []
@@ -140,18 +150,22 @@ def exact_interval_data(plant: Plant, critic: PolynomialBasis, actor: Polynomial
             z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         x_end = z[:, :n]
         integrals = np.split(z[:, n:], [n_psi * n_psi, n_psi * (n_psi + m)], axis=1)
-        parts.append(IntervalData(
-            critic_start=critic(x), critic_end=critic(x_end),
-            discount=np.full(n_traj, np.exp(-ALPHA * INTERVAL)),
-            state_cost=integrals[2][:, 0],
-            psi_psi=integrals[0].reshape(n_traj, n_psi, n_psi),
-            psi_u=integrals[1].reshape(n_traj, n_psi, m), alpha=ALPHA))
+        parts.append(
+            IntervalData(
+                critic_start=critic(x),
+                critic_end=critic(x_end),
+                discount=np.full(n_traj, np.exp(-ALPHA * INTERVAL)),
+                state_cost=integrals[2][:, 0],
+                psi_psi=integrals[0].reshape(n_traj, n_psi, n_psi),
+                psi_u=integrals[1].reshape(n_traj, n_psi, m),
+                alpha=ALPHA,
+            )
+        )
         x = x_end
     return IntervalData.concatenate(*parts)
 
 
-def sampled_trajectories(plant: Plant, n_traj: int, n_intervals: int, sample_time: float,
-                         seed: int) -> tuple[np.ndarray, np.ndarray]:
+def sampled_trajectories(plant: Plant, n_traj: int, n_intervals: int, sample_time: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """Exact sampled simulation: ZOH discretisation by the matrix exponential.
 
     The behaviour input ``u_s = -K0 x_s + e(t_s)`` is computed at each sample and
@@ -226,14 +240,21 @@ EXACT_TOLERANCE = 1e-6
 ORDER4_RATIO = (8.0, 32.0)
 
 
-def learn_exact_two_steps(plant: Plant, critic: PolynomialBasis, actor: PolynomialBasis,
-                          state_weight: np.ndarray, initial_actor: np.ndarray, n_traj: int,
-                          n_intervals: int, seed: int, jump: Jump | None = None):
+def learn_exact_two_steps(
+    plant: Plant,
+    critic: PolynomialBasis,
+    actor: PolynomialBasis,
+    state_weight: np.ndarray,
+    initial_actor: np.ndarray,
+    n_traj: int,
+    n_intervals: int,
+    seed: int,
+    jump: Jump | None = None,
+):
     """Learned actor weights from exact-integral data at RK4 steps h and 2h (same seed)."""
     out = []
     for step in (RK4_STEP, 2 * RK4_STEP):
-        data = exact_interval_data(plant, critic, actor, state_weight, n_traj, n_intervals,
-                                   seed, jump=jump, step=step)
+        data = exact_interval_data(plant, critic, actor, state_weight, n_traj, n_intervals, seed, jump=jump, step=step)
         out.append(learn(plant, data, initial_actor))
     (W_h, result), (W_2h, _) = out
     return W_h, W_2h, result
@@ -253,14 +274,16 @@ def test_exact_integrals_match_riccati(n, m, seed):
     plant = random_plant(n, m, seed)
     actor = PolynomialBasis(n, LINEAR_ACTOR)
     W_h, W_2h, result = learn_exact_two_steps(
-        plant, PolynomialBasis(n, QUADRATIC_CRITIC), actor, plant.Q, -plant.K0.T,
-        *intervals_needed(n, m), seed)
+        plant, PolynomialBasis(n, QUADRATIC_CRITIC), actor, plant.Q, -plant.K0.T, *intervals_needed(n, m), seed
+    )
     assert result.report["rank"] == result.report["n_unknowns"]
     K_ref = riccati_gain(plant.A, plant.B, plant.Q, plant.R)
     err_h, err_2h = (relative_error(actor_gain(actor, W), K_ref) for W in (W_h, W_2h))
-    print(f"exact integrals n={n} m={m} seed={seed}: gain error {err_h:.2e} "
-          f"(2h: {err_2h:.2e}), cond {result.report['condition_number']:.1e}, "
-          f"{result.iterations} iterations")
+    print(
+        f"exact integrals n={n} m={m} seed={seed}: gain error {err_h:.2e} "
+        f"(2h: {err_2h:.2e}), cond {result.report['condition_number']:.1e}, "
+        f"{result.iterations} iterations"
+    )
     assert_fourth_order(err_h, err_2h)
 
 
@@ -283,8 +306,7 @@ def sampled_gain(plant: Plant, rate: float, seed: int):
     n, m = plant.n, plant.m
     X, U = sampled_trajectories(plant, *intervals_needed(n, m), 1.0 / rate, seed)
     actor = PolynomialBasis(n, LINEAR_ACTOR)
-    data = integrate_intervals(X, U, 1.0 / rate, ALPHA, plant.Q,
-                               PolynomialBasis(n, QUADRATIC_CRITIC), actor)
+    data = integrate_intervals(X, U, 1.0 / rate, ALPHA, plant.Q, PolynomialBasis(n, QUADRATIC_CRITIC), actor)
     W, result = learn(plant, data, -plant.K0.T)
     return actor_gain(actor, W), result
 
@@ -297,10 +319,12 @@ def test_sampled_data_error_is_second_order(n, m, seed):
     (K_coarse, _), (K_fine, result) = (sampled_gain(plant, rate, seed) for rate in SAMPLE_RATES)
     coarse, fine = relative_error(K_coarse, K_ref), relative_error(K_fine, K_ref)
     bound = np.linalg.norm(K_coarse - K_fine) / np.linalg.norm(K_ref) / 2
-    print(f"sampled n={n} m={m} seed={seed}: gain error {coarse:.2e} at "
-          f"{SAMPLE_RATES[0]:.0f} Hz, {fine:.2e} at {SAMPLE_RATES[1]:.0f} Hz, ratio "
-          f"{coarse / fine:.2f}, Richardson bound {bound:.2e}, "
-          f"cond {result.report['condition_number']:.1e}")
+    print(
+        f"sampled n={n} m={m} seed={seed}: gain error {coarse:.2e} at "
+        f"{SAMPLE_RATES[0]:.0f} Hz, {fine:.2e} at {SAMPLE_RATES[1]:.0f} Hz, ratio "
+        f"{coarse / fine:.2f}, Richardson bound {bound:.2e}, "
+        f"cond {result.report['condition_number']:.1e}"
+    )
     assert fine < bound
     assert 3.0 < coarse / fine < 5.0
 
@@ -311,11 +335,9 @@ def test_double_integrator_sampled_errors():
     The level depends on the exploration and the weights; the h^2 law does not: 10x the
     rate gives 100x less error, up to O(h Omega') = 20 % at 100 Hz (range [60, 140]).
     """
-    plant = make_plant(np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([[0.0], [1.0]]),
-                       np.eye(2), np.eye(1))
+    plant = make_plant(np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([[0.0], [1.0]]), np.eye(2), np.eye(1))
     K_ref = riccati_gain(plant.A, plant.B, plant.Q, plant.R)
-    errors = [relative_error(sampled_gain(plant, rate, seed=3)[0], K_ref)
-              for rate in (100.0, 1000.0)]
+    errors = [relative_error(sampled_gain(plant, rate, seed=3)[0], K_ref) for rate in (100.0, 1000.0)]
     print(f"double integrator: gain error {errors[0]:.2e} at 100 Hz, {errors[1]:.2e} at 1 kHz")
     assert 60.0 < errors[0] / errors[1] < 140.0
 
@@ -347,15 +369,17 @@ def test_tracking_gain_has_error_structure():
     plant, Q_X = tracking_plant(b=1.0, q=4.0, r=0.5)
     actor = PolynomialBasis(4, LINEAR_ACTOR)
     W_h, W_2h, result = learn_exact_two_steps(
-        plant, PolynomialBasis(4, QUADRATIC_CRITIC), actor, Q_X, -plant.K0.T, n_traj=8,
-        n_intervals=10, seed=5, jump=jump_reference_velocity)
+        plant, PolynomialBasis(4, QUADRATIC_CRITIC), actor, Q_X, -plant.K0.T, n_traj=8, n_intervals=10, seed=5, jump=jump_reference_velocity
+    )
     K_ref = riccati_gain(plant.A, plant.B, Q_X, plant.R)
     np.testing.assert_allclose(K_ref[:, 2:], -K_ref[:, :2], rtol=1e-9)
     err_h, err_2h = (relative_error(actor_gain(actor, W), K_ref) for W in (W_h, W_2h))
     K = actor_gain(actor, W_h)
     structure = np.linalg.norm(K[:, :2] + K[:, 2:]) / np.linalg.norm(K)
-    print(f"tracking: gain error {err_h:.2e} (2h: {err_2h:.2e}), structure defect "
-          f"{structure:.2e}, cond {result.report['condition_number']:.1e}")
+    print(
+        f"tracking: gain error {err_h:.2e} (2h: {err_2h:.2e}), structure defect "
+        f"{structure:.2e}, cond {result.report['condition_number']:.1e}"
+    )
     assert_fourth_order(err_h, err_2h)
     assert structure < EXACT_TOLERANCE
 
@@ -373,8 +397,8 @@ def test_affine_plant_learns_offset():
     actor = PolynomialBasis(3, (0, 1))
     initial = np.vstack([np.zeros((1, 2)), -plant.K0.T])
     W_h, W_2h, result = learn_exact_two_steps(
-        plant, PolynomialBasis(3, (0, 1, 2)), actor, plant.Q, initial, n_traj=8,
-        n_intervals=10, seed=7)
+        plant, PolynomialBasis(3, (0, 1, 2)), actor, plant.Q, initial, n_traj=8, n_intervals=10, seed=7
+    )
 
     A_aug = np.block([[plant.A, drift[:, None]], [np.zeros((1, 4))]])
     B_aug = np.vstack([plant.B, np.zeros((1, 2))])
@@ -383,8 +407,10 @@ def test_affine_plant_learns_offset():
     K_aug = riccati_gain(A_aug, B_aug, Q_aug, plant.R)
     gain = [relative_error(actor_gain(actor, W), K_aug[:, :3]) for W in (W_h, W_2h)]
     offset = [relative_error(actor_offset(actor, W), -K_aug[:, 3]) for W in (W_h, W_2h)]
-    print(f"affine: gain error {gain[0]:.2e} (2h: {gain[1]:.2e}), offset error "
-          f"{offset[0]:.2e} (2h: {offset[1]:.2e}), cond {result.report['condition_number']:.1e}")
+    print(
+        f"affine: gain error {gain[0]:.2e} (2h: {gain[1]:.2e}), offset error "
+        f"{offset[0]:.2e} (2h: {offset[1]:.2e}), cond {result.report['condition_number']:.1e}"
+    )
     assert_fourth_order(*gain)
     assert_fourth_order(*offset)
 
@@ -406,16 +432,16 @@ def assert_excitation_error(data: IntervalData, plant: Plant, initial=None):
 def test_no_exploration_raises():
     plant = random_plant(4, 2, seed=0)
     n_traj, n_intervals = intervals_needed(4, 2)
-    data = exact_interval_data(plant, PolynomialBasis(4, (2,)), PolynomialBasis(4, (1,)),
-                               plant.Q, n_traj, n_intervals, seed=0, exploration_scale=0.0)
+    data = exact_interval_data(
+        plant, PolynomialBasis(4, (2,)), PolynomialBasis(4, (1,)), plant.Q, n_traj, n_intervals, seed=0, exploration_scale=0.0
+    )
     error = assert_excitation_error(data, plant)
-    assert error.rank <= 10   # the 8 actor columns vanish: only the 10 critic ones remain
+    assert error.rank <= 10  # the 8 actor columns vanish: only the 10 critic ones remain
 
 
 def test_fewer_intervals_than_unknowns_raises():
     plant = random_plant(4, 2, seed=1)
-    data = exact_interval_data(plant, PolynomialBasis(4, (2,)), PolynomialBasis(4, (1,)),
-                               plant.Q, n_traj=3, n_intervals=5, seed=1)
+    data = exact_interval_data(plant, PolynomialBasis(4, (2,)), PolynomialBasis(4, (1,)), plant.Q, n_traj=3, n_intervals=5, seed=1)
     error = assert_excitation_error(data, plant)
     assert error.rank == 15 < error.n_unknowns == 18
 
@@ -429,8 +455,9 @@ def test_unexcited_reference_raises():
         x[:, 2:] = 0.0
         return x
 
-    data = exact_interval_data(plant, PolynomialBasis(4, (2,)), PolynomialBasis(4, (1,)), Q_X,
-                               n_traj=8, n_intervals=10, seed=2, jump=park_reference)
+    data = exact_interval_data(
+        plant, PolynomialBasis(4, (2,)), PolynomialBasis(4, (1,)), Q_X, n_traj=8, n_intervals=10, seed=2, jump=park_reference
+    )
     assert_excitation_error(data, plant)
 
 
@@ -458,9 +485,8 @@ def test_trapezoid_integrals_of_known_signals():
     x, u = np.array([2.0, -1.0]), np.array([0.5])
     X, U = np.broadcast_to(x, (1, S + 1, 2)), np.broadcast_to(u, (1, S, 1))
     Q = np.diag([1.0, 3.0])
-    data = integrate_intervals(X, U, h, alpha, Q, PolynomialBasis(2, (2,)),
-                               PolynomialBasis(2, (0, 1)))
-    weight = (1 - np.exp(-alpha * S * h)) / alpha          # int_0^dt e^{-alpha tau}
+    data = integrate_intervals(X, U, h, alpha, Q, PolynomialBasis(2, (2,)), PolynomialBasis(2, (0, 1)))
+    weight = (1 - np.exp(-alpha * S * h)) / alpha  # int_0^dt e^{-alpha tau}
     psi = np.array([1.0, *x])
     # Trapezoid on e^{-alpha tau}: relative error (alpha h)^2 / 12 = 7.5e-9.
     rtol = 1e-8
@@ -471,10 +497,12 @@ def test_trapezoid_integrals_of_known_signals():
 
 
 def test_concatenate_checks_discount():
-    data = integrate_intervals(np.ones((2, 3, 1)), np.ones((2, 2, 1)), 0.1, ALPHA, np.eye(1),
-                               PolynomialBasis(1, (2,)), PolynomialBasis(1, (1,)))
-    other = integrate_intervals(np.ones((1, 3, 1)), np.ones((1, 2, 1)), 0.1, 0.2, np.eye(1),
-                                PolynomialBasis(1, (2,)), PolynomialBasis(1, (1,)))
+    data = integrate_intervals(
+        np.ones((2, 3, 1)), np.ones((2, 2, 1)), 0.1, ALPHA, np.eye(1), PolynomialBasis(1, (2,)), PolynomialBasis(1, (1,))
+    )
+    other = integrate_intervals(
+        np.ones((1, 3, 1)), np.ones((1, 2, 1)), 0.1, 0.2, np.eye(1), PolynomialBasis(1, (2,)), PolynomialBasis(1, (1,))
+    )
     assert IntervalData.concatenate(data, data).n_intervals == 4
     with pytest.raises(ValueError, match="alpha"):
         IntervalData.concatenate(data, other)
@@ -482,7 +510,7 @@ def test_concatenate_checks_discount():
 
 def test_actor_gain_sign_and_offset():
     actor = PolynomialBasis(2, (0, 1))
-    W = np.array([[0.5, -1.0], [1.0, 2.0], [3.0, 4.0]])   # rows: 1, x0, x1; columns: inputs
+    W = np.array([[0.5, -1.0], [1.0, 2.0], [3.0, 4.0]])  # rows: 1, x0, x1; columns: inputs
     np.testing.assert_array_equal(actor_gain(actor, W), -W[1:].T)
     np.testing.assert_array_equal(actor_offset(actor, W), W[0])
     np.testing.assert_array_equal(actor_offset(PolynomialBasis(2, (1,)), W[1:]), [0.0, 0.0])

@@ -171,9 +171,7 @@ def angle_gap(eps, duration=0.2):
 
     Returns the largest difference of Θ(T) and the largest change of Θ over the run.
     """
-    state = TeamState(
-        np.zeros((1, 3)), np.zeros((1, 3)), eps * np.array([[0.3, -0.2, 0.4]]), eps * np.array([[1.0, -0.5, 0.8]])
-    )
+    state = TeamState(np.zeros((1, 3)), np.zeros((1, 3)), eps * np.array([[0.3, -0.2, 0.4]]), eps * np.array([[1.0, -0.5, 0.8]]))
     commands = commands_for(eps * np.array([0.05, -0.03, 0.02]), AIRFRAME.hover_command)
     constant, exact = (flown(m, 1e-3, state, commands, duration).euler for m in MODELS)
     return np.abs(constant - exact).max(), np.abs(exact - state.euler).max()

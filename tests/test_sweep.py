@@ -161,10 +161,13 @@ def test_grid_zip_and_random_axes_expand_to_their_product():
 
 
 def test_a_whole_faults_list_is_an_axis_value():
-    faults = [[{"quad": 1, "rotor": 1, "effectiveness": 0.5, "time": 1.0}],
-              [{"quad": 2, "rotor": 3, "effectiveness": 1.0e-2, "time": 0.5}, {"quad": 3, "rotor": 4, "effectiveness": 0.3, "time": 2.0}]]
-    sweep, source, folder = read_sweep({"base": "paper_triangle", "set": ["controller.policy=model"],
-                                        "axes": [{"path": "faults", "values": faults}]})
+    faults = [
+        [{"quad": 1, "rotor": 1, "effectiveness": 0.5, "time": 1.0}],
+        [{"quad": 2, "rotor": 3, "effectiveness": 1.0e-2, "time": 0.5}, {"quad": 3, "rotor": 4, "effectiveness": 0.3, "time": 2.0}],
+    ]
+    sweep, source, folder = read_sweep(
+        {"base": "paper_triangle", "set": ["controller.policy=model"], "axes": [{"path": "faults", "values": faults}]}
+    )
     points = build_points(sweep, source, folder)
     assert [[f.model_dump() for f in p.scenario.faults] for p in points] == faults
     assert len({p.key for p in points}) == 2 and all(len(p.key) == 16 for p in points)
@@ -255,7 +258,10 @@ def test_in_process_sweep_writes_rows_tables_and_figures(small):
     rows = summary["rows"]
     assert [r["index"] for r in rows] == [0, 1, 2, 3] and all(point_file(out, r["key"]).is_file() for r in rows)
     assert [(r["faults.1.effectiveness"], r["controller.name"]) for r in rows] == [
-        (0.9, "nominal"), (0.9, "ftc"), (0.4, "nominal"), (0.4, "ftc")
+        (0.9, "nominal"),
+        (0.9, "ftc"),
+        (0.4, "nominal"),
+        (0.4, "ftc"),
     ]
     for r in rows:
         assert r["status"] in ("ok", "diverged") and r["controller"] == r["controller.name"] and r["error"] is None

@@ -72,8 +72,23 @@ def scheduler(tmp_path_factory):
     commands = [
         [sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
         *[
-            [sys.executable, "-m", "distributed.cli.dask_worker", address, "--host", "127.0.0.1", "--nthreads", "1",
-             "--nworkers", "1", "--no-dashboard", "--name", f"w{i}", "--local-directory", str(logs / f"w{i}")]
+            [
+                sys.executable,
+                "-m",
+                "distributed.cli.dask_worker",
+                address,
+                "--host",
+                "127.0.0.1",
+                "--nthreads",
+                "1",
+                "--nworkers",
+                "1",
+                "--no-dashboard",
+                "--name",
+                f"w{i}",
+                "--local-directory",
+                str(logs / f"w{i}"),
+            ]
             for i in range(2)
         ],
     ]
@@ -119,16 +134,33 @@ def test_a_sweep_on_a_running_scheduler_gives_the_rows_of_one_in_process(schedul
     rows = remote["rows"]
     # real flights: the swept values, a hash per point, numbers that differ from point to point
     assert [(r["faults.1.effectiveness"], r["controller.name"]) for r in rows] == [
-        (0.9, "nominal"), (0.9, "ftc"), (0.4, "nominal"), (0.4, "ftc")
+        (0.9, "nominal"),
+        (0.9, "ftc"),
+        (0.4, "nominal"),
+        (0.4, "ftc"),
     ]
     assert len({r["key"] for r in rows}) == 4 and all(r["status"] in ("ok", "diverged") for r in rows)
     assert len({r["worst_rms_error_post_fault_m"] for r in rows}) == 4
 
 
 def test_an_envelope_on_a_running_scheduler_writes_the_same_file(scheduler, tmp_path):
-    args = ["envelope", PAPER, "--set", "duration=3", "--set", "controller.policy=model",
-            "--set", "faults=[{quad: 1, rotor: 1, effectiveness: 0.7, time: 0.5}]",
-            "--controllers", "ftc", "--plants", "mujoco", "--levels", "1.0,0.5", "--quiet"]
+    args = [
+        "envelope",
+        PAPER,
+        "--set",
+        "duration=3",
+        "--set",
+        "controller.policy=model",
+        "--set",
+        "faults=[{quad: 1, rotor: 1, effectiveness: 0.7, time: 0.5}]",
+        "--controllers",
+        "ftc",
+        "--plants",
+        "mujoco",
+        "--levels",
+        "1.0,0.5",
+        "--quiet",
+    ]
     assert main([*args, "--out", str(tmp_path / "local"), "--workers", "0"]) == 0
     assert main([*args, "--out", str(tmp_path / "remote"), "--scheduler", scheduler]) == 0
     local = (tmp_path / "local" / "envelope.json").read_text()

@@ -240,8 +240,9 @@ def test_the_constraint_stage_is_skipped_only_where_nothing_could_make_a_constra
     assert not has_constraints(model(free))
     assert has_constraints(model('<body><joint type="hinge" range="-1 1" limited="true"/><geom size="0.1"/></body>'))
     assert has_constraints(model('<body><joint type="hinge" frictionloss="0.1"/><geom size="0.1"/></body>'))
-    assert has_constraints(model(free + '<body name="b" pos="1 0 0"><freejoint/><geom size="0.1"/></body>',
-                                 '<equality><weld body1="a" body2="b"/></equality>'))
+    assert has_constraints(
+        model(free + '<body name="b" pos="1 0 0"><freejoint/><geom size="0.1"/></body>', '<equality><weld body1="a" body2="b"/></equality>')
+    )
     rope = '<site name="anchor" pos="0 0 2"/><site name="post" pos="0.5 0 2.2"/>' + free.replace("</body>", '<site name="hook"/></body>')
 
     def tendon(attributes: str = "", post: str = "") -> str:

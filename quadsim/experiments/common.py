@@ -54,9 +54,7 @@ def check_names(scenario: Scenario, controllers: list[str], plants: list[str]) -
             raise ScenarioError(scenario.name, field, f"give at least one of {', '.join(allowed)}")
         unknown = [x for x in names if x not in allowed and not (field == "--controllers" and PLUGIN_PATTERN.match(x))]
         if unknown:
-            raise ScenarioError(
-                scenario.name, field, f"unknown {', '.join(map(repr, unknown))}; choose from {', '.join(allowed)}"
-            )
+            raise ScenarioError(scenario.name, field, f"unknown {', '.join(map(repr, unknown))}; choose from {', '.join(allowed)}")
     return list(dict.fromkeys(controllers)), list(dict.fromkeys(plants))
 
 

@@ -225,10 +225,7 @@ def comparison_markdown(report: dict[str, Any]) -> str:
 
 def comparison_table(report: dict[str, Any]) -> str:
     """A compact terminal table: worst quadrotor per run, team effort, then the verdicts."""
-    header = (
-        f"{'plant':<7} {'controller':<14} {'diverged':<20} {'worst RMS':>10} {'worst max':>10} "
-        f"{'team effort':>12} {'max chatter':>12}"
-    )
+    header = f"{'plant':<7} {'controller':<14} {'diverged':<20} {'worst RMS':>10} {'worst max':>10} {'team effort':>12} {'max chatter':>12}"
     lines = [f"{report['scenario']}  (faults from t = {report['fault_time_s']} s)", header, "-" * len(header)]
     for r in report["runs"]:
         m = r["metrics"]
@@ -241,9 +238,7 @@ def comparison_table(report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def errors_figure(
-    plant: str, logs: dict[str, dict], diverged: set[str], t_s: float | None, threshold: float, path: Path
-) -> Path:
+def errors_figure(plant: str, logs: dict[str, dict], diverged: set[str], t_s: float | None, threshold: float, path: Path) -> Path:
     """Formation error norm per quadrotor (one subplot each), every controller overlaid, log y; × = diverged."""
     n = next(iter(logs.values()))["p"].shape[1]
     fig, axes = plt.subplots(n, 1, figsize=(7, 1.9 * n + 0.8), sharex=True, squeeze=False)
@@ -298,9 +293,7 @@ def estimators_figure(plant: str, logs: dict[str, dict], t_s: float | None, path
     return save(fig, path)
 
 
-def _plant_figures(
-    plant: str, logs: dict[str, dict], diverged: set[str], t_s: float | None, out_dir: Path, threshold: float
-) -> list[Path]:
+def _plant_figures(plant: str, logs: dict[str, dict], diverged: set[str], t_s: float | None, out_dir: Path, threshold: float) -> list[Path]:
     paths = [errors_figure(plant, logs, diverged, t_s, threshold, out_dir / "figures" / f"errors_{plant}.png")]
     compensated = {c: log for c, log in logs.items() if c in WITH_BOUND_ESTIMATES}
     if compensated:
@@ -369,9 +362,7 @@ def compare(
         for controller in controllers:
             points.append(run_point(len(points), variant(scenario, plant, controller), {"plant": plant, "controller": controller}))
             policies.append(by_controller[controller])
-    flown = fly_runs(
-        points, partial(fly_run, out_dir=str(out_dir.resolve())), policies, workers, scheduler, progress, name="compare"
-    )
+    flown = fly_runs(points, partial(fly_run, out_dir=str(out_dir.resolve())), policies, workers, scheduler, progress, name="compare")
     runs, figures = [], []
     for plant in plants:
         logs, diverged = {}, set()

@@ -134,7 +134,11 @@ def _feasibility_boundary(ax, report: dict[str, Any]) -> None:
     if bound < min(levels):
         ax.annotate(
             f"feasibility boundary ρ = {bound:.2g}\n(below every level swept)",
-            xy=(min(levels), 0.5), xycoords=("data", "axes fraction"), fontsize=7, ha="left", color="0.3",
+            xy=(min(levels), 0.5),
+            xycoords=("data", "axes fraction"),
+            fontsize=7,
+            ha="left",
+            color="0.3",
         )
 
 
@@ -248,9 +252,7 @@ def envelope(
             "note": "below this, hover with full attitude control is outside the rotors' command range (no controller can)",
         },
         "envelopes": [
-            {"plant": p, "controller": c, "envelope": envelope_level(_records_of(runs, p, c))}
-            for p in plants
-            for c in controllers
+            {"plant": p, "controller": c, "envelope": envelope_level(_records_of(runs, p, c))} for p in plants for c in controllers
         ],
         "note": INF_NOTE,
     }

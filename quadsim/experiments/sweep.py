@@ -160,7 +160,8 @@ _AXIS_HELP = "an axis needs `values` (a grid), `uniform` and `n` (a random sampl
 ZipMember = Annotated[
     Union[Annotated[GridAxis, Tag("<grid>")], Annotated[RandomAxis, Tag("<random>")]],
     Discriminator(
-        _member_kind, custom_error_type="axis_kind",
+        _member_kind,
+        custom_error_type="axis_kind",
         custom_error_message="a zipped axis needs `values` or `uniform` and `n` (zips do not nest)",
     ),
 ]
@@ -437,7 +438,8 @@ def point_key(scenario: Scenario, code: str, read: Callable[[Path], bytes] = Pat
 
     text = json.dumps(
         {"scenario": scenario.resolved(), "code": code, "models": digest(model_files(scenario), read)},
-        sort_keys=True, separators=(",", ":"),
+        sort_keys=True,
+        separators=(",", ":"),
     )
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -456,9 +458,7 @@ def _culprit(field: str, point: Point) -> str | None:
     return None
 
 
-def build_points(
-    sweep: Sweep, source: str, folder: Path, axes: list[AxisInfo] | None = None, code: str | None = None
-) -> list[Point]:
+def build_points(sweep: Sweep, source: str, folder: Path, axes: list[AxisInfo] | None = None, code: str | None = None) -> list[Point]:
     """Every point with its validated scenario, its key (:func:`point_key`) and the code fingerprint.
 
     ``code`` is the fingerprint to key the points with (default :func:`code_fingerprint`).
@@ -681,9 +681,7 @@ def _start_client(workers: int | None, scheduler: str | None, n_pending: int):
             raise ScenarioError("--scheduler", scheduler, f"cannot connect: {exc}") from None
     n = max(1, min(default_workers() if workers is None else workers, n_pending))
     env = {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "disable")}
-    cluster = LocalCluster(
-        n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=logging.ERROR, env=env
-    )
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=logging.ERROR, env=env)
     client = Client(cluster)
     try:
         client.run(_ignore_sigint)
@@ -780,8 +778,12 @@ def _dispatch_on_dask(jobs, task, record, groups, by_point, workers, scheduler, 
         for p in jobs:
             group = by_point.get(p.index)
             fut = client.submit(
-                task, {"point": p}, None if group is None else shared[group],
-                key=f"{name}-{run}-{p.index}-{p.key}", pure=False, retries=retries,
+                task,
+                {"point": p},
+                None if group is None else shared[group],
+                key=f"{name}-{run}-{p.index}-{p.key}",
+                pure=False,
+                retries=retries,
             )
             futures[fut] = p
         for fut in as_completed(list(futures)):
@@ -877,8 +879,17 @@ def run_sweep(
             if todo:
                 task = partial(evaluate_point, point_fn=point_fn, retries=sweep.retries)
                 dispatch(
-                    todo, task, record, groups, by_point, workers, scheduler,
-                    retries=sweep.retries, lost=_failed_row, clock=clock, name="sweep",
+                    todo,
+                    task,
+                    record,
+                    groups,
+                    by_point,
+                    workers,
+                    scheduler,
+                    retries=sweep.retries,
+                    lost=_failed_row,
+                    clock=clock,
+                    name="sweep",
                 )
         except KeyboardInterrupt:
             interrupted = True
@@ -1277,8 +1288,10 @@ def write_results(
     s = dict(s, wall_time_s=time.perf_counter() - start)
     write_text(out_dir / "sweep.md", sweep_markdown(sweep, axes, points, rows, s, written))
     files.update(
-        parquet=str(out_dir / "results.parquet"), csv=str(out_dir / "results.csv"),
-        markdown=str(out_dir / "sweep.md"), sweep=str(out_dir / "sweep.yaml"), points=str(out_dir / "points"),
+        parquet=str(out_dir / "results.parquet"),
+        csv=str(out_dir / "results.csv"),
+        markdown=str(out_dir / "sweep.md"),
+        sweep=str(out_dir / "sweep.yaml"),
+        points=str(out_dir / "points"),
     )
     return files
-

@@ -115,9 +115,7 @@ def verdict(entry: dict[str, Any], tol) -> str:
     return "; ".join(parts)
 
 
-def validate(
-    scenario: Scenario, out_dir: Path, progress: bool = False, cache: CacheSettings | None = None
-) -> dict[str, Any]:
+def validate(scenario: Scenario, out_dir: Path, progress: bool = False, cache: CacheSettings | None = None) -> dict[str, Any]:
     """Fly the ladder; write ``validation.json``, ``validation.md``, ``validation.png`` and the run folders.
 
     Returns

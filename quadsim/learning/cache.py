@@ -50,9 +50,7 @@ class CacheSettings:
         return self.directory / f"{key}.npz", self.directory / f"{key}.json"
 
 
-def learn_and_write(
-    scenario: Scenario, out_dir: Path, progress: bool = False, cache: CacheSettings | None = None
-) -> dict[str, Any]:
+def learn_and_write(scenario: Scenario, out_dir: Path, progress: bool = False, cache: CacheSettings | None = None) -> dict[str, Any]:
     """``quadsim learn``: learn, write ``policy.npz`` and ``learning_report.json`` (and the cache entry)."""
     cache = cache or CacheSettings()
     out_dir = Path(out_dir)

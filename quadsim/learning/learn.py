@@ -116,8 +116,14 @@ def check_failures(results: dict[str, SubsystemResult]) -> list[dict[str, Any]]:
                 failed.append(("value", c["value_min_eigenvalue"], "> 0"))
             for check, value, limit in failed:
                 out.append(
-                    {"quad": i + 1, "subsystem": sub, "check": check, "value": value, "limit": limit,
-                     "advice": ADVICE[check].format(sub=sub)}
+                    {
+                        "quad": i + 1,
+                        "subsystem": sub,
+                        "check": check,
+                        "value": value,
+                        "limit": limit,
+                        "advice": ADVICE[check].format(sub=sub),
+                    }
                 )
     return out
 
@@ -140,9 +146,8 @@ def raise_if_failed(scenario: Scenario, results: dict[str, SubsystemResult]) -> 
         "holdout_residual": lambda f: f"fails on held-back data (Bellman residual {f['value']:.3g}, limit {f['limit']:g})",
         "value": lambda f: f"has a value that is not positive definite (smallest eigenvalue {f['value']:.3g})",
     }[first["check"]](first)
-    message = (
-        f"the learned {first['subsystem']} policy of quadrotor {first['quad']} {what}; {first['advice']}"
-        + (f" ({len(failures) - 1} more failed check{'s' * (len(failures) > 2)} in the report)" if len(failures) > 1 else "")
+    message = f"the learned {first['subsystem']} policy of quadrotor {first['quad']} {what}; {first['advice']}" + (
+        f" ({len(failures) - 1} more failed check{'s' * (len(failures) > 2)} in the report)" if len(failures) > 1 else ""
     )
     raise LearningFailure(scenario.name, f"learning.{first['subsystem']} (quadrotor {first['quad']})", message, report)
 
@@ -187,8 +192,14 @@ def learn_input_map(scenario: Scenario, flights: list[ControlSamples]) -> InputM
     for s in flights:
         Y.append(
             measured_outputs(
-                s.v[:, :-1], s.v[:, 1:], s.euler[:, :-1], s.euler[:, 1:], s.euler_rate[:, :-1], s.euler_rate[:, 1:],
-                s.sample_time, STANDARD_GRAVITY,
+                s.v[:, :-1],
+                s.v[:, 1:],
+                s.euler[:, :-1],
+                s.euler[:, 1:],
+                s.euler_rate[:, :-1],
+                s.euler_rate[:, 1:],
+                s.sample_time,
+                STANDARD_GRAVITY,
             )
         )
         U.append(s.commands)

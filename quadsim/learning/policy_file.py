@@ -34,9 +34,7 @@ def load_policy_file(path: Path) -> PolicySet:
             coordinate_map(meta["attitude_coordinates"]),
         )
         input_map = InputMap.from_arrays(z) if "input_map_B" in z.files else None
-        return PolicySet(
-            position=pos, attitude=att, hover_command=z["hover_command"].copy(), source=f"learned:{path}", input_map=input_map
-        )
+        return PolicySet(position=pos, attitude=att, hover_command=z["hover_command"].copy(), source=f"learned:{path}", input_map=input_map)
 
 
 def load_policy(path: str | Path, scenario: Scenario) -> PolicySet:

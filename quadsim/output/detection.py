@@ -60,8 +60,5 @@ def detection_metrics(scenario: Scenario, log: dict[str, np.ndarray]) -> dict[st
         )
         faults.append(entry)
     healthy = truth >= 1.0 - 1e-12
-    false = [
-        {"quad": int(i) + 1, "rotor": int(j) + 1, "time_s": float(t[k])}
-        for k, i, j in zip(*np.nonzero(rising & healthy))
-    ]
+    false = [{"quad": int(i) + 1, "rotor": int(j) + 1, "time_s": float(t[k])} for k, i, j in zip(*np.nonzero(rising & healthy))]
     return {"faults": faults, "false_detections": false, "n_false_detections": len(false)}

@@ -177,9 +177,7 @@ def effectiveness(log, path: Path, fault_times: list[float]) -> Path:
     return save(fig, path)
 
 
-def write_run_figures(
-    log, out_dir: Path, fault_times: list[float], controller: str, faults=(), rotor_range=None
-) -> list[Path]:
+def write_run_figures(log, out_dir: Path, fault_times: list[float], controller: str, faults=(), rotor_range=None) -> list[Path]:
     """All figures of one run into ``out_dir`` (created if needed).
 
     ``faults`` as ``(quad, rotor, effectiveness, time)`` (1-based) name each fault in the figures;
@@ -201,7 +199,9 @@ def write_run_figures(
         observer_errors(log, out_dir / "fig1_observer_errors.png"),
         trajectories_3d(log, out_dir / "fig2_trajectories_3d.png"),
         position_errors(
-            log, out_dir / "fig3_position_errors.png", fault_times,
+            log,
+            out_dir / "fig3_position_errors.png",
+            fault_times,
             f"Position tracking errors: {label}" + (f"\n{fault_label(faults)}" if faults else ""),
         ),
         rotor_commands(log, out_dir / "rotor_commands.png", fault_times, faults, rotor_range),

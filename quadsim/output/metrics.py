@@ -52,7 +52,7 @@ def compute_metrics(scenario: Scenario, result: RunResult) -> dict[str, Any]:
     if t_s is not None:
         k = _sample_before(t, t_s)
         at_fault = err[k] if k is not None else None
-        window = (t >= t_s + 2.0 - 1e-9)
+        window = t >= t_s + 2.0 - 1e-9
         if window.any() and div is None:  # a diverged run has no post-fault RMS: it did not finish
             rms_post = np.sqrt(np.mean(err[window] ** 2, axis=0))
         window = t >= t_s - 1e-9

@@ -185,9 +185,7 @@ def _view_basis(azimuth: float, elevation: float) -> tuple[np.ndarray, np.ndarra
     return right, np.cross(right, forward), forward
 
 
-def fit_distance(
-    offsets: np.ndarray, azimuth: float, elevation: float, fovy_deg: float, aspect: float, radius: float
-) -> np.ndarray:
+def fit_distance(offsets: np.ndarray, azimuth: float, elevation: float, fovy_deg: float, aspect: float, radius: float) -> np.ndarray:
     """Camera distance that keeps every point in view, with ``FIT_MARGIN``.
 
     Parameters
@@ -219,9 +217,7 @@ def _arena_view(model: mujoco.MjModel) -> tuple[float, float]:
     return math.degrees(math.atan2(forward[1], forward[0])), math.degrees(math.asin(forward[2]))
 
 
-def camera_path(
-    camera: str, team: Team, dt: float, aspect: float, p: np.ndarray, yaw: np.ndarray, marks: np.ndarray
-) -> CameraPath:
+def camera_path(camera: str, team: Team, dt: float, aspect: float, p: np.ndarray, yaw: np.ndarray, marks: np.ndarray) -> CameraPath:
     """The free camera of every frame for ``follow``, ``wide`` or ``quad{i}``.
 
     Parameters
@@ -394,13 +390,9 @@ class RunRenderer:
         if self.quality == "fast":
             model.vis.quality.offsamples = 0
         try:
-            self._renderer = mujoco.Renderer(
-                model, self.height, self.width, max_geom=max(10_000, model.ngeom + self.n_markers)
-            )
+            self._renderer = mujoco.Renderer(model, self.height, self.width, max_geom=max(10_000, model.ngeom + self.n_markers))
         except Exception as err:  # a GL stack that fails here fails for every frame
-            raise RenderBackendError(
-                video.backend_error_message({video.active_backend(): f"{type(err).__name__}: {err}"})
-            ) from err
+            raise RenderBackendError(video.backend_error_message({video.active_backend(): f"{type(err).__name__}: {err}"})) from err
         if self.quality == "fast":
             self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
             self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0

@@ -38,12 +38,7 @@ INSTALL_HINT = (
 X264_CRF = 20  # constant quality (lower: better, bigger)
 X264_ARGS = "-preset veryfast"  # about twice the speed of x264's default preset here
 _PROBE_XML = "<mujoco/>"
-_PROBE_SCRIPT = (
-    "import mujoco\n"
-    f"r = mujoco.Renderer(mujoco.MjModel.from_xml_string({_PROBE_XML!r}), 16, 16)\n"
-    "r.render()\n"
-    "r.close()\n"
-)
+_PROBE_SCRIPT = f"import mujoco\nr = mujoco.Renderer(mujoco.MjModel.from_xml_string({_PROBE_XML!r}), 16, 16)\nr.render()\nr.close()\n"
 _PROBE_TIMEOUT_S = 120
 
 
@@ -172,7 +167,10 @@ def atomic_video_writer(out: str | Path, shape: tuple[int, int], fps: float) -> 
         Call ``add_image(frame)`` with ``(height, width, 3)`` uint8 frames.
     """
     mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())
-    with atomic_path(out, suffix=".mp4") as tmp, mediapy.VideoWriter(
-        tmp, shape=shape, fps=fps, codec="h264", encoded_format="yuv420p", crf=X264_CRF, ffmpeg_args=X264_ARGS
-    ) as writer:
+    with (
+        atomic_path(out, suffix=".mp4") as tmp,
+        mediapy.VideoWriter(
+            tmp, shape=shape, fps=fps, codec="h264", encoded_format="yuv420p", crf=X264_CRF, ffmpeg_args=X264_ARGS
+        ) as writer,
+    ):
         yield writer

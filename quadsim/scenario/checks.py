@@ -83,7 +83,6 @@ def check_scenario(s: Scenario, source: str) -> None:
             raise ScenarioError(source, f"faults.{k + 1}.time", "must be a whole number of physics steps")
 
 
-
 def check_controller_name(s: Scenario, source: str) -> None:
     """A built-in controller, or a plug-in that can be found (a near built-in name is suggested)."""
     import difflib

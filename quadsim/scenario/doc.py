@@ -52,6 +52,7 @@ def field_rows(model: type[BaseModel] = Scenario, prefix: str = "", defaults=Non
 
 def markdown_table() -> str:
     lines = ["| field | type | default | meaning (unit) |", "|---|---|---|---|"]
+
     def cell(text: str) -> str:
         return text.replace("|", "\\|")
 

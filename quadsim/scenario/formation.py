@@ -46,5 +46,3 @@ def resolve_offsets(formation: Formation, n: int, source: str) -> np.ndarray:
                 f"δ_{pr.i}{pr.j} = {list(pr.delta)} is inconsistent with the other offsets (they give {got.round(6).tolist()})",
             )
     return delta
-
-

@@ -30,7 +30,7 @@ def _format_loc(loc: tuple) -> str:
 
 
 def _unknown_key_message(err: dict) -> str:
-    """"unknown field", with the nearest allowed name when there is one."""
+    """ "unknown field", with the nearest allowed name when there is one."""
     import difflib
 
     key = str(err["loc"][-1])

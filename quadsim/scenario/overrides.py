@@ -84,5 +84,3 @@ def _child(node: Any, key: str, path: str, source: str, create: bool) -> Any:
             node[key] = {}
         return node[key]
     raise ScenarioError(source, path, "cannot descend into a scalar")
-
-

@@ -43,9 +43,7 @@ class DragEffect(_Strict):
     rotor_coefficient: float = Field(
         0.0, ge=0, description="rotor drag k_d [N s/m per rotor]: force −k_d·(in-plane airspeed at the rotor); 0 for none"
     )
-    body_coefficient: float = Field(
-        0.0, ge=0, description="parasitic body drag c_d [N/(m/s)²]: force −c_d |v_air| v_air; 0 for none"
-    )
+    body_coefficient: float = Field(0.0, ge=0, description="parasitic body drag c_d [N/(m/s)²]: force −c_d |v_air| v_air; 0 for none")
 
 
 class WindEffect(_Strict):
@@ -117,9 +115,7 @@ class Leader(_Strict):
     dynamics: list[list[float]] | None = Field(
         None, description="A_p0 (6×6) of dx_p0/dt = A_p0 x_p0; default constant velocity [[0, I3], [0, 0]]"
     )
-    initial_state: list[float] = Field(
-        [0.0, 0.0, 0.0, 1.0, 1.0, 1.0], description="x_p0(0) = [p_0 (m); dp_0 (m/s)]"
-    )
+    initial_state: list[float] = Field([0.0, 0.0, 0.0, 1.0, 1.0, 1.0], description="x_p0(0) = [p_0 (m); dp_0 (m/s)]")
 
     def matrix(self) -> np.ndarray:
         if self.dynamics is None:
@@ -130,9 +126,7 @@ class Leader(_Strict):
 
 
 class Graph(_Strict):
-    adjacency: list[list[float]] = Field(
-        description="w_ij ≥ 0 (N×N): row i lists whom quadrotor i listens to; w_13 = 1 means 1 hears 3"
-    )
+    adjacency: list[list[float]] = Field(description="w_ij ≥ 0 (N×N): row i lists whom quadrotor i listens to; w_13 = 1 means 1 hears 3")
     pin_gains: list[float] = Field(description="ρ_i ≥ 0 (N): > 0 where quadrotor i hears the leader")
 
 
@@ -165,9 +159,7 @@ class Team(_Strict):
 
 
 class Subsystem(_Strict):
-    Q: tuple[NonNegative, NonNegative, NonNegative] = Field(
-        description="diagonal of the tracking-error weight Q ≥ 0 (cost (11)/(20))"
-    )
+    Q: tuple[NonNegative, NonNegative, NonNegative] = Field(description="diagonal of the tracking-error weight Q ≥ 0 (cost (11)/(20))")
     R: tuple[Positive, Positive, Positive] = Field((1.0, 1.0, 1.0), description="diagonal of the input weight R > 0")
     alpha: float = Field(0.1, ge=0, description="discount α of (11)/(20) [1/s]")
 
@@ -201,16 +193,10 @@ class Compensation(_Strict):
 class Effectiveness(_Strict):
     """``realloc``, ``ftc_realloc``: each rotor's effectiveness from flight data, fault detection, re-allocation."""
 
-    forgetting_time: float = Field(
-        0.1, gt=0, description="memory of the recursive least squares on ρ [s]: shorter tracks faster, noisier"
-    )
-    threshold: float = Field(
-        0.15, gt=0, lt=1, description="a rotor is flagged faulty when ρ̂ < 1 − threshold for `dwell` seconds"
-    )
+    forgetting_time: float = Field(0.1, gt=0, description="memory of the recursive least squares on ρ [s]: shorter tracks faster, noisier")
+    threshold: float = Field(0.15, gt=0, lt=1, description="a rotor is flagged faulty when ρ̂ < 1 − threshold for `dwell` seconds")
     dwell: float = Field(0.05, ge=0, description="time ρ̂ must stay below the threshold before a flag [s]")
-    release_ratio: float = Field(
-        0.5, gt=0, lt=1, description="hysteresis: the flag clears when ρ̂ > 1 − threshold·release_ratio"
-    )
+    release_ratio: float = Field(0.5, gt=0, lt=1, description="hysteresis: the flag clears when ρ̂ > 1 − threshold·release_ratio")
 
 
 class Limits(_Strict):
@@ -439,14 +425,11 @@ class Scenario(_Strict):
         return data
 
 
-
 def _whole_multiple(period: float, step: float) -> int:
     k = period / step
     if abs(k - round(k)) > 1e-9 * max(1.0, k) or round(k) < 1:
         raise ValueError(f"period {period:g} s is not a whole multiple of {step:g} s")
     return int(round(k))
-
-
 
 
 def nested_model(annotation: Any) -> type[BaseModel] | None:

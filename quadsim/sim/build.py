@@ -56,9 +56,7 @@ def build_plant(scenario: Scenario, with_faults: bool = True, plant: str | None 
         team = build_team(scenario.airframe_path, scenario.n_quads, ph.timestep, ph.contacts, ph.integrator, actuators=not forces)
         effects = ph.effects
         if learning:
-            effects = effects.model_copy(
-                update={"wind": effects.wind.model_copy(update={"gusts": False}), "noise": type(effects.noise)()}
-            )
+            effects = effects.model_copy(update={"wind": effects.wind.model_copy(update={"gusts": False}), "noise": type(effects.noise)()})
         return MujocoPlant(team, faults, effects, np.random.default_rng([scenario.seed, 1]))
     if kind == "paper":
         from quadsim.sim.plants.paper_plant import PaperPlant

@@ -103,9 +103,7 @@ def write_outputs(scenario: Scenario, result: RunResult, out_dir: Path, figures:
 
         faults = [(f.quad, f.rotor, f.effectiveness, f.time) for f in scenario.faults]
         rotor_range = Airframe.from_mjcf(scenario.airframe_path).rotor_range
-        write_run_figures(
-            result.log, out_dir / "figures", [f.time for f in scenario.faults], scenario.controller.name, faults, rotor_range
-        )
+        write_run_figures(result.log, out_dir / "figures", [f.time for f in scenario.faults], scenario.controller.name, faults, rotor_range)
     return metrics
 
 

@@ -118,16 +118,13 @@ class Plant(ABC):
 
     # --- to implement -------------------------------------------------------------
     @abstractmethod
-    def _reset_state(self, state: TeamState) -> None:
-        ...
+    def _reset_state(self, state: TeamState) -> None: ...
 
     @abstractmethod
-    def _advance(self, commands: np.ndarray, n_steps: int) -> None:
-        ...
+    def _advance(self, commands: np.ndarray, n_steps: int) -> None: ...
 
     @abstractmethod
-    def _set_effectiveness(self, eff: np.ndarray) -> None:
-        ...
+    def _set_effectiveness(self, eff: np.ndarray) -> None: ...
 
     @abstractmethod
     def measure(self) -> TeamState:

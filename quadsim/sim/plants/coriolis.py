@@ -72,12 +72,7 @@ def coriolis_matrix(euler: np.ndarray, euler_rate: np.ndarray, inertia: np.ndarr
         - Iyy * dpsi * sf**2 * st * ct
         - Izz * dpsi * cf**2 * st * ct
     )
-    C[:, 2, 2] = (
-        (Iyy - Izz) * dphi * cf * sf * ct**2
-        - Iyy * dth * sf**2 * ct * st
-        - Izz * dth * cf**2 * ct * st
-        + Ixx * dth * ct * st
-    )
+    C[:, 2, 2] = (Iyy - Izz) * dphi * cf * sf * ct**2 - Iyy * dth * sf**2 * ct * st - Izz * dth * cf**2 * ct * st + Ixx * dth * ct * st
     return C
 
 
@@ -101,9 +96,7 @@ def coriolis_force(euler: np.ndarray, euler_rate: np.ndarray, inertia: np.ndarra
     return coriolis_force_trig(np.sin(phi), np.cos(phi), np.sin(theta), np.cos(theta), rate, moments)
 
 
-def coriolis_force_trig(
-    sf: np.ndarray, cf: np.ndarray, st: np.ndarray, ct: np.ndarray, euler_rate: np.ndarray, inertia
-) -> np.ndarray:
+def coriolis_force_trig(sf: np.ndarray, cf: np.ndarray, st: np.ndarray, ct: np.ndarray, euler_rate: np.ndarray, inertia) -> np.ndarray:
     """``C(Θ, dΘ) dΘ`` of eq. (1) from precomputed ``sin φ, cos φ, sin θ, cos θ``, ``(N, 3)``.
 
     The entries of docs/paper-notes.md §7 collected per component, with

@@ -206,6 +206,7 @@ class FidelityEffects:
 
     def __init__(self, plant: MujocoPlant, effects, rng: np.random.Generator | None):
         from quadsim.sim import effects as fx
+
         self.plant, self.spec = plant, effects
         n, h = plant.n_quads, plant.timestep
         rng = np.random.default_rng(0) if rng is None else rng
@@ -219,9 +220,7 @@ class FidelityEffects:
         w = effects.wind
         self.wind = None
         if w.gusts or any(w.mean):
-            self.wind = fx.DrydenWind(
-                n, h, wind_rng, mean_wind=w.mean, altitude=w.altitude, wind_speed_6m=w.wind_speed_6m, gusts=w.gusts
-            )
+            self.wind = fx.DrydenWind(n, h, wind_rng, mean_wind=w.mean, altitude=w.altitude, wind_speed_6m=w.wind_speed_6m, gusts=w.gusts)
         nz = effects.noise
         self.noise = None
         if any(x > 0 for x in (nz.position_std, nz.velocity_std, nz.euler_std, nz.euler_rate_std)) or nz.delay_steps > 0:
