@@ -129,7 +129,8 @@ def cmd_envelope(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from quadsim.experiments.sweep import find_sweep, run_sweep
+    from quadsim.experiments.sweep import run_sweep
+    from quadsim.experiments.sweep_file import find_sweep
 
     out = Path(args.out) if args.out else Path("runs") / f"{find_sweep(args.sweep).stem}_sweep"
     summary = run_sweep(args.sweep, out, workers=args.workers, scheduler=args.scheduler, progress=not args.quiet, cache=_cache(args))

@@ -19,19 +19,11 @@ import pytest
 import yaml
 
 from quadsim.cli import main
-from quadsim.experiments.sweep import (
-    TIMING_COLUMNS,
-    build_points,
-    code_fingerprint,
-    code_sources,
-    expand_points,
-    fly_point,
-    parse_sweep,
-    point_file,
-    point_key,
-    read_sweep,
-    run_sweep,
-)
+from quadsim.experiments.engine import fly_point
+from quadsim.experiments.points import build_points, code_fingerprint, code_sources, expand_points, point_key
+from quadsim.experiments.rows import TIMING_COLUMNS, point_file
+from quadsim.experiments.sweep import run_sweep
+from quadsim.experiments.sweep_file import parse_sweep, read_sweep
 from quadsim.scenario import ScenarioError
 
 REPO = Path(__file__).resolve().parent.parent
@@ -179,13 +171,16 @@ def _changed(target: Path):
 
 
 def test_the_key_covers_the_code_and_the_model_files(load_paper):
-    import quadsim.experiments.sweep as engine
+    import quadsim.experiments.engine
+    import quadsim.experiments.points
+    import quadsim.experiments.rows
     import quadsim.sim.loop
     from quadsim.learning.key import model_files
 
     loop = Path(quadsim.sim.loop.__file__)
     sources = code_sources()
-    assert loop in sources and Path(engine.__file__) in sources
+    assert loop in sources
+    assert {Path(m.__file__) for m in (quadsim.experiments.points, quadsim.experiments.rows, quadsim.experiments.engine)} <= set(sources)
     assert {"metrics.py", "formation.py", "irl.py"} <= {f.name for f in sources}  # output, scenario, controllers
     code = code_fingerprint()
     assert len(code) == 16 and code_fingerprint() == code
@@ -198,7 +193,7 @@ def test_the_key_covers_the_code_and_the_model_files(load_paper):
 
 
 def test_a_row_of_other_code_is_not_reused(tmp_path, monkeypatch):
-    import quadsim.experiments.sweep as engine
+    import quadsim.experiments.points as points
 
     out, flown = tmp_path / "out", []
 
@@ -214,8 +209,8 @@ def test_a_row_of_other_code_is_not_reused(tmp_path, monkeypatch):
     assert run_sweep(fake_sweep([0.9, 0.5]), out, workers=0, progress=False, figures=False, point_fn=counting)["reused"] == 2
     assert flown == []
     # the simulator's code changed (in memory): every point flown again, under new keys; the old rows stay on disk
-    other = code_fingerprint(read=_changed(Path(engine.__file__).parent.parent / "sim" / "loop.py"))
-    monkeypatch.setattr(engine, "code_fingerprint", lambda read=None: other)
+    other = code_fingerprint(read=_changed(Path(points.__file__).parent.parent / "sim" / "loop.py"))
+    monkeypatch.setattr(points, "code_fingerprint", lambda read=None: other)
     again = run_sweep(fake_sweep([0.9, 0.5]), out, workers=0, progress=False, figures=False, point_fn=counting)
     assert flown == [0.9, 0.5] and (again["run_now"], again["reused"]) == (2, 0)
     assert [r["code"] for r in again["rows"]] == [other, other]
@@ -233,10 +228,12 @@ def test_a_row_of_other_code_is_not_reused(tmp_path, monkeypatch):
 
 
 def test_learned_policies_are_resolved_once_in_the_driver_and_shared(tmp_path, monkeypatch):
-    import quadsim.sim.run
+    import quadsim.experiments.policy_groups
 
     resolved, seen = [], []
-    monkeypatch.setattr(quadsim.sim.run, "resolve_policies", lambda s, progress=False, cache=None: resolved.append(s) or "learned")
+    monkeypatch.setattr(
+        quadsim.experiments.policy_groups, "resolve_policies", lambda s, progress=False, cache=None: resolved.append(s) or "learned"
+    )
 
     def point(scenario, policies):
         seen.append((scenario.controller.name, policies))

@@ -1,6 +1,6 @@
 """`compare` and `envelope` on the sweep engine: the same numbers in this process, on two Dask
-workers (through the command line's ``--workers 2``) and from the plain sequential loop they
-replaced (each run flown with ``execute`` and measured with ``compute_metrics``, one after
+workers (through the command line's ``--workers 2``) and from a plain sequential loop
+(each run flown with ``execute`` and measured with ``compute_metrics``, one after
 another).  Every run is a 3 s paper-scenario flight with the model's policies (nothing is
 learned), one fault at 0.5 s, so the post-fault RMS window [2.5 s, 3 s] holds samples.
 Timing fields (``wall_time_s``, ``real_time_factor``) are left out of every comparison.
@@ -19,7 +19,7 @@ from quadsim.cli import main
 from quadsim.experiments.common import plant_policies, variant
 from quadsim.experiments.compare import compare
 from quadsim.experiments.envelope import envelope
-from quadsim.experiments.sweep import TIMING_COLUMNS
+from quadsim.experiments.rows import TIMING_COLUMNS
 from quadsim.output.metrics import chattering, compute_metrics, control_effort
 from quadsim.scenario import ScenarioError, load_scenario
 from quadsim.sim.run import execute
@@ -52,7 +52,7 @@ def untimed(metrics: dict) -> dict:
 
 
 def sequential_metrics(s, controller: str, faults: list[dict] | None = None):
-    """One run the way the loops before the sweep engine flew it: (metrics, log)."""
+    """One run flown in this process and measured, one after another: (metrics, log)."""
     run = variant(s, "mujoco", controller, faults)
     policies = plant_policies(s, "mujoco", [controller], progress=False)[controller]
     result = execute(run, policies=policies)

@@ -22,7 +22,8 @@ from pathlib import Path
 import pytest
 
 from quadsim.cli import main
-from quadsim.experiments.sweep import TIMING_COLUMNS, run_sweep
+from quadsim.experiments.rows import TIMING_COLUMNS
+from quadsim.experiments.sweep import run_sweep
 
 pytestmark = pytest.mark.slow
 

@@ -1,6 +1,6 @@
 """What compare and envelope share: controller and plant names, variants of a scenario, policies
-per plant, flying the runs on the sweep engine, the worst-RMS measure, and JSON and table
-formatting of infinities.
+per plant, the worst-RMS measure and its pass rule, and JSON and table formatting of infinities
+(the sweep's tables format numbers alike).
 
 JSON has no infinity.  In ``comparison.json`` and ``envelope.json`` an infinite value is
 written as the string ``"inf"`` (a diverged run's worst RMS; the improvement over a
@@ -16,14 +16,11 @@ from typing import TYPE_CHECKING, Any, get_args
 import numpy as np
 
 from quadsim.learning.policies import PolicySet
-from quadsim.progress import Progress
 from quadsim.scenario import ControllerName, PlantName, Scenario, ScenarioError, parse_scenario
+from quadsim.sim.plugins import PLUGIN_PATTERN, load_class
 from quadsim.sim.run import resolve_policies
 
 if TYPE_CHECKING:
-    from collections.abc import Callable
-
-    from quadsim.experiments.sweep import Point
     from quadsim.learning.cache import CacheSettings
 
 CONTROLLERS: tuple[str, ...] = get_args(ControllerName)
@@ -44,8 +41,6 @@ def check_names(scenario: Scenario, controllers: list[str], plants: list[str]) -
     ScenarioError
         Naming ``--controllers`` or ``--plants`` and the allowed names.
     """
-    from quadsim.sim.plugins import PLUGIN_PATTERN, load_class
-
     for name in controllers:  # a plug-in must be found before anything flies
         if name not in CONTROLLERS and PLUGIN_PATTERN.match(name):
             load_class(name, "--controllers")
@@ -131,62 +126,3 @@ def check_workers(scenario: Scenario, workers: int | None) -> None:
     """
     if workers is not None and workers < 0:
         raise ScenarioError(scenario.name, "--workers", f"must be ≥ 0 (0: in this process), got {workers}")
-
-
-def run_point(index: int, scenario: Scenario, values: dict[str, Any] | None = None) -> Point:
-    """One run of an experiment as a point of the sweep engine (``values`` label it)."""
-    from quadsim.experiments.sweep import Point, scenario_key
-
-    return Point(index, (), dict(values or {}), [], scenario=scenario, key=scenario_key(scenario))
-
-
-def fly_runs(
-    points: list[Point],
-    point_fn: Callable[[Scenario, PolicySet | None], Any],
-    policies: list[PolicySet | None],
-    workers: int | None = 0,
-    scheduler: str | None = None,
-    progress: bool = False,
-    name: str = "runs",
-) -> list[Any]:
-    """Fly every point on the sweep engine (:func:`quadsim.experiments.sweep.dispatch`); return
-    ``point_fn(scenario, policies)`` of each, in point order.
-
-    Parameters
-    ----------
-    points : the runs, indexed 0 … n-1 (:func:`run_point`)
-    point_fn : what flies one run, importable by the workers
-    policies : per point, its policies (resolved in the driver) or None (the run resolves its own);
-        each distinct policy set is sent to the workers once
-    workers : worker processes of an embedded Dask cluster; None: one per core; 0: in this process
-    scheduler : address of a running ``dask scheduler`` instead
-    progress : a progress bar over the runs
-    name : the bar's label
-
-    Raises
-    ------
-    Exception
-        The first exception a run raises (the runs still in flight are cancelled).
-    """
-    from functools import partial
-
-    from quadsim.experiments.sweep import call_point, dispatch
-
-    groups: dict[str, PolicySet] = {}
-    by_point: dict[int, str | None] = {}
-    for p, ps in zip(points, policies):
-        if ps is None:
-            by_point[p.index] = None
-            continue
-        group = next((g for g, known in groups.items() if known is ps), f"policies-{len(groups)}")
-        groups[group] = ps
-        by_point[p.index] = group
-    results: list[Any] = [None] * len(points)
-    with Progress(len(points), name, "run", enabled=progress, leave=True) as bar:
-
-        def record(p: Point, result: Any) -> None:
-            results[p.index] = result
-            bar.update()
-
-        dispatch(points, partial(call_point, point_fn=point_fn), record, groups, by_point, workers, scheduler, name=name)
-    return results

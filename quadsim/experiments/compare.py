@@ -28,16 +28,16 @@ from quadsim.experiments.common import (
     check_names,
     check_workers,
     first_fault_time,
-    fly_runs,
     fmt,
     json_ready,
     largest,
     passes,
     plant_policies,
-    run_point,
     variant,
     worst_rms,
 )
+from quadsim.experiments.engine import fly_runs, run_point
+from quadsim.experiments.styles import COMPENSATED_STYLES, controller_colour, controller_style
 from quadsim.learning.policies import PolicySet
 from quadsim.output.atomic import write_json, write_text
 from quadsim.output.figures import mark_faults, quad_colour, save  # also selects the Agg backend
@@ -52,33 +52,6 @@ if TYPE_CHECKING:
 COMPENSATED = ("ftc", "ftc_practical", "realloc", "ftc_realloc")
 #: controllers with the additive compensation of (15), (23): the ones with û estimates to plot
 WITH_BOUND_ESTIMATES = ("ftc", "ftc_practical", "ftc_realloc")
-CONTROLLER_COLOURS = {
-    "ftc": "tab:blue",
-    "ftc_practical": "tab:green",
-    "nominal": "tab:brown",
-    "model_based": "0.35",
-    "realloc": "tab:purple",
-    "ftc_realloc": "tab:orange",
-}
-COMPENSATED_STYLES = {"ftc": "-", "ftc_practical": "--", "ftc_realloc": ":"}
-_PLUGIN_COLOURS = ("tab:cyan", "tab:olive", "tab:pink", "tab:gray")
-
-
-def controller_colour(name: str) -> str:
-    """A controller's colour in every figure (plug-ins get one from a spare palette, stable per name)."""
-    if name in CONTROLLER_COLOURS:
-        return CONTROLLER_COLOURS[name]
-    return _PLUGIN_COLOURS[sum(map(ord, name)) % len(_PLUGIN_COLOURS)]
-
-
-def controller_style(name: str) -> str:
-    return CONTROLLER_STYLES.get(name, "--")
-
-
-#: dashed, so that model_based stays visible where it equals nominal (controller.policy = model)
-CONTROLLER_STYLES = {"ftc": "-", "ftc_practical": "-", "nominal": "-", "model_based": "--", "realloc": "-", "ftc_realloc": "-."}
-#: a compensated controller holds the formation if every quadrotor's post-fault RMS is at most this
-
 
 # --- flying ------------------------------------------------------------------------------
 
@@ -317,7 +290,7 @@ def compare(
 ) -> dict[str, Any]:
     """Fly every controller on every plant; write run directories, ``comparison.json/.md`` and figures.
 
-    The runs fly on the sweep engine (:func:`quadsim.experiments.sweep.dispatch`), each
+    The runs fly on the sweep engine (:func:`quadsim.experiments.engine.dispatch`), each
     writing its own run directory; the policies are resolved here, once per plant.  The
     numbers do not depend on ``workers``.
 

@@ -24,18 +24,16 @@ from quadsim.experiments.common import (
     check_names,
     check_workers,
     first_fault_time,
-    fly_runs,
     fmt,
     json_ready,
     largest,
     passes,
     plant_policies,
-    run_point,
     variant,
     worst_rms,
 )
-from quadsim.experiments.compare import controller_colour, controller_style
-from quadsim.experiments.sweep import fly_point
+from quadsim.experiments.engine import fly_point, fly_runs, run_point
+from quadsim.experiments.styles import controller_colour, controller_style
 from quadsim.output.atomic import write_json
 from quadsim.output.figures import save  # also selects the Agg backend
 from quadsim.scenario import Scenario, ScenarioError
@@ -185,8 +183,8 @@ def envelope(
 ) -> dict[str, Any]:
     """Sweep the effectiveness of one rotor for every plant and controller; write envelope.json/.png.
 
-    The runs fly on the sweep engine (:func:`quadsim.experiments.sweep.dispatch`) with its
-    point function (:func:`quadsim.experiments.sweep.fly_point`); the policies are resolved
+    The runs fly on the sweep engine (:func:`quadsim.experiments.engine.dispatch`) with its
+    point function (:func:`quadsim.experiments.engine.fly_point`); the policies are resolved
     here, once per plant.  The numbers do not depend on ``workers``.
 
     Parameters
