@@ -26,7 +26,9 @@ import numpy as np  # noqa: E402
 from common import machine  # noqa: E402
 
 from quadsim.output import video  # noqa: E402
-from quadsim.output.render import RunLog, RunRenderer, render_run  # noqa: E402
+from quadsim.output.frames import RunRenderer  # noqa: E402
+from quadsim.output.render import render_run  # noqa: E402
+from quadsim.output.replay import RunLog  # noqa: E402
 from quadsim.sim.team import Team, build_team, load_team_xml  # noqa: E402
 
 AIRFRAME = Path(__file__).resolve().parent.parent / "models" / "paper_quad" / "paper_quad.xml"

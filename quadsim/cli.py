@@ -140,7 +140,8 @@ def cmd_sweep(args) -> int:
 
 
 def _render(run_dir: Path, out, camera, width, height, fps, progress: bool, quality: str = "fast") -> int:
-    from quadsim.output.render import RenderBackendError, render_run
+    from quadsim.output.render import render_run
+    from quadsim.output.video import RenderBackendError
 
     try:
         path = render_run(run_dir, out=out, camera=camera, width=width, height=height, fps=fps, progress=progress, quality=quality)

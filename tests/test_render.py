@@ -18,8 +18,11 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from quadsim.output import render, video  # noqa: E402
-from quadsim.output.render import RenderBackendError, RunLog, RunRenderer, render_run  # noqa: E402
+from quadsim.output import render, replay, video  # noqa: E402
+from quadsim.output.frames import RunRenderer  # noqa: E402
+from quadsim.output.render import render_run  # noqa: E402
+from quadsim.output.replay import RunLog  # noqa: E402
+from quadsim.output.video import RenderBackendError  # noqa: E402
 from quadsim.sim.team import build_team, load_team_xml  # noqa: E402
 
 AIRFRAME = Path(__file__).resolve().parent.parent / "models" / "paper_quad" / "paper_quad.xml"
@@ -197,7 +200,7 @@ def test_bad_arguments_are_value_errors_before_any_gl(tmp_path, team_xml, monkey
 
 
 def test_frame_times_cover_the_run_at_the_frame_rate():
-    times = render.frame_times(np.linspace(0.5, 2.5, 401), 30)
+    times = replay.frame_times(np.linspace(0.5, 2.5, 401), 30)
     assert len(times) == 61 and times[0] == 0.5 and times[-1] <= 2.5
     np.testing.assert_allclose(np.diff(times), 1 / 30)
 

@@ -71,7 +71,7 @@ def check_offscreen() -> None:
     if active not in OFFSCREEN_BACKENDS:
         raise RenderBackendError(
             f"this process's mujoco was imported with GL backend {active!r}, not an off-screen one: set "
-            "MUJOCO_GL=egl (or osmesa) before anything imports mujoco, or use quadsim.render.render_run, "
+            "MUJOCO_GL=egl (or osmesa) before anything imports mujoco, or use quadsim.output.render.render_run, "
             "which then renders in a child process"
         )
 
