@@ -2,7 +2,7 @@
 
 Headless (EGL through Mesa on the CPU).  Videos are decoded with imageio-ffmpeg's reader:
 ``mediapy.read_video`` passes ``-vsync``, an option the ffmpeg that imageio-ffmpeg ships
-(9.x) no longer has.
+(9.x) does not have.
 """
 
 from __future__ import annotations
