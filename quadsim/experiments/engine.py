@@ -72,8 +72,9 @@ def call_point(
 ) -> Any:
     """A task that flies one point with ``point_fn`` (default :func:`fly_point`) and returns what it returns.
 
-    Unlike :func:`evaluate_point` it neither retries nor records a failure: an exception reaches
-    the driver (``compare`` and ``envelope`` stop on it, as a sequential loop would).
+    Unlike :func:`quadsim.experiments.rows.evaluate_point` it neither retries nor records a
+    failure: an exception reaches the driver (``compare`` and ``envelope`` stop on it, as a
+    sequential loop would).
     """
     return (fly_point if point_fn is None else point_fn)(payload["point"].scenario, policies)
 

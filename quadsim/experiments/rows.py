@@ -109,7 +109,7 @@ def evaluate_point(
     ----------
     payload : ``{"point": Point}`` (the point with its scenario)
     policies : the point's policies, or None for the model's (resolved here)
-    point_fn : ``(scenario, policies) -> metrics``; default :func:`fly_point`
+    point_fn : ``(scenario, policies) -> metrics``; default :func:`quadsim.experiments.engine.fly_point`
     retries : how many more times a point that raises is tried
 
     Returns

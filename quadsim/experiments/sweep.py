@@ -73,8 +73,8 @@ def run_sweep(
     scheduler : address of a running ``dask scheduler`` to use instead (``workers`` is then ignored)
     progress : a progress bar over the points (and learning's)
     cache : where learned policies are cached (default :class:`~quadsim.learning.cache.CacheSettings`)
-    point_fn : ``(scenario, policies) -> metrics dict`` flown per point (default :func:`fly_point`);
-        it must be importable by the workers
+    point_fn : ``(scenario, policies) -> metrics dict`` flown per point (default
+        :func:`quadsim.experiments.engine.fly_point`); it must be importable by the workers
     figures : write the summary figures (``OUT/figures/``)
 
     Returns
