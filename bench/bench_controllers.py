@@ -23,9 +23,10 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from common import bare_step_rate_of, machine  # noqa: E402
 
+from quadsim.assembly import build  # noqa: E402
+from quadsim.assembly.spec import rotor_forces, run_spec  # noqa: E402
+from quadsim.run import execute, resolve_policies  # noqa: E402
 from quadsim.scenario import load_scenario  # noqa: E402
-from quadsim.sim import build  # noqa: E402
-from quadsim.sim.run import execute, resolve_policies  # noqa: E402
 from quadsim.sim.team import build_team  # noqa: E402
 
 CONTROLLERS = ("ftc", "ftc_practical", "realloc", "model_based", "nominal")
@@ -35,7 +36,7 @@ def bare_rate(scenario, seconds: float, repeats: int) -> float:
     """Simulated seconds per wall second of ``mj_step`` alone on the scenario's team at hover commands."""
     ph = scenario.physics
     team = build_team(
-        scenario.airframe_path, scenario.n_quads, ph.timestep, ph.contacts, ph.integrator, actuators=not build.rotor_forces(scenario)
+        scenario.airframe_path, scenario.n_quads, ph.timestep, ph.contacts, ph.integrator, actuators=not rotor_forces(scenario)
     )
     return bare_step_rate_of(team, seconds, repeats)
 
@@ -44,7 +45,7 @@ def closed_rate(scenario, policies, fused: bool, repeats: int, compiled: bool = 
     """Best real-time factor of ``repeats`` runs, and whether the run diverged."""
     best, diverged = 0.0, False
     for _ in range(repeats):
-        controller = build.build_controller(scenario, policies)
+        controller = build.build_controller(run_spec(scenario), policies)
         controller.fused = fused and controller.fused
         result = execute(scenario, policies=policies, controller=controller, compiled=compiled)
         flown = float(result.log["t"][-1])

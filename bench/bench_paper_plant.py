@@ -23,12 +23,12 @@ os.environ.setdefault("QUADSIM_CACHE_DIR", str(REPO / ".cache" / "policies"))  #
 import numpy as np  # noqa: E402
 from common import machine  # noqa: E402
 
+from quadsim.assembly import build  # noqa: E402
+from quadsim.run import execute  # noqa: E402
 from quadsim.scenario import load_scenario  # noqa: E402
-from quadsim.sim import build  # noqa: E402
 from quadsim.sim.airframe import Airframe  # noqa: E402
 from quadsim.sim.plants.base import TeamState  # noqa: E402
 from quadsim.sim.plants.paper_plant import PaperPlant  # noqa: E402
-from quadsim.sim.run import execute  # noqa: E402
 
 AIRFRAME = Airframe.from_mjcf(REPO / "models" / "paper_quad" / "paper_quad.xml")
 HOLD = 5  # physics steps per attitude step: 1 kHz / 200 Hz

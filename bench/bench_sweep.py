@@ -48,7 +48,7 @@ def small_sweep(points: int, duration: float) -> dict:
 
 
 def _warm() -> None:
-    import quadsim.sim.run  # noqa: F401
+    import quadsim.run  # noqa: F401
 
 
 def rate(workers: int, sweep: dict, repeats: int) -> tuple[float, float, float]:
@@ -84,8 +84,8 @@ def rate(workers: int, sweep: dict, repeats: int) -> tuple[float, float, float]:
 
 def _fly_control(overrides: list[str], flights: int) -> float:
     """In a plain process: one warm-up flight, then ``flights`` flights; their wall time [s]."""
+    from quadsim.run import execute
     from quadsim.scenario import load_scenario
-    from quadsim.sim.run import execute
 
     scenario = load_scenario(PAPER, overrides)
     execute(scenario)

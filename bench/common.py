@@ -31,7 +31,7 @@ def machine() -> str:
 def closed_loop_rate(scenario, repeats: int, compiled: bool = True) -> float:
     """Best real-time factor of ``repeats`` runs of the scenario's closed loop (building and learning excluded);
     ``compiled=False``: the Python loop even where the compiled one flies (``quadsim.sim.compiled_loop``)."""
-    from quadsim.sim.run import execute
+    from quadsim.run import execute
 
     best = np.inf
     for _ in range(repeats):

@@ -70,7 +70,7 @@ class Run:
 
     def write(self, out_dir: str | Path, figures: bool = True) -> Path:
         """Write the run folder (scenario.yaml, team.xml, log.npz, metrics.json, figures/), as ``quadsim run``."""
-        from quadsim.sim.run import write_outputs
+        from quadsim.run import write_outputs
 
         out = Path(out_dir)
         write_outputs(self.scenario, self.result, out, figures=figures)
@@ -95,7 +95,7 @@ def run(scenario: Scenario | str | Path | dict, controller: type | None = None, 
     cache : :class:`~quadsim.learning.cache.CacheSettings` for learned policies
     """
     from quadsim.output.metrics import compute_metrics
-    from quadsim.sim.run import execute
+    from quadsim.run import execute
 
     s = scenario if isinstance(scenario, Scenario) else load(scenario)
     if controller is None:
@@ -106,11 +106,12 @@ def run(scenario: Scenario | str | Path | dict, controller: type | None = None, 
 
 
 def _execute_with(s: Scenario, controller_class: type, progress: bool) -> RunResult:
-    from quadsim.sim.plugins import context_of
-    from quadsim.sim.run import execute
+    from quadsim.assembly.plugin_context import context_of
+    from quadsim.assembly.spec import run_spec
+    from quadsim.run import execute
 
     name = f"{controller_class.__module__}:{controller_class.__qualname__}"
-    return execute(s, progress=progress, controller=controller_class(context_of(s)), controller_name=name)
+    return execute(s, progress=progress, controller=controller_class(context_of(run_spec(s))), controller_name=name)
 
 
 def compare(scenario, controllers: list[str], plants: list[str], out_dir: str | Path, **kwargs) -> dict[str, Any]:

@@ -39,8 +39,9 @@ def _out_dir(args, scenario, default_leaf: str | None = None) -> Path:
 
 
 def cmd_run(args) -> int:
-    from quadsim.sim.feasibility import fault_feasibility, feasibility_lines
-    from quadsim.sim.run import execute, summary_table, write_outputs
+    from quadsim.assembly.spec import fault_feasibility
+    from quadsim.run import execute, summary_table, write_outputs
+    from quadsim.sim.feasibility import feasibility_lines
 
     scenario = _load(args)
     out = _out_dir(args, scenario)

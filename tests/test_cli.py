@@ -17,9 +17,9 @@ import pytest
 import yaml
 
 from quadsim.cli import main
-from quadsim.output.log import LOG_FIELDS, read_log
 from quadsim.scenario import load_scenario
 from quadsim.sim.controller import OPTIONAL_SIGNALS
+from quadsim.sim.log import LOG_FIELDS, read_log
 
 REPO = Path(__file__).resolve().parent.parent
 PAPER = str(REPO / "scenarios" / "paper_triangle.yaml")

@@ -16,11 +16,12 @@ import numpy as np
 import pytest
 import yaml
 
+from quadsim.assembly import build
+from quadsim.assembly.spec import run_spec
 from quadsim.output.metrics import compute_metrics
+from quadsim.run import execute, resolve_policies
 from quadsim.scenario import load_scenario
-from quadsim.sim import build
 from quadsim.sim.loop import simulate
-from quadsim.sim.run import execute, resolve_policies
 
 REPO = Path(__file__).resolve().parent.parent
 E6 = np.array([[1.5, 1.0, 0.0], [-1.5, 1.75, 0.0], [0.0, -2.75, 0.0]])
@@ -89,7 +90,7 @@ ONE_RUN = """
 import sys
 import numpy as np
 from quadsim.scenario import load_scenario
-from quadsim.sim.run import execute
+from quadsim.run import execute
 s = load_scenario(sys.argv[1], sys.argv[3:])
 np.savez(sys.argv[2], **execute(s).log)
 """
@@ -120,13 +121,13 @@ SCENARIOS = sorted((REPO / "scenarios").glob("*.yaml"))
 
 
 def fly_short(s):
-    plant = build.build_plant(s)
-    controller = build.build_controller(s, resolve_policies(s))
+    plant = build.build_plant(run_spec(s))
+    controller = build.build_controller(run_spec(s), resolve_policies(s))
     result = simulate(
         plant,
         controller,
-        build.build_leader(s),
-        build.initial_state(s),
+        build.build_leader(run_spec(s)),
+        build.initial_state(run_spec(s)),
         s.offsets(),
         s.duration,
         1.0 / s.rates.attitude,

@@ -16,22 +16,23 @@ import numpy as np
 import pytest
 from conftest import REPO
 
+from quadsim.assembly import build
+from quadsim.assembly.spec import run_spec
+from quadsim.run import resolve_policies
 from quadsim.scenario import load_scenario
-from quadsim.sim import build
 from quadsim.sim.compiled_loop import _fly, why_not_compiled
 from quadsim.sim.loop import simulate
 from quadsim.sim.plants.base import screen_limits
-from quadsim.sim.run import resolve_policies
 
 
 def fly(scenario, compiled, tweak=None, policies=None):
     """Fly ``scenario`` with one loop; ``tweak(plant, controller)`` may change both before the run."""
-    controller = build.build_controller(scenario, policies or resolve_policies(scenario))
-    plant = build.build_plant(scenario)
+    controller = build.build_controller(run_spec(scenario), policies or resolve_policies(scenario))
+    plant = build.build_plant(run_spec(scenario))
     if tweak is not None:
         tweak(plant, controller)
     return simulate(
-        plant, controller, build.build_leader(scenario), build.initial_state(scenario), scenario.offsets(),
+        plant, controller, build.build_leader(run_spec(scenario)), build.initial_state(run_spec(scenario)), scenario.offsets(),
         scenario.duration, 1.0 / scenario.rates.attitude, scenario.steps_per_attitude(), compiled=compiled,
     )  # fmt: skip
 
@@ -150,7 +151,7 @@ def test_what_the_compiled_loop_leaves_to_python(load_paper):
     }
     for override, reason in cases.items():
         s = load_paper("controller.name=model_based", "faults=[]", "duration=0.05", override)
-        plant, controller = build.build_plant(s), build.build_controller(s, resolve_policies(s))
+        plant, controller = build.build_plant(run_spec(s)), build.build_controller(run_spec(s), resolve_policies(s))
         assert reason in why_not_compiled(plant, controller)
         assert fly(s, True).loop == "python"
 

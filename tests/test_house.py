@@ -189,7 +189,7 @@ def test_importing_quadsim_sets_nothing():
     """No MUJOCO_GL, no GL backend, no submodule: `import quadsim` in a clean process."""
     env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
     code = (
-        "import os, sys, quadsim, quadsim.sim.run, quadsim.learning.cache, quadsim.experiments.compare\n"
+        "import os, sys, quadsim, quadsim.run, quadsim.learning.cache, quadsim.experiments.compare\n"
         "print(os.environ.get('MUJOCO_GL'), os.environ.get('PYOPENGL_PLATFORM'))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)

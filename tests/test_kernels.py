@@ -1,6 +1,6 @@
 """The compiled per-step kernels against the numpy formulas they replace (and scipy).
 
-quadsim.sim.kernels and quadsim.controllers.kernels are numba loops over the team; the
+quadsim.sim.measure_kernels and quadsim.controllers.kernels are numba loops over the team; the
 numpy versions (general shapes) remain for offline use, so each kernel is checked against
 that path on random inputs.  Tolerance: both evaluate the same closed-form expressions in
 float64, in possibly different operation order, so they agree to a few ulps (1e-13 here).
@@ -14,7 +14,7 @@ from quadsim.controllers.effectiveness import euler_rate_matrix, measured_output
 from quadsim.controllers.kernels import measured_outputs_into
 from scipy.spatial.transform import Rotation
 
-from quadsim.sim.kernels import all_within
+from quadsim.sim.measure_kernels import all_within
 from quadsim.sim.plants.base import PITCH_LIMIT, SANE_BOUNDS, TeamState, first_bad_quad, surely_sane
 from quadsim.sim.rotations import body_rates_to_euler_rates, quat_to_euler
 
@@ -134,7 +134,7 @@ def test_affine_policy_and_allocation_kernels_are_the_matrix_products():
 
 def test_free_joint_state_kernel_reads_each_joint_and_converts_it():
     """MujocoPlant.measure's kernel against indexing qpos/qvel by hand and the numpy conversions."""
-    from quadsim.sim.kernels import free_joints_to_state
+    from quadsim.sim.measure_kernels import free_joints_to_state
 
     n = 4
     qpos_adr, qvel_adr = np.array([2, 9, 16, 30]), np.array([1, 7, 13, 25])
@@ -164,7 +164,7 @@ def test_measured_rates_from_the_quaternion_invert_W_and_keep_the_angles():
     the body rates and, between the two forms of cos θ, into ``eps / cos² θ`` (each 8 eps here;
     up to 4 eps measured over five seeds).
     """
-    from quadsim.sim.kernels import free_joints_to_state
+    from quadsim.sim.measure_kernels import free_joints_to_state
 
     n = 500
     euler = np.column_stack([RNG.uniform(-np.pi, np.pi, n), RNG.uniform(-1.54, 1.54, n), RNG.uniform(-np.pi, np.pi, n)])
@@ -187,7 +187,7 @@ def test_measured_rates_from_the_quaternion_invert_W_and_keep_the_angles():
 def test_measured_rates_at_gimbal_lock_are_nan_and_fail_the_screen():
     """At exact gimbal lock (pitch 90°, ``a = b = 0`` in the quaternion) the rates are undefined:
     NaN, which the screen rejects, with no division error out of the kernel; the angles stay finite."""
-    from quadsim.sim.kernels import free_joints_to_state, screened_free_joints
+    from quadsim.sim.measure_kernels import free_joints_to_state, screened_free_joints
     from quadsim.sim.plants.base import screen_limits
 
     qpos = np.array([0.0, 0.0, 1.0, 0.5, 0.5, 0.5, -0.5])  # 2(wx + yz) = 0 and 1 − 2(x² + y²) = 0
@@ -204,7 +204,7 @@ def test_measured_rates_at_gimbal_lock_are_nan_and_fail_the_screen():
 def test_screened_free_joints_measures_as_before_and_screens_warnings_and_bounds():
     """The plant's one call per step: the same state as free_joints_to_state, True only with no
     MuJoCo warning counted and every component within surely_sane's limits."""
-    from quadsim.sim.kernels import free_joints_to_state, screened_free_joints
+    from quadsim.sim.measure_kernels import free_joints_to_state, screened_free_joints
     from quadsim.sim.plants.base import screen_limits
 
     n = 3

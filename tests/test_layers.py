@@ -52,12 +52,10 @@ LAYERS = {
 LAZY_THIRD_PARTY = {"matplotlib", "dask", "distributed", "OpenGL", "mediapy", "pyarrow"}
 #: modules that import quadsim modules inside their functions: the commands and the API load what they run
 LAZY_ENTRY_POINTS = {"quadsim", "quadsim.cli", "quadsim.api"}
-#: imports the sweep split (issue 23, item 5) removes: ``common`` and ``sweep`` import each other,
-#: ``common`` from inside its functions.  An entry that no longer occurs fails the test: remove it.
-PENDING = {
-    ("quadsim.experiments.common", "quadsim.experiments.sweep"),
-    ("quadsim.experiments.sweep", "quadsim.experiments.common"),
-}
+#: imports the sweep split (issue 23, item 5) removes: ``common`` imports ``sweep`` inside its functions,
+#: and ``sweep`` → ``compare`` → ``common`` closes the cycle.  An entry that no longer occurs fails the
+#: test: remove it.
+PENDING = {("quadsim.experiments.common", "quadsim.experiments.sweep")}
 PENDING_LAZY = {"quadsim.experiments.common", "quadsim.experiments.sweep"}
 
 
@@ -200,7 +198,12 @@ def test_every_module_has_a_layer():
 
 def test_imports_only_go_down():
     edges, _ = graph()
-    up = [f"{a} (layer {layer(a)}) imports {b} (layer {layer(b)})" for a, bs in sorted(edges.items()) for b in sorted(bs) if layer(b) > layer(a)]
+    up = [
+        f"{a} (layer {layer(a)}) imports {b} (layer {layer(b)})"
+        for a, bs in sorted(edges.items())
+        for b in sorted(bs)
+        if layer(b) > layer(a)
+    ]
     assert up == [], "\n".join(up)
 
 
@@ -255,3 +258,13 @@ def test_the_scanner_sees_what_it_should(tmp_path):
     ]
     assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
     assert layer("quadsim.sim.plants.base") == 2 and layer("quadsim.controllers.irl") == 0
+
+
+def test_no_two_modules_share_a_name():
+    """One name per module across the package (``controllers/`` included): a name says which one."""
+    seen: dict[str, list[str]] = defaultdict(list)
+    for module, path in module_files().items():
+        if path.name != "__init__.py":
+            seen[path.stem].append(module)
+    shared = {name: mods for name, mods in seen.items() if len(mods) > 1}
+    assert shared == {}, shared

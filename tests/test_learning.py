@@ -26,10 +26,10 @@ import quadsim.learning.cache as learning_cache
 from quadsim.learning.cache import CacheSettings, learn_and_write
 from quadsim.learning.flights import LearningError
 from quadsim.learning.learn import learn
-from quadsim.learning.policy_file import load_policy, load_policy_file
+from quadsim.learning.policy_npz import load_policy, load_policy_file
 from quadsim.output.metrics import compute_metrics
+from quadsim.run import execute
 from quadsim.scenario import load_scenario
-from quadsim.sim.run import execute
 
 REPO = Path(__file__).resolve().parents[1]
 PAPER = REPO / "scenarios" / "paper_triangle.yaml"

@@ -337,7 +337,7 @@ def test_model_file_compiles_and_hovers_without_warnings(path):
 
 
 def test_team_xml_of_a_run_loads_on_its_own(tmp_path, load_paper):
-    from quadsim.sim.run import execute, write_outputs
+    from quadsim.run import execute, write_outputs
 
     s = load_paper("duration=0.05", "controller.name=model_based", "faults=[]")
     write_outputs(s, execute(s), tmp_path, figures=False)

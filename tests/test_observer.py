@@ -11,7 +11,8 @@ import pytest
 from quadsim.controllers.observer import DistributedObserver, ObserverIntegrator
 from scipy.linalg import expm
 
-from quadsim.sim.build import build_observer
+from quadsim.assembly.build import build_observer
+from quadsim.assembly.spec import run_spec
 from quadsim.sim.graph import CommunicationGraph
 
 PERIOD = 0.005  # the paper scenario's attitude period, at which the controller steps the observer
@@ -58,7 +59,7 @@ def test_paper_graph_eigenvalues():
 
 
 def test_error_matrix_is_kronecker_form(load_paper):
-    ob = build_observer(load_paper())
+    ob = build_observer(run_spec(load_paper()))
     W, pins = paper_graph()
     L = np.diag(W.sum(axis=1)) - W
     expected = np.kron(np.eye(3), cv_leader()) - 80.0 * np.kron(L + np.diag(pins), np.eye(6))
@@ -70,7 +71,7 @@ def test_error_matrix_is_kronecker_form(load_paper):
 
 @pytest.fixture(scope="module")
 def paper_runs(load_paper):
-    ob = build_observer(load_paper())
+    ob = build_observer(run_spec(load_paper()))
     rng = np.random.default_rng(7)
     x0 = np.array(load_paper().leader.initial_state)
     xt = rng.normal(size=(3, 6))
@@ -125,7 +126,7 @@ def test_exact_and_rk4_agree(paper_runs):
 def test_converges_to_leader_plus_offset(load_paper):
     """ς_i → x_p0 + δ̄_i, and ς_i − ς_j → the file's pair offsets δ_ij."""
     s = load_paper()
-    ob = build_observer(s)
+    ob = build_observer(run_spec(s))
     x0 = np.array(s.leader.initial_state)
     integ = ObserverIntegrator(ob, PERIOD, "exact")
     zeta = np.zeros((3, 6))  # as the controller starts it

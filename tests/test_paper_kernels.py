@@ -183,7 +183,7 @@ def test_import_compiles_nothing():
     """Importing quadsim or building a paper plant compiles none of its kernels; the first step compiles (or loads) one."""
     code = """
         import numpy as np
-        import quadsim, quadsim.sim.run
+        import quadsim, quadsim.run
         from quadsim.sim.airframe import Airframe
         from quadsim.sim.plants.base import TeamState
         from quadsim.sim.plants.paper_plant import PaperPlant

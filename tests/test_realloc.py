@@ -14,11 +14,12 @@ import numpy as np
 import pytest
 
 from quadsim import resources
+from quadsim.assembly.spec import fault_feasibility, run_spec
 from quadsim.output.detection import detection_metrics
 from quadsim.output.metrics import compute_metrics
+from quadsim.run import execute
 from quadsim.sim.airframe import Airframe
-from quadsim.sim.feasibility import fault_feasibility, lowest_attainable_effectiveness
-from quadsim.sim.run import execute
+from quadsim.sim.feasibility import lowest_attainable_effectiveness
 
 PAPER_AIRFRAME = resources.models_dir() / "paper_quad" / "paper_quad.xml"
 #: hover per rotor on the paper airframe: Σω² = m g / k_w = 9.81 shared by four rotors
@@ -88,14 +89,16 @@ def test_detection_metrics_from_a_synthetic_log(load_paper):
     flags = np.zeros_like(truth)
     flags[t >= 4.1 - 1e-9, 0, 0] = 1.0
     flags[(t >= 1.0 - 1e-9) & (t < 1.2), 1, 2] = 1.0
-    det = detection_metrics(scenario, {"t": t, "effectiveness": truth, "effectiveness_estimate": est, "fault_detected": flags})
+    det = detection_metrics(
+        {"t": t, "effectiveness": truth, "effectiveness_estimate": est, "fault_detected": flags}, run_spec(scenario).faults
+    )
     (f,) = det["faults"]
     assert f["detected"] and f["detection_delay_s"] == pytest.approx(0.1, abs=1e-9)
     assert f["tracking_delay_s"] == pytest.approx(0.05, abs=1e-9)
     assert f["estimate_error_2s"] == pytest.approx(0.02, abs=1e-12)
     assert det["false_detections"] == [{"quad": 2, "rotor": 3, "time_s": pytest.approx(1.0)}]
     nan_log = {"t": t, "effectiveness": truth, "effectiveness_estimate": np.full_like(est, np.nan), "fault_detected": flags}
-    assert detection_metrics(scenario, nan_log) is None
+    assert detection_metrics(nan_log, run_spec(scenario).faults) is None
 
 
 # --- the closed loop ---------------------------------------------------------------------------

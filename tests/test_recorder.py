@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from quadsim.output.log import new_log
+from quadsim.sim.log import new_log
 from quadsim.sim.plants.base import TeamState
 from quadsim.sim.recorder import LogRecorder
 

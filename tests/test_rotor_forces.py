@@ -16,12 +16,13 @@ import mujoco
 import numpy as np
 import pytest
 
+from quadsim.assembly import build
+from quadsim.assembly.spec import rotor_forces, run_spec
+from quadsim.run import execute
 from quadsim.scenario import ScenarioError, load_scenario, parse_scenario
-from quadsim.sim import build
 from quadsim.sim.faults import Fault, FaultSchedule
 from quadsim.sim.plants.base import TeamState
 from quadsim.sim.plants.mujoco_plant import MujocoPlant
-from quadsim.sim.run import execute
 from quadsim.sim.team import build_team
 
 REPO = Path(__file__).resolve().parent.parent
@@ -197,7 +198,7 @@ def test_closed_loop_flights_agree(flight):
     logs = {}
     for actuation in ("actuators", "forces"):
         s = with_actuation(scenario, actuation)
-        assert build.rotor_forces(s) == (actuation == "forces")
+        assert rotor_forces(s) == (actuation == "forces")
         result = execute(s)
         assert not result.diverged, result.divergence
         logs[actuation] = result.log
@@ -266,23 +267,23 @@ def test_clipping_and_unclipping_match():
 def test_actuation_choice():
     paper = load_scenario(REPO / "scenarios" / "paper_triangle.yaml", ["controller.policy=model"])
     ring10 = parse_scenario(ring(10, 1.0), "ring10")
-    assert not build.rotor_forces(paper) and build.rotor_forces(ring10)  # auto: by team size
-    assert build.rotor_forces(with_actuation(paper, "forces")) and not build.rotor_forces(with_actuation(ring10, "actuators"))
+    assert not rotor_forces(paper) and rotor_forces(ring10)  # auto: by team size
+    assert rotor_forces(with_actuation(paper, "forces")) and not rotor_forces(with_actuation(ring10, "actuators"))
     rk4 = ring10.model_copy(update={"physics": ring10.physics.model_copy(update={"integrator": "RK4"})})
-    assert not build.rotor_forces(rk4)  # RK4 evaluates the forces within the step: auto keeps the actuators
+    assert not rotor_forces(rk4)  # RK4 evaluates the forces within the step: auto keeps the actuators
     with pytest.raises(ScenarioError, match="RK4"):
-        build.rotor_forces(with_actuation(rk4, "forces"))
+        rotor_forces(with_actuation(rk4, "forces"))
     with pytest.raises(ValueError, match="integrator"):
         MujocoPlant(build_team(PAPER, 2, integrator="RK4", actuators=False))
-    assert build.build_plant(paper).team.actuated and not build.build_plant(ring10).team.actuated
+    assert build.build_plant(run_spec(paper)).team.actuated and not build.build_plant(run_spec(ring10)).team.actuated
 
 
 def test_team_xml_of_a_forces_run_has_the_actuators(tmp_path):
-    from quadsim.sim.run import write_outputs
+    from quadsim.run import write_outputs
     from quadsim.sim.team import load_team_xml
 
     s = parse_scenario(ring(10, 0.05, faults=False), "ring10")
-    assert build.rotor_forces(s)
+    assert rotor_forces(s)
     write_outputs(s, execute(s), tmp_path, figures=False)
     team = load_team_xml(tmp_path / "team.xml")
     assert team.actuated and team.model.nu == 40 and team.rotor_geom_ids.shape == (10, 4)

@@ -24,9 +24,9 @@ from quadsim.experiments.common import passes
 from quadsim.learning import flights as flights_module
 from quadsim.learning.cache import CacheSettings, learn_and_write, learned_policies
 from quadsim.learning.learn import LearningFailure, learn
+from quadsim.run import execute
 from quadsim.scenario import load_scenario, parse_scenario
 from quadsim.sim.plants.base import SANE_BOUNDS, TeamState, first_bad_quad, surely_sane
-from quadsim.sim.run import execute
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 from bench_sim import ring_scenario  # noqa: E402

@@ -233,10 +233,10 @@ def test_a_row_of_other_code_is_not_reused(tmp_path, monkeypatch):
 
 
 def test_learned_policies_are_resolved_once_in_the_driver_and_shared(tmp_path, monkeypatch):
-    import quadsim.sim.run
+    import quadsim.run
 
     resolved, seen = [], []
-    monkeypatch.setattr(quadsim.sim.run, "resolve_policies", lambda s, progress=False, cache=None: resolved.append(s) or "learned")
+    monkeypatch.setattr(quadsim.run, "resolve_policies", lambda s, progress=False, cache=None: resolved.append(s) or "learned")
 
     def point(scenario, policies):
         seen.append((scenario.controller.name, policies))

@@ -21,8 +21,8 @@ from quadsim.experiments.compare import compare
 from quadsim.experiments.envelope import envelope
 from quadsim.experiments.sweep import TIMING_COLUMNS
 from quadsim.output.metrics import chattering, compute_metrics, control_effort
+from quadsim.run import execute
 from quadsim.scenario import ScenarioError, load_scenario
-from quadsim.sim.run import execute
 
 REPO = Path(__file__).resolve().parent.parent
 PAPER = str(REPO / "scenarios" / "paper_triangle.yaml")

@@ -13,9 +13,10 @@ import mujoco
 import numpy as np
 import pytest
 
+from quadsim.assembly import build
+from quadsim.assembly.spec import run_spec
 from quadsim.experiments.validate import ladder, validate
 from quadsim.scenario import ScenarioError, load_scenario
-from quadsim.sim import build
 from quadsim.sim.airframe import Airframe
 
 OFF = [
@@ -34,8 +35,8 @@ OFF = [
 
 def _plant(*overrides):
     scenario = load_scenario("realistic_triangle", [*OFF, "faults=[]", "controller.policy=model", *overrides])
-    plant = build.build_plant(scenario)
-    plant.reset(build.initial_state(scenario))
+    plant = build.build_plant(run_spec(scenario))
+    plant.reset(build.initial_state(run_spec(scenario)))
     return scenario, plant
 
 

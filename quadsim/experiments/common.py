@@ -15,10 +15,10 @@ from typing import TYPE_CHECKING, Any, get_args
 
 import numpy as np
 
-from quadsim.learning.policies import PolicySet
+from quadsim.assembly.policy_set import PolicySet
 from quadsim.progress import Progress
+from quadsim.run import resolve_policies
 from quadsim.scenario import ControllerName, PlantName, Scenario, ScenarioError, parse_scenario
-from quadsim.sim.run import resolve_policies
 
 if TYPE_CHECKING:
     from collections.abc import Callable

@@ -22,6 +22,8 @@ from typing import TYPE_CHECKING, Any
 import matplotlib.pyplot as plt
 import numpy as np
 
+from quadsim.assembly.policy_set import PolicySet
+from quadsim.atomic import write_json, write_text
 from quadsim.experiments.common import (
     DEFAULT_THRESHOLD_M,
     INF_NOTE,
@@ -38,12 +40,10 @@ from quadsim.experiments.common import (
     variant,
     worst_rms,
 )
-from quadsim.learning.policies import PolicySet
-from quadsim.output.atomic import write_json, write_text
 from quadsim.output.figures import mark_faults, quad_colour, save  # also selects the Agg backend
 from quadsim.output.metrics import chattering, control_effort, formation_error
+from quadsim.run import execute, write_outputs
 from quadsim.scenario import Scenario
-from quadsim.sim.run import execute, write_outputs
 
 if TYPE_CHECKING:
     from quadsim.learning.cache import CacheSettings

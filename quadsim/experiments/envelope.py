@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 import matplotlib.pyplot as plt
 import numpy as np
 
+from quadsim.atomic import write_json
 from quadsim.experiments.common import (
     DEFAULT_THRESHOLD_M,
     INF_NOTE,
@@ -36,7 +37,6 @@ from quadsim.experiments.common import (
 )
 from quadsim.experiments.compare import controller_colour, controller_style
 from quadsim.experiments.sweep import fly_point
-from quadsim.output.atomic import write_json
 from quadsim.output.figures import save  # also selects the Agg backend
 from quadsim.scenario import Scenario, ScenarioError
 from quadsim.sim.airframe import Airframe

@@ -81,13 +81,13 @@ from pydantic import (
     model_validator,
 )
 
-from quadsim.output.atomic import atomic_path, write_json, write_text, write_yaml
+from quadsim.atomic import atomic_path, write_json, write_text, write_yaml
 from quadsim.progress import Progress
 from quadsim.scenario import Scenario, ScenarioError
 
 if TYPE_CHECKING:
+    from quadsim.assembly.policy_set import PolicySet
     from quadsim.learning.cache import CacheSettings
-    from quadsim.learning.policies import PolicySet
 
 #: the metric the tables and figures rank points by
 RANK_METRIC = "worst_rms_error_post_fault_m"
@@ -493,7 +493,7 @@ def build_points(sweep: Sweep, source: str, folder: Path, axes: list[AxisInfo] |
 def fly_point(scenario: Scenario, policies: PolicySet | None) -> dict[str, Any]:
     """The default point function: fly the scenario (no files written) and return its ``metrics.json``."""
     from quadsim.output.metrics import compute_metrics
-    from quadsim.sim.run import execute
+    from quadsim.run import execute
 
     return compute_metrics(scenario, execute(scenario, policies=policies))
 
@@ -633,7 +633,7 @@ def policy_groups(
         computes them).
     """
     from quadsim.learning.key import learning_key
-    from quadsim.sim.run import resolve_policies
+    from quadsim.run import resolve_policies
 
     groups: dict[str, PolicySet] = {}
     by_point: dict[int, str | None] = {}

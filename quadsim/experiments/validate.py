@@ -24,15 +24,15 @@ from typing import TYPE_CHECKING, Any
 import matplotlib.pyplot as plt
 import numpy as np
 
+from quadsim.atomic import write_json, write_text
 from quadsim.experiments.common import json_ready, largest
 from quadsim.learning.flights import LearningError
-from quadsim.output.atomic import write_json, write_text
 from quadsim.output.figures import mark_faults, save
 from quadsim.output.metrics import formation_error
 from quadsim.progress import Progress
+from quadsim.run import execute, resolve_policies, write_outputs
 from quadsim.scenario import Scenario, parse_scenario
 from quadsim.scenario.schema import Effects
-from quadsim.sim.run import execute, resolve_policies, write_outputs
 
 if TYPE_CHECKING:
     from quadsim.learning.cache import CacheSettings

@@ -3,7 +3,7 @@
 The key hashes the scenario fields learning reads, the bytes of every model file the
 team is composed from (the airframe and the arena), and the source of every module
 that learning runs: the data collection (``quadsim.learning``), the simulation it flies
-(``quadsim.sim``) and the model-free side (``quadsim.controllers``).  Editing any of
+(``quadsim.sim``, built by ``quadsim.assembly``) and the model-free side (``quadsim.controllers``).  Editing any of
 them gives a new key, so a stale policy is never reused.  The folder is
 ``--cache-dir``, else ``$QUADSIM_CACHE_DIR``, else the user cache folder
 (``$XDG_CACHE_HOME/quadsim/policies``, by default ``~/.cache/quadsim/policies``).
@@ -15,11 +15,11 @@ import os
 from pathlib import Path
 from typing import Any
 
+from quadsim.assembly.policy_set import PolicySet
+from quadsim.atomic import write_json, write_npz
 from quadsim.learning.key import learning_key
 from quadsim.learning.learn import LearningFailure, learn
-from quadsim.learning.policies import PolicySet
-from quadsim.learning.policy_file import load_policy, load_policy_file
-from quadsim.output.atomic import write_json, write_npz
+from quadsim.learning.policy_npz import load_policy, load_policy_file
 from quadsim.scenario import Scenario
 
 ENV_VAR = "QUADSIM_CACHE_DIR"

@@ -21,18 +21,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from quadsim.assembly import build
+from quadsim.assembly.spec import RunSpec
 from quadsim.controllers.allocation import allocate, virtual_inputs
 from quadsim.controllers.exploration import SumOfSinusoids
 from quadsim.controllers.formation import FormationConfig, FormationController
 from quadsim.controllers.observer import DistributedObserver
 from quadsim.controllers.policy import PolynomialPolicy
 from quadsim.controllers.tracking import angles_near, pd_gain
+from quadsim.errors import ScenarioError
 from quadsim.learning.references import REFERENCE_BOX_M, PiecewiseLinearReference
-from quadsim.scenario import LearnPhase, Scenario, ScenarioError
-from quadsim.sim import build
-from quadsim.sim.airframe import Airframe
+from quadsim.scenario import LearnPhase, Scenario
 from quadsim.sim.plants.base import Plant, TeamState
 from quadsim.sim.rotations import thrust_direction
+from quadsim.sim.team import Team
 
 WARMUP_S = 3.0  # behaviour flight before data collection: the altitude hold settles
 
@@ -116,7 +118,7 @@ def _phase_timing(scenario: Scenario, phase: LearnPhase, name: str) -> tuple[int
     return int(round(phase.duration / lr.interval)), int(round(lr.interval / h)), int(round(lr.interval / t_att))
 
 
-def _start_state(scenario: Scenario) -> TeamState:
+def _start_state(scenario: Scenario, spec: RunSpec) -> TeamState:
     """Where the learning flights start: above each quadrotor's own start, at rest and level.
 
     With contacts on, each quadrotor learns at a station of its own instead
@@ -124,7 +126,7 @@ def _start_state(scenario: Scenario) -> TeamState:
     the floor.  Learning is in tracking-error coordinates by default, which are translation
     invariant, so where a vehicle learns does not change what it learns.
     """
-    s0 = build.initial_state(scenario)
+    s0 = build.initial_state(spec)
     if scenario.physics.contacts:
         s0.p = learning_stations(scenario)
     else:
@@ -152,7 +154,7 @@ def learning_stations(scenario: Scenario) -> np.ndarray:
     return np.stack([x, np.zeros(n), np.full(n, z)], axis=1)
 
 
-def _fly(plant: Plant, n_control: int, steps_per_control: int, record_from: int, control, probe, bar) -> list:
+def _fly_recording(plant: Plant, n_control: int, steps_per_control: int, record_from: int, control, probe, bar) -> list:
     """Fly ``n_control`` control steps; from control step ``record_from`` on, return
     ``probe(meas)`` at every physics step (and once more at the end)."""
     samples = []
@@ -175,12 +177,6 @@ def _fly(plant: Plant, n_control: int, steps_per_control: int, record_from: int,
         bar.update(1)
     samples.append(probe(plant.measure()))
     return samples
-
-
-def rotor_bounds(scenario: Scenario) -> tuple[float, float]:
-    """Limits every rotor command is clipped to (the actuator's ``ctrlrange``; none if unlimited)."""
-    bounds = Airframe.from_mjcf(scenario.airframe_path).rotor_range
-    return (-np.inf, np.inf) if bounds is None else bounds
 
 
 def applied_inputs(commands: np.ndarray, bounds: tuple[float, float]) -> np.ndarray:
@@ -209,14 +205,19 @@ def _flight_data(scenario: Scenario, samples: np.ndarray, ref: PiecewiseLinearRe
     return FlightData(X, blocks[:, :, :-1, 6:9], scenario.physics.timestep)
 
 
-def attitude_flight(scenario: Scenario, rng: np.random.Generator, bar) -> tuple[FlightData, np.ndarray, ControlSamples]:
-    """Behaviour flight for Algorithm 3.3: its data, the measured hover command (N,) and its control-rate samples."""
+def attitude_flight(
+    scenario: Scenario, spec: RunSpec, team: Team | None, rng: np.random.Generator, bar
+) -> tuple[FlightData, np.ndarray, ControlSamples]:
+    """Behaviour flight for Algorithm 3.3: its data, the measured hover command (N,) and its control-rate samples.
+
+    ``spec`` is the scenario's run specification, ``team`` the MuJoCo team to fly (None: composed here).
+    """
     ph = scenario.learning.attitude
     K, S, per_interval = _phase_timing(scenario, ph, "attitude")
     n, t_att, spc = scenario.n_quads, 1.0 / scenario.rates.attitude, scenario.steps_per_attitude()
     warm = int(round(WARMUP_S / t_att))
-    plant = build.build_plant(scenario, with_faults=False, learning=True)
-    start = _start_state(scenario)
+    plant = build.build_plant(spec, with_faults=False, learning=True, team=team)
+    start = _start_state(scenario, spec)
     plant.reset(start)
     ref = PiecewiseLinearReference(n, ph.duration, ph.reference_hold, ph.reference_amplitude, rng, 0.0, "angle")
     ex = ph.exploration
@@ -224,7 +225,7 @@ def attitude_flight(scenario: Scenario, rng: np.random.Generator, bar) -> tuple[
     kp, kd = ph.behaviour_gains
     kpz, kdz, kiz = scenario.learning.altitude_gains
     z_ref = start.p[:, 2].copy()
-    bounds = rotor_bounds(scenario)
+    bounds = spec.rotor_range
     state = {"u_int": np.zeros(n), "applied": np.zeros((n, 4)), "trim": []}
     recorder = _SampleRecorder(t_att)
 
@@ -249,13 +250,13 @@ def attitude_flight(scenario: Scenario, rng: np.random.Generator, bar) -> tuple[
     def probe(meas):
         return np.concatenate([meas.euler, meas.euler_rate, state["applied"][:, :3]], axis=1)
 
-    samples = np.asarray(_fly(plant, warm + K * per_interval, spc, warm, control, probe, bar))
+    samples = np.asarray(_fly_recording(plant, warm + K * per_interval, spc, warm, control, probe, bar))
     data = _flight_data(scenario, samples, ref, K, S)
     return data, np.mean(state["trim"], axis=0), recorder.finish(plant.measure())
 
 
 def position_flight(
-    scenario: Scenario, attitude: PolynomialPolicy, hover: np.ndarray, rng: np.random.Generator, bar
+    scenario: Scenario, spec: RunSpec, team: Team | None, attitude: PolynomialPolicy, hover: np.ndarray, rng: np.random.Generator, bar
 ) -> tuple[FlightData, ControlSamples]:
     """Behaviour flight for Algorithm 3.2 with the learned attitude loop in place: its data and control-rate samples."""
     ph = scenario.learning.position
@@ -263,8 +264,8 @@ def position_flight(
     n, t_att, spc = scenario.n_quads, 1.0 / scenario.rates.attitude, scenario.steps_per_attitude()
     warm = int(round(WARMUP_S / t_att))
     t_warm = warm * t_att
-    plant = build.build_plant(scenario, with_faults=False, learning=True)
-    start = _start_state(scenario)
+    plant = build.build_plant(spec, with_faults=False, learning=True, team=team)
+    start = _start_state(scenario, spec)
     plant.reset(start)
     ref = PiecewiseLinearReference(n, ph.duration, ph.reference_hold, ph.reference_amplitude, rng, start.p, "velocity")
     ex = ph.exploration
@@ -285,7 +286,7 @@ def position_flight(
     observer = DistributedObserver(np.zeros((n, n)), np.ones(n), 1.0, np.zeros((6, 6)), np.zeros((n, 3)))
     controller = FormationController(config, observer)
     leader = np.zeros(6)
-    bounds = rotor_bounds(scenario)
+    bounds = spec.rotor_range
     u_z = {"applied": hover.copy()}
     recorder = _SampleRecorder(t_att)
 
@@ -301,5 +302,5 @@ def position_flight(
         applied[:, 2] -= hover
         return np.concatenate([meas.p, meas.v, applied], axis=1)
 
-    samples = np.asarray(_fly(plant, warm + K * per_interval, spc, warm, control, probe, bar))
+    samples = np.asarray(_fly_recording(plant, warm + K * per_interval, spc, warm, control, probe, bar))
     return _flight_data(scenario, samples, ref, K, S), recorder.finish(plant.measure())

@@ -16,8 +16,8 @@ from pathlib import Path
 from quadsim import resources
 from quadsim.scenario import Scenario
 
-#: Packages whose code learning runs: data collection, the plants it flies, the learner.
-LEARNING_PACKAGES = ("quadsim.learning", "quadsim.sim", "quadsim.controllers")
+#: Packages whose code learning runs: data collection, the plants it flies and how they are built, the learner.
+LEARNING_PACKAGES = ("quadsim.learning", "quadsim.assembly", "quadsim.sim", "quadsim.controllers")
 
 
 def learning_sources() -> list[Path]:

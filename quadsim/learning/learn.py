@@ -13,6 +13,9 @@ from typing import Any
 
 import numpy as np
 
+from quadsim.assembly.build import build_run_team
+from quadsim.assembly.policy_set import STANDARD_GRAVITY, InputMap, PolicySet
+from quadsim.assembly.spec import run_spec
 from quadsim.controllers.bases import PolynomialBasis
 from quadsim.controllers.effectiveness import identify_input_map, measured_outputs
 from quadsim.controllers.irl import (
@@ -27,8 +30,7 @@ from quadsim.controllers.policy import PolynomialPolicy
 from quadsim.controllers.tracking import error_state_weight, pd_gain, tracking_state_weight
 from quadsim.learning.flights import WARMUP_S, ControlSamples, FlightData, LearningError, attitude_flight, position_flight
 from quadsim.learning.key import learning_key
-from quadsim.learning.policies import STANDARD_GRAVITY, InputMap, PolicySet
-from quadsim.learning.policy_file import coordinate_map
+from quadsim.learning.policy_npz import coordinate_map
 from quadsim.learning.report import learning_report
 from quadsim.progress import Progress
 from quadsim.scenario import LearnPhase, Scenario
@@ -213,19 +215,21 @@ def learn_input_map(scenario: Scenario, flights: list[ControlSamples]) -> InputM
 @one_blas_thread
 def learn(scenario: Scenario, progress: bool = False) -> tuple[PolicySet, dict[str, Any], dict[str, np.ndarray]]:
     """Learn both policies on the scenario's plant: (policies, report, arrays for policy.npz)."""
+    spec = run_spec(scenario)
+    team = build_run_team(spec) if spec.plant == "mujoco" else None  # one compiled team for both flights
     rng = np.random.default_rng(scenario.seed)
     lr = scenario.learning
     t_att = 1.0 / scenario.rates.attitude
     total = sum(int(round((WARMUP_S + ph.duration) / t_att)) for ph in (lr.attitude, lr.position))
     started = time.perf_counter()
     with Progress(total, f"learning [{scenario.plant}]", "step", enabled=progress) as bar:
-        att_data, hover, att_samples = attitude_flight(scenario, rng, bar)
+        att_data, hover, att_samples = attitude_flight(scenario, spec, team, rng, bar)
         t_fly_att = time.perf_counter() - started
         attitude = learn_subsystem(scenario, "attitude", att_data)
         raise_if_failed(scenario, {"attitude": attitude})
         attitude_policy = attitude.policy()
         t_mid = time.perf_counter()
-        pos_data, pos_samples = position_flight(scenario, attitude_policy, hover, rng, bar)
+        pos_data, pos_samples = position_flight(scenario, spec, team, attitude_policy, hover, rng, bar)
         t_fly_pos = time.perf_counter() - t_mid
         position = learn_subsystem(scenario, "position", pos_data)
         raise_if_failed(scenario, {"attitude": attitude, "position": position})

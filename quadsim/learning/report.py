@@ -2,28 +2,27 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
+from quadsim.assembly.model_policies import model_input_map
+from quadsim.assembly.policy_set import InputMap
 from quadsim.controllers.tracking import ATTITUDE_STATE, POSITION_STATE
+from quadsim.learning.flights import FlightData
 from quadsim.learning.key import learning_key
 from quadsim.learning.oracle import oracle_gain, relative_error, subsystem_gains
-from quadsim.learning.policies import model_input_map
-from quadsim.sim.airframe import Airframe
-
-if TYPE_CHECKING:
-    from quadsim.learning.flights import FlightData
-    from quadsim.learning.learn import SubsystemResult
-    from quadsim.learning.policies import InputMap
 
 
 def learning_report(
-    scenario, results: dict[str, SubsystemResult], data: dict[str, FlightData], hover, input_map: InputMap | None = None
+    scenario, results: dict[str, Any], data: dict[str, FlightData], hover, input_map: InputMap | None = None
 ) -> dict[str, Any]:
     """``learning_report.json``: per quadrotor and subsystem the learned gain beside the oracle's
-    (the ARE on the airframe's known linearised model, :mod:`.oracle`), and the solver's diagnostics."""
-    airframe = Airframe.from_mjcf(scenario.airframe_path)
+    (the ARE on the airframe's known linearised model, :mod:`.oracle`), and the solver's diagnostics.
+
+    ``results`` maps each subsystem to its :class:`~quadsim.learning.learn.SubsystemResult`.
+    """
+    airframe = scenario.read_airframe()
     b = subsystem_gains(airframe)
     oracle_map = model_input_map(airframe, 1).B[0]
     quads = []

@@ -13,7 +13,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from quadsim.output.atomic import atomic_path  # noqa: E402
+from quadsim.atomic import atomic_path  # noqa: E402
 
 AXES = ("x", "y", "z")
 #: One colour per quadrotor in every figure and the video: matplotlib's tab10 without its red,

@@ -10,9 +10,10 @@ from typing import Any
 
 import numpy as np
 
+from quadsim.assembly.spec import FlownRun, RunSpec, run_spec
 from quadsim.output.detection import detection_metrics
 from quadsim.scenario import Scenario
-from quadsim.sim.feasibility import fault_feasibility
+from quadsim.sim.feasibility import feasibility
 from quadsim.sim.loop import RunResult
 
 
@@ -39,13 +40,23 @@ def _per_quad(values: np.ndarray | None) -> list[float] | None:
 
 
 def compute_metrics(scenario: Scenario, result: RunResult) -> dict[str, Any]:
-    """The ``metrics.json`` of a run (fields documented in the README, "Outputs")."""
+    """The ``metrics.json`` of a run (fields documented in the README, "Outputs").
+
+    The run's specification comes with its result (:class:`~quadsim.assembly.spec.FlownRun`), or
+    is read from the scenario.
+    """
+    spec = result.spec if isinstance(result, FlownRun) else run_spec(scenario)
+    return run_metrics(spec, result)
+
+
+def run_metrics(spec: RunSpec, result: RunResult) -> dict[str, Any]:
+    """:func:`compute_metrics` of a run's specification."""
     log = result.log
     t = log["t"]
     err = formation_error(log)
     div = result.divergence
     t_end = float(t[-1]) if t.size else 0.0
-    fault_times = sorted({f.time for f in scenario.faults})
+    fault_times = sorted(set(spec.fault_times))
     t_s = fault_times[0] if fault_times else None
 
     at_fault = rms_post = max_post = None
@@ -61,12 +72,12 @@ def compute_metrics(scenario: Scenario, result: RunResult) -> dict[str, Any]:
     k4 = _sample_at(t, 4.0)
     obs = np.linalg.norm(log["observer_error"][-1], axis=1) if t.size else None
     return {
-        "scenario": scenario.name,
-        "plant": scenario.plant,
-        "controller": scenario.controller.name,
-        "policy": _policy_source(scenario),
-        "n_quads": scenario.n_quads,
-        "duration_s": float(scenario.duration),
+        "scenario": spec.name,
+        "plant": spec.plant,
+        "controller": spec.controller_name,
+        "policy": spec.policy,
+        "n_quads": spec.n_quads,
+        "duration_s": spec.duration,
         "simulated_s": t_end,
         "diverged": div is not None,
         "diverged_at_s": None if div is None else float(div.time),
@@ -79,58 +90,41 @@ def compute_metrics(scenario: Scenario, result: RunResult) -> dict[str, Any]:
         "formation_error_at_4s_m": _per_quad(err[k4] if k4 is not None else None),
         "formation_error_final_m": _per_quad(err[-1] if t.size else None),
         "observer_error_final": _per_quad(obs),
-        "rotor_command_clipped_fraction": _per_quad(clipped_fraction(scenario, log)),
-        "rotor_command_clipped_span_s": clipped_span(scenario, log),
+        "rotor_command_clipped_fraction": _per_quad(clipped_fraction(log, spec.rotor_range)),
+        "rotor_command_clipped_span_s": clipped_span(log, spec.rotor_range),
         "max_rotor_command": float(np.nanmax(log["rotor_cmd"])) if t.size else None,
         "min_rotor_command": float(np.nanmin(log["rotor_cmd"])) if t.size else None,
-        "fault_feasibility": fault_feasibility(scenario),
-        "fault_detection": detection_metrics(scenario, log),
+        "fault_feasibility": feasibility(list(spec.faults), spec.rotor_range, spec.airframe.hover_command),
+        "fault_detection": detection_metrics(log, spec.faults),
         "wall_time_s": float(result.wall_time),
         "real_time_factor": float(t_end / result.wall_time) if result.wall_time > 0 else None,
         "loop": getattr(result, "loop", "python"),
     }
 
 
-def _policy_source(scenario: Scenario) -> str:
-    from quadsim.sim.plugins import is_plugin
-
-    name = scenario.controller.name
-    if is_plugin(name):
-        return "plug-in"
-    return "model" if name == "model_based" else scenario.controller.policy
+def _outside(log: dict[str, np.ndarray], rotor_range: tuple[float, float]) -> np.ndarray:
+    """(T, N): whether a rotor command of the quadrotor lay outside the rotors' range at each sample."""
+    cmd = log["rotor_cmd"]
+    return ((cmd < rotor_range[0]) | (cmd > rotor_range[1])).any(axis=2)
 
 
-def clipped_fraction(scenario: Scenario, log: dict[str, np.ndarray]) -> np.ndarray | None:
+def clipped_fraction(log: dict[str, np.ndarray], rotor_range: tuple[float, float]) -> np.ndarray | None:
     """Per quad, the fraction of samples where a rotor command lay outside the rotors' range.
 
     The plants clip such commands (a rotor cannot push, nor spin past its limit):
     a run that leans on clipping says so here (docs/paper-notes.md §4).
     """
-    from quadsim.sim.airframe import Airframe
-
     if log["t"].size == 0:
         return None
-    bounds = Airframe.from_mjcf(scenario.airframe_path).rotor_range
-    if bounds is None:
-        return np.zeros(scenario.n_quads)
-    cmd = log["rotor_cmd"]
-    outside = ((cmd < bounds[0]) | (cmd > bounds[1])).any(axis=2)
-    return outside.mean(axis=0)
+    return _outside(log, rotor_range).mean(axis=0)
 
 
-def clipped_span(scenario: Scenario, log: dict[str, np.ndarray]) -> list[list[float] | None] | None:
+def clipped_span(log: dict[str, np.ndarray], rotor_range: tuple[float, float]) -> list[list[float] | None] | None:
     """Per quad, ``[first, last]`` time [s] a rotor command lay outside the rotors' range (None: never)."""
-    from quadsim.sim.airframe import Airframe
-
     if log["t"].size == 0:
         return None
-    bounds = Airframe.from_mjcf(scenario.airframe_path).rotor_range
-    if bounds is None:
-        return [None] * scenario.n_quads
-    cmd = log["rotor_cmd"]
-    outside = ((cmd < bounds[0]) | (cmd > bounds[1])).any(axis=2)
-    t = log["t"]
-    return [[float(t[k[0]]), float(t[k[-1]])] if k.size else None for k in (np.flatnonzero(outside[:, i]) for i in range(cmd.shape[1]))]
+    outside, t = _outside(log, rotor_range), log["t"]
+    return [[float(t[k[0]]), float(t[k[-1]])] if k.size else None for k in (np.flatnonzero(outside[:, i]) for i in range(outside.shape[1]))]
 
 
 def control_effort(log: dict[str, np.ndarray]) -> list[float]:

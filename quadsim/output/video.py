@@ -28,7 +28,7 @@ import imageio_ffmpeg  # noqa: E402
 import mediapy  # noqa: E402
 import mujoco  # noqa: E402
 
-from quadsim.output.atomic import atomic_path  # noqa: E402
+from quadsim.atomic import atomic_path  # noqa: E402
 
 OFFSCREEN_BACKENDS = ("egl", "osmesa")
 INSTALL_HINT = (

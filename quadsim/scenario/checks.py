@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
+import difflib
 import math
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
+from pydantic import ValidationError
 
-from quadsim.scenario.errors import ScenarioError
-from quadsim.scenario.formation import resolve_offsets
-
-if TYPE_CHECKING:
-    from quadsim.scenario.schema import Scenario
+from quadsim.errors import ScenarioError
+from quadsim.scenario.offsets import resolve_offsets
+from quadsim.scenario.schema import BUILTIN_CONTROLLERS, Scenario
+from quadsim.sim.graph import CommunicationGraph, GraphError
+from quadsim.sim.plants.base import PITCH_LIMIT
+from quadsim.sim.plugins import load_class
 
 
 def _matrix(value: Any, shape: tuple[int, ...], source: str, field: str) -> np.ndarray:
@@ -27,11 +30,10 @@ def _matrix(value: Any, shape: tuple[int, ...], source: str, field: str) -> np.n
 
 
 def check_scenario(s: Scenario, source: str) -> None:
-    """Checks that span several fields: sizes, indices, graph, rates, fault times."""
-    from quadsim.sim.airframe import Airframe
-    from quadsim.sim.graph import CommunicationGraph, GraphError
-    from quadsim.sim.plants.base import PITCH_LIMIT
+    """Checks that span several fields: sizes, indices, graph, rates, fault times.
 
+    The airframe read here stays with the scenario (:meth:`Scenario.read_airframe`).
+    """
     n = s.n_quads
     if n < 1:
         raise ScenarioError(source, "team.initial_positions", "the team needs at least one quadrotor")
@@ -51,11 +53,11 @@ def check_scenario(s: Scenario, source: str) -> None:
         CommunicationGraph(W, pins)
     except GraphError as exc:
         raise ScenarioError(source, exc.field, str(exc)) from None
-    resolve_offsets(s.formation, n, source)
+    resolve_offsets(s.formation.offsets, s.formation.pair_offsets, n, source)
     if not s.airframe_path.is_file():
         raise ScenarioError(source, "airframe", f"no such file: {s.airframe_path}")
     try:
-        Airframe.from_mjcf(s.airframe_path)
+        s.read_airframe()
     except (ValueError, KeyError) as exc:
         raise ScenarioError(source, "airframe", f"not a quadsim airframe ({exc})") from None
     if abs(s.duration * s.rates.attitude - round(s.duration * s.rates.attitude)) > 1e-9:
@@ -85,11 +87,6 @@ def check_scenario(s: Scenario, source: str) -> None:
 
 def check_controller_name(s: Scenario, source: str) -> None:
     """A built-in controller, or a plug-in that can be found (a near built-in name is suggested)."""
-    import difflib
-
-    from quadsim.scenario.schema import BUILTIN_CONTROLLERS
-    from quadsim.sim.plugins import load_class
-
     name = s.controller.name
     if name in BUILTIN_CONTROLLERS:
         if s.controller.params:
@@ -102,8 +99,6 @@ def check_controller_name(s: Scenario, source: str) -> None:
     cls = load_class(name, source)
     schema = getattr(cls, "Params", None)
     if schema is not None and hasattr(schema, "model_validate"):
-        from pydantic import ValidationError
-
         try:
             schema.model_validate(s.controller.params)
         except ValidationError as exc:

@@ -11,7 +11,9 @@ import re
 
 from pydantic import BaseModel
 
+from quadsim.atomic import write_text
 from quadsim.scenario.schema import Scenario, nested_model
+from quadsim.sim.log import LOG_FIELDS
 
 _BOUND = re.compile(r"Annotated\[(\w+), FieldInfo\([^\]]*metadata=\[(Gt|Ge|Lt|Le)\(\w+=([^)]+)\)\]\)\]")
 _SYMBOL = {"Gt": ">", "Ge": "≥", "Lt": "<", "Le": "≤"}
@@ -62,8 +64,6 @@ def markdown_table() -> str:
 
 
 def log_table() -> str:
-    from quadsim.output.log import LOG_FIELDS
-
     lines = ["| array | shape | unit | meaning |", "|---|---|---|---|"]
     for name, (shape, unit, meaning) in LOG_FIELDS.items():
         lines.append(f"| `{name}` | {shape} | {unit} | {meaning} |")
@@ -99,8 +99,6 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--write", metavar="FILE", nargs="+", help="refresh the generated blocks of these files in place")
     args = ap.parse_args(argv)
     if args.write:
-        from quadsim.output.atomic import write_text
-
         for name in args.write:
             path = Path(name)
             write_text(path, refresh(path.read_text()))

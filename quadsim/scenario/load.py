@@ -9,8 +9,8 @@ import yaml
 from pydantic import ValidationError
 
 from quadsim import resources
+from quadsim.errors import ScenarioError
 from quadsim.scenario.checks import check_scenario
-from quadsim.scenario.errors import ScenarioError
 from quadsim.scenario.overrides import apply_overrides, merge_defaults
 from quadsim.scenario.schema import Scenario, allowed_keys
 

@@ -7,7 +7,7 @@ from typing import Any
 import yaml
 from pydantic import BaseModel
 
-from quadsim.scenario.errors import ScenarioError
+from quadsim.errors import ScenarioError
 
 
 def merge_defaults(model: type[BaseModel], data: Any) -> Any:

@@ -18,11 +18,19 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, field_validator
 
 from quadsim.resources import portable_model_name, resolve_model_path
-from quadsim.scenario.formation import resolve_offsets
+from quadsim.scenario.offsets import resolve_offsets
+from quadsim.sim.airframe import Airframe
 
 ControllerName = Literal["ftc", "ftc_practical", "nominal", "model_based", "realloc", "ftc_realloc"]
 BUILTIN_CONTROLLERS: tuple[str, ...] = typing.get_args(ControllerName)
 PlantName = Literal["mujoco", "paper"]
+
+
+def is_plugin(name: str) -> bool:
+    """Whether a controller name is a plug-in (``module:Class`` or an entry point), not a built-in."""
+    return name not in BUILTIN_CONTROLLERS
+
+
 Vec3 = tuple[float, float, float]
 
 
@@ -102,7 +110,7 @@ class Physics(_Strict):
         "compiled out and the team compiled for "
         "physics alone, without its visual geoms and sites (equal to rounding, far cheaper for large teams; Euler or "
         "implicit integrators only); `auto` forces from 4 quadrotors up "
-        "(quadsim.sim.build.FORCES_FROM_N), unless RK4",
+        "(quadsim.assembly.spec.FORCES_FROM_N), unless RK4",
     )
 
 
@@ -363,6 +371,7 @@ class Scenario(_Strict):
     """One experiment (see docs/scenario.md)."""
 
     _base_dir: Path | None = PrivateAttr(default=None)
+    _airframe: tuple[Path, Airframe] | None = PrivateAttr(default=None)
 
     name: str = Field(
         min_length=1,
@@ -403,9 +412,19 @@ class Scenario(_Strict):
         """Folder of the scenario file it was loaded from (None for a scenario built from a dict)."""
         return self._base_dir
 
+    def read_airframe(self) -> Airframe:
+        """The airframe's parameters, read from its MJCF once per scenario (the check at loading reads it).
+
+        A copy of the scenario keeps them while its airframe file is the same one.
+        """
+        path = self.airframe_path
+        if self._airframe is None or self._airframe[0] != path:
+            self._airframe = (path, Airframe.from_mjcf(path))
+        return self._airframe[1]
+
     def offsets(self) -> np.ndarray:
         """δ_i, shape (N, 3) (from `offsets`, or solved from `pair_offsets`)."""
-        return resolve_offsets(self.formation, self.n_quads, "<scenario>")
+        return resolve_offsets(self.formation.offsets, self.formation.pair_offsets, self.n_quads, "<scenario>")
 
     def steps_per_attitude(self) -> int:
         return _whole_multiple(1.0 / self.rates.attitude, self.physics.timestep)

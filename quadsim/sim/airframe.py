@@ -53,6 +53,14 @@ class Airframe:
         return (0.0 if self.rotor_min is None else self.rotor_min), self.rotor_limit
 
     @property
+    def command_range(self) -> tuple[float, float]:
+        """``(low, high)`` of every rotor command ω² as floats: :attr:`rotor_range`, or ``(0, ∞)`` for an
+        unlimited actuator (ω² is a square: a rotor cannot push).  The one range the controller, the
+        feasibility check, the learning flights' applied inputs and the metrics use."""
+        bounds = self.rotor_range
+        return (0.0, float("inf")) if bounds is None else (float(bounds[0]), float(bounds[1]))
+
+    @property
     def b_p(self) -> float:
         """Position input gain b_p = k_w / m of eq. (6)."""
         return self.thrust_coeff / self.mass

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import functools
 
+import scipy.linalg  # noqa: F401  (scipy's own OpenBLAS is loaded with it, before the BLAS libraries are looked up)
 from threadpoolctl import ThreadpoolController
 
 __all__ = ["one_blas_thread"]
@@ -25,8 +26,6 @@ _controller: list[ThreadpoolController] = []
 def _blas() -> ThreadpoolController:
     """The BLAS libraries loaded in this process, found once (after numpy and scipy are imported)."""
     if not _controller:
-        import scipy.linalg  # noqa: F401  (scipy's own OpenBLAS is loaded with it)
-
         _controller.append(ThreadpoolController())
     return _controller[0]
 

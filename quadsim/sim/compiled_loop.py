@@ -43,7 +43,7 @@ from numba.extending import intrinsic
 from quadsim.controllers.formation import CompiledPlan, FormationController
 from quadsim.controllers.formation_kernels import advance_observer, formation_step, position_attitude_step
 from quadsim.controllers.jit import compiled
-from quadsim.sim.kernels import screened_free_joints
+from quadsim.sim.measure_kernels import screened_free_joints
 from quadsim.sim.plants.mujoco_plant import MujocoPlant
 from quadsim.sim.plants.rotor_forces import _body_wrench_into, _generalized_forces_into
 from quadsim.sim.plugins import checked_commands

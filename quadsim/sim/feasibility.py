@@ -1,13 +1,12 @@
 """Is a fault survivable at all?  Hover with full attitude control under the faults, up front.
 
-For each fault of a scenario, the team member's effectiveness once that fault is in force
-(every earlier fault on the same quadrotor included) is checked against the airframe's
-command range: hover needs ``G_m diag(ρ) ω² = (0, 0, 0, u_h)`` with every ``ω²`` inside
-the range, and full attitude control needs a margin of torque around it in every
-direction.  The attainable set of the allocation is convex, so the check and its margin
-are closed-form (:func:`quadsim.controllers.fault_allocation.hover_margin`).  This uses the
-airframe's true numbers: it is the simulator's statement about the plant, not something
-the controller knows.
+For each fault, the team member's effectiveness once that fault is in force (every earlier
+fault on the same quadrotor included) is checked against the rotors' command range: hover
+needs ``G_m diag(ρ) ω² = (0, 0, 0, u_h)`` with every ``ω²`` inside the range, and full
+attitude control needs a margin of torque around it in every direction.  The attainable set
+of the allocation is convex, so the check and its margin are closed-form
+(:func:`quadsim.controllers.fault_allocation.hover_margin`).  This uses the airframe's true
+numbers: it is the simulator's statement about the plant, not something the controller knows.
 """
 
 from __future__ import annotations
@@ -17,37 +16,33 @@ from typing import Any
 import numpy as np
 
 from quadsim.controllers.fault_allocation import hover_margin
-from quadsim.scenario import Scenario
 from quadsim.sim.airframe import Airframe
 
 
-def _range(airframe: Airframe) -> tuple[float, float]:
-    bounds = airframe.rotor_range
-    return (0.0, np.inf) if bounds is None else (float(bounds[0]), float(bounds[1]))
-
-
-def fault_feasibility(scenario: Scenario) -> list[dict[str, Any]]:
-    """One entry per fault (scenario order): the quadrotor's effectiveness then, attainable, margin.
+def feasibility(
+    faults: list[tuple[int, int, float, float]], rotor_range: tuple[float, float], hover_command: float
+) -> list[dict[str, Any]]:
+    """One entry per fault ``(quad, rotor, effectiveness, time)`` (1-based, in the given order): the
+    quadrotor's effectiveness then, attainable, margin.
 
     ``margin`` is the largest torque input r (G_m units) such that every roll, pitch and yaw
     demand with ``|u| ≤ r`` is attainable at hover; ``healthy_margin`` the same with no
     fault; ``margin_fraction`` their ratio.  A negative margin means hover is not attainable.
     """
-    airframe = Airframe.from_mjcf(scenario.airframe_path)
-    lo, hi = _range(airframe)
+    lo, hi = rotor_range
     entries = []
-    for f in scenario.faults:
+    for quad, rotor, effectiveness, time in faults:
         rho = np.ones(4)
-        for g in sorted(scenario.faults, key=lambda g: g.time):
-            if g.quad == f.quad and g.time <= f.time:
-                rho[g.rotor - 1] = g.effectiveness
-        m = hover_margin(rho, lo, hi, airframe.hover_command)
+        for g_quad, g_rotor, g_effectiveness, g_time in sorted(faults, key=lambda g: g[3]):
+            if g_quad == quad and g_time <= time:
+                rho[g_rotor - 1] = g_effectiveness
+        m = hover_margin(rho, lo, hi, hover_command)
         entries.append(
             {
-                "quad": f.quad,
-                "rotor": f.rotor,
-                "effectiveness": f.effectiveness,
-                "time_s": f.time,
+                "quad": quad,
+                "rotor": rotor,
+                "effectiveness": effectiveness,
+                "time_s": time,
                 "quad_effectiveness": rho.tolist(),
                 "attainable": bool(m.attainable and m.margin > 0),
                 "margin": float(m.margin),
@@ -64,7 +59,7 @@ def lowest_attainable_effectiveness(airframe: Airframe, rotor: int, tol: float =
 
     Bisection on the closed-form margin, which is monotone in one rotor's effectiveness.
     """
-    lo, hi = _range(airframe)
+    lo, hi = airframe.command_range
 
     def margin(level: float) -> float:
         rho = np.ones(4)
@@ -83,7 +78,7 @@ def lowest_attainable_effectiveness(airframe: Airframe, rotor: int, tol: float =
 
 
 def feasibility_lines(entries: list[dict[str, Any]]) -> list[str]:
-    """A person's reading of :func:`fault_feasibility`, one line per fault."""
+    """A person's reading of :func:`feasibility`, one line per fault."""
     lines = []
     for e in entries:
         verdict = "attainable" if e["attainable"] else "NOT attainable"

@@ -13,11 +13,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadsim.output.log import derive_references
 from quadsim.progress import Progress
 from quadsim.sim.compiled_loop import compiled_loop
 from quadsim.sim.controller import Controller
 from quadsim.sim.leader import Leader
+from quadsim.sim.log import derive_references
 from quadsim.sim.plants.base import Divergence, Plant, TeamState
 from quadsim.sim.plugins import checked_commands
 from quadsim.sim.recorder import LogRecorder

@@ -1,5 +1,8 @@
 """Bring your own controller: ``controller.name: "package.module:ClassName"`` (or an entry point).
 
+Here: the context a plug-in is built from, finding its class, and the check of what any
+controller returns; :mod:`quadsim.assembly.plugin_context` builds one for a run.
+
 A plug-in is any class with the :class:`~quadsim.sim.controller.Controller` shape —
 ``reset()``, ``step(t, meas, leader_state) -> (N, 4)`` rotor commands, and optionally a
 ``signals`` dict — built as ``ClassName(context)`` from a :class:`ControllerContext`: what a
@@ -25,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from quadsim.scenario import Scenario, ScenarioError
+from quadsim.errors import ScenarioError
 
 ENTRY_POINT_GROUP = "quadsim.controllers"
 PLUGIN_PATTERN = re.compile(r"^[A-Za-z_][\w.]*:[A-Za-z_]\w*$")
@@ -62,13 +65,6 @@ class ControllerContext:
     params: dict[str, Any] = field(default_factory=dict)
 
 
-def is_plugin(name: str) -> bool:
-    """Whether a controller name is a plug-in (``module:Class`` or an entry point), not a built-in."""
-    from quadsim.scenario.schema import BUILTIN_CONTROLLERS
-
-    return name not in BUILTIN_CONTROLLERS
-
-
 def load_class(name: str, source: str = "controller.name") -> type:
     """The class a plug-in name points at.
 
@@ -96,40 +92,6 @@ def load_class(name: str, source: str = "controller.name") -> type:
     if cls is None:
         raise ScenarioError(source, "controller.name", f"module {module_name!r} has no {class_name!r}")
     return cls
-
-
-def context_of(scenario: Scenario) -> ControllerContext:
-    from quadsim.sim.airframe import Airframe
-
-    airframe = Airframe.from_mjcf(scenario.airframe_path)
-    bounds = airframe.rotor_range or (0.0, np.inf)
-    return ControllerContext(
-        n_quads=scenario.n_quads,
-        attitude_period=1.0 / scenario.rates.attitude,
-        position_every=scenario.attitude_per_position(),
-        adjacency=np.asarray(scenario.graph.adjacency, dtype=float),
-        pin_gains=np.asarray(scenario.graph.pin_gains, dtype=float),
-        offsets=scenario.offsets(),
-        leader_dynamics=scenario.leader.matrix(),
-        observer_gain=float(scenario.observer.gain),
-        hover_command=float(airframe.hover_command),
-        rotor_range=(float(bounds[0]), float(bounds[1])),
-        params=dict(scenario.controller.params),
-    )
-
-
-def build_plugin(scenario: Scenario):
-    """An instance of the scenario's plug-in controller, built from its context."""
-    name = scenario.controller.name
-    cls = load_class(name, scenario.name)
-    try:
-        controller = cls(context_of(scenario))
-    except Exception as exc:  # noqa: BLE001 - bad params are the user's input
-        raise ScenarioError(scenario.name, "controller.params", f"{name} could not be built: {type(exc).__name__}: {exc}") from None
-    for method in ("reset", "step"):
-        if not callable(getattr(controller, method, None)):
-            raise ScenarioError(scenario.name, "controller.name", f"{name} has no {method}() method (see docs/controllers.md)")
-    return controller
 
 
 class ControllerError(ScenarioError):

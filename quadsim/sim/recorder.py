@@ -16,8 +16,8 @@ import numpy as np
 from numba.core.errors import NumbaError
 
 from quadsim.controllers.jit import compiled
-from quadsim.output.log import sample_shapes
 from quadsim.sim.controller import LOGGED_SIGNALS, OPTIONAL_SIGNALS
+from quadsim.sim.log import sample_shapes
 
 #: :func:`record_row`'s answers: written, commands all finite; written, some command not; a shape did not fit.
 FINITE, NOT_FINITE, FIT_FAILED = 0, 1, 2

@@ -11,7 +11,7 @@ import numpy as np
 
 from quadsim.controllers.effectiveness import euler_rate_matrix as body_rate_matrix
 from quadsim.controllers.effectiveness import thrust_axis as thrust_direction
-from quadsim.sim.kernels import body_rates_to_euler_rates_into, quat_to_euler_into
+from quadsim.sim.measure_kernels import body_rates_to_euler_rates_into, quat_to_euler_into
 
 # W(Θ) (ω_body = W(Θ) dΘ) and R(Θ) e3 (the thrust direction of (5) and (17)) are the controllers'
 # own functions: one definition on both sides of the model-free boundary (which only forbids the

@@ -264,15 +264,25 @@ def build_team(
         (:func:`compile_physics`, no sites).  ``Team.xml`` is the full model either way, and the
         actuators' parameters and the rotor layout are then read from compiled teams of one.
     """
-    if n_quads < 1:
-        raise ValueError("a team needs at least one quadrotor")
-    root = compose_team_mjcf(airframe_path, 1, timestep, contacts, integrator)
-    one_xml, assets = root.to_xml_string(), root.get_assets()
-    arena_xml = _arena(timestep, contacts, integrator).to_xml_string()
+    one_xml, assets, arena_xml = _team_of_one(airframe_path, n_quads, timestep, contacts, integrator)
     xml = replicate_team_xml(one_xml, arena_xml, n_quads)
     if actuators:
         return index_team(mujoco.MjModel.from_xml_string(xml, assets), xml)
     return _physics_team(one_xml, arena_xml, assets, n_quads, xml)
+
+
+def _team_of_one(airframe_path: str | Path, n_quads: int, timestep: float, contacts: bool, integrator: str) -> tuple[str, dict, str]:
+    """The MJCF of a team of one, its assets, and the arena's alone (what :func:`replicate_team_xml` takes)."""
+    if n_quads < 1:
+        raise ValueError("a team needs at least one quadrotor")
+    root = compose_team_mjcf(airframe_path, 1, timestep, contacts, integrator)
+    return root.to_xml_string(), root.get_assets(), _arena(timestep, contacts, integrator).to_xml_string()
+
+
+def team_xml(airframe_path: str | Path, n_quads: int, timestep: float = 0.001, contacts: bool = False, integrator: str = "Euler") -> str:
+    """:attr:`Team.xml` of :func:`build_team`, composed without compiling (a paper-plant run's ``team.xml``)."""
+    one_xml, _, arena_xml = _team_of_one(airframe_path, n_quads, timestep, contacts, integrator)
+    return replicate_team_xml(one_xml, arena_xml, n_quads)
 
 
 def _physics_team(one_xml: str, arena_xml: str, assets: dict, n_quads: int, xml: str) -> Team:

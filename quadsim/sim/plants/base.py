@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from quadsim.sim.faults import FaultSchedule
-from quadsim.sim.kernels import all_within
+from quadsim.sim.measure_kernels import all_within
 
 
 @dataclass

@@ -19,8 +19,9 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from quadsim.sim import effects as fx
 from quadsim.sim.faults import FaultSchedule
-from quadsim.sim.kernels import screened_free_joints
+from quadsim.sim.measure_kernels import screened_free_joints
 from quadsim.sim.plants.base import SANE_BOUNDS, Divergence, Plant, TeamState, first_bad_quad, screen_limits
 from quadsim.sim.plants.rotor_forces import RotorForces
 from quadsim.sim.rotations import euler_rates_to_body_rates, euler_to_quat
@@ -205,8 +206,6 @@ class FidelityEffects:
     """
 
     def __init__(self, plant: MujocoPlant, effects, rng: np.random.Generator | None):
-        from quadsim.sim import effects as fx
-
         self.plant, self.spec = plant, effects
         n, h = plant.n_quads, plant.timestep
         rng = np.random.default_rng(0) if rng is None else rng
@@ -253,8 +252,6 @@ class FidelityEffects:
 
     def _drag(self) -> tuple[np.ndarray, np.ndarray] | None:
         """World-frame drag force and torque about the COM (N, 3) each, None without drag; steps the wind."""
-        from quadsim.sim import effects as fx
-
         data, d, qvel = self.plant.data, self.spec.drag, self.plant._qvel
         if not (d.rotor_coefficient > 0 or d.body_coefficient > 0):
             if self.wind is not None:

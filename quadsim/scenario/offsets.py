@@ -2,29 +2,28 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
-from quadsim.scenario.errors import ScenarioError
-
-if TYPE_CHECKING:
-    from quadsim.scenario.schema import Formation
+from quadsim.errors import ScenarioError
 
 
-def resolve_offsets(formation: Formation, n: int, source: str) -> np.ndarray:
-    """δ_i from the formation spec; pairs are checked against them (or solved with Σδ_i = 0)."""
-    if formation.offsets is None and not formation.pair_offsets:
+def resolve_offsets(offsets: Sequence[Any] | None, pair_offsets: Sequence[Any] | None, n: int, source: str) -> np.ndarray:
+    """δ_i from ``formation.offsets`` or ``formation.pair_offsets`` (records with ``i``, ``j``, ``delta``);
+    pairs are checked against the offsets (or the offsets solved from them with Σδ_i = 0)."""
+    if offsets is None and not pair_offsets:
         raise ScenarioError(source, "formation", "give `offsets` (δ_i) or `pair_offsets` (δ_ij)")
-    pairs = formation.pair_offsets or []
+    pairs = pair_offsets or []
     for k, pr in enumerate(pairs):
         for side in ("i", "j"):
             if getattr(pr, side) > n:
                 raise ScenarioError(source, f"formation.pair_offsets.{k + 1}.{side}", f"quadrotor {getattr(pr, side)} > N = {n}")
         if pr.i == pr.j:
             raise ScenarioError(source, f"formation.pair_offsets.{k + 1}", "i and j must differ")
-    if formation.offsets is not None:
-        delta = np.asarray(formation.offsets, dtype=float)
+    if offsets is not None:
+        delta = np.asarray(offsets, dtype=float)
         if delta.shape != (n, 3):
             raise ScenarioError(source, "formation.offsets", f"expected {n} offsets of 3 numbers, got shape {delta.shape}")
     else:

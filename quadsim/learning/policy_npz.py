@@ -7,11 +7,12 @@ from pathlib import Path
 
 import numpy as np
 
+from quadsim.assembly.policy_set import InputMap, PolicySet
 from quadsim.controllers.bases import PolynomialBasis
 from quadsim.controllers.policy import PolynomialPolicy
 from quadsim.controllers.tracking import error_coordinates
-from quadsim.learning.policies import InputMap, PolicySet
-from quadsim.scenario import Scenario, ScenarioError
+from quadsim.errors import ScenarioError
+from quadsim.scenario import Scenario
 
 
 def coordinate_map(coordinates: str) -> np.ndarray | None:

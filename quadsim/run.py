@@ -1,26 +1,29 @@
-"""One run of a scenario, start to finish: policies → plant → closed loop → outputs.
+"""One run of a scenario, start to finish: specification → policies → plant → closed loop → outputs.
 
-``execute`` simulates; ``write_outputs`` writes the run directory (every file whole
+``execute`` flies; ``write_outputs`` writes the run directory (every file whole
 or not at all): ``scenario.yaml``, ``team.xml``, ``log.npz``, ``metrics.json``,
-``figures/``.
+``figures/``.  A run reads its scenario once (:func:`~quadsim.assembly.spec.run_spec`), and its
+result carries that specification and the team's MJCF to the outputs (:class:`FlownRun`).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
-from quadsim.learning.policies import PolicySet
-from quadsim.output.atomic import write_json, write_npz, write_text, write_yaml
+from quadsim.assembly import build
+from quadsim.assembly.model_policies import model_policies
+from quadsim.assembly.plugin_context import build_plugin
+from quadsim.assembly.policy_set import PolicySet
+from quadsim.assembly.spec import FlownRun, RunSpec, run_spec
+from quadsim.atomic import write_json, write_npz, write_text, write_yaml
+from quadsim.learning.cache import CacheSettings, learned_policies
 from quadsim.output.figures import write_run_figures
 from quadsim.output.metrics import compute_metrics
 from quadsim.scenario import Scenario
-from quadsim.sim import build
-from quadsim.sim.loop import RunResult, simulate
-from quadsim.sim.plugins import build_plugin, is_plugin
-
-if TYPE_CHECKING:
-    from quadsim.learning.cache import CacheSettings
+from quadsim.scenario.schema import is_plugin
+from quadsim.sim.loop import simulate
+from quadsim.sim.team import team_xml
 
 
 def resolve_policies(scenario: Scenario, progress: bool = False, cache: CacheSettings | None = None) -> PolicySet | None:
@@ -28,16 +31,15 @@ def resolve_policies(scenario: Scenario, progress: bool = False, cache: CacheSet
 
     None for a plug-in controller, which brings its own.
     """
-    from quadsim.learning.policies import model_policies
-    from quadsim.sim.airframe import Airframe
+    return _policies(scenario, None, progress, cache)
 
+
+def _policies(scenario: Scenario, spec: RunSpec | None, progress: bool, cache: CacheSettings | None) -> PolicySet | None:
     c = scenario.controller
     if is_plugin(c.name):
         return None
     if c.name == "model_based" or c.policy == "model":
-        return model_policies(scenario, Airframe.from_mjcf(scenario.airframe_path))
-    from quadsim.learning.cache import learned_policies
-
+        return model_policies(spec or run_spec(scenario))
     return learned_policies(scenario, progress=progress, cache=cache)
 
 
@@ -49,61 +51,59 @@ def execute(
     controller=None,
     controller_name: str | None = None,
     compiled: bool = True,
-) -> RunResult:
+) -> FlownRun:
     """Fly the scenario once on its plant with its controller (policies resolved if not given).
 
     ``controller`` flies a controller object instead of the scenario's (the API's plug-in classes).
     ``compiled=False`` flies the Python loop even where the compiled one could
     (:mod:`quadsim.sim.compiled_loop`; the same log either way).
     """
-    name = controller_name or scenario.controller.name
-    if controller is None and is_plugin(scenario.controller.name):
-        controller = build_plugin(scenario)
+    spec = run_spec(scenario)
+    name = controller_name or spec.controller_name
+    if controller is None and is_plugin(spec.controller_name):
+        controller = build_plugin(spec)
     elif controller is None:
         if policies is None:
-            policies = resolve_policies(scenario, progress=progress, cache=cache)
-        controller = build.build_controller(scenario, policies)
-    plant = build.build_plant(scenario)
-    return simulate(
+            policies = _policies(scenario, spec, progress, cache)
+        controller = build.build_controller(spec, policies)
+    team = build.build_run_team(spec) if spec.plant == "mujoco" else None
+    plant = build.build_plant(spec, team=team)
+    result = simulate(
         plant,
         controller,
-        build.build_leader(scenario),
-        build.initial_state(scenario),
-        scenario.offsets(),
-        scenario.duration,
-        1.0 / scenario.rates.attitude,
-        scenario.steps_per_attitude(),
+        build.build_leader(spec),
+        build.initial_state(spec),
+        spec.offsets,
+        spec.duration,
+        spec.attitude_period,
+        spec.steps_per_attitude,
         progress=progress,
-        desc=f"{scenario.name} [{scenario.plant}, {name}]",
+        desc=f"{spec.name} [{spec.plant}, {name}]",
         controller_name=name,
         compiled=compiled,
     )
+    return FlownRun.of(result, spec, None if team is None else team.xml)
 
 
-def team_xml(scenario: Scenario) -> str:
-    """The composed MJCF of the scenario's team (also for paper-plant runs, for rendering)."""
-    from quadsim.sim.team import build_team
+def write_outputs(scenario: Scenario, result, out_dir: Path, figures: bool = True) -> dict[str, Any]:
+    """Write the run directory; return the metrics.
 
-    ph = scenario.physics
-    return build_team(scenario.airframe_path, scenario.n_quads, ph.timestep, ph.contacts, ph.integrator).xml
-
-
-def write_outputs(scenario: Scenario, result: RunResult, out_dir: Path, figures: bool = True) -> dict[str, Any]:
-    """Write the run directory; return the metrics."""
+    ``result`` is what :func:`execute` returned (its specification and team are reused), or any
+    :class:`~quadsim.sim.loop.RunResult` of the scenario.
+    """
+    flown = result if isinstance(result, FlownRun) else FlownRun.of(result, run_spec(scenario), None)
+    spec = flown.spec
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     _remove_stale_outputs(out_dir)
-    metrics = compute_metrics(scenario, result)
+    metrics = compute_metrics(scenario, flown)
     write_yaml(out_dir / "scenario.yaml", scenario.resolved())
-    write_text(out_dir / "team.xml", team_xml(scenario))
-    write_npz(out_dir / "log.npz", result.log)
+    xml = flown.team_xml or team_xml(spec.airframe_path, spec.n_quads, spec.timestep, spec.contacts, spec.integrator)
+    write_text(out_dir / "team.xml", xml)
+    write_npz(out_dir / "log.npz", flown.log)
     write_json(out_dir / "metrics.json", metrics)
-    if figures and result.log["t"].size > 1:
-        from quadsim.sim.airframe import Airframe
-
-        faults = [(f.quad, f.rotor, f.effectiveness, f.time) for f in scenario.faults]
-        rotor_range = Airframe.from_mjcf(scenario.airframe_path).rotor_range
-        write_run_figures(result.log, out_dir / "figures", [f.time for f in scenario.faults], scenario.controller.name, faults, rotor_range)
+    if figures and flown.log["t"].size > 1:
+        write_run_figures(flown.log, out_dir / "figures", spec.fault_times, spec.controller_name, list(spec.faults), spec.rotor_range)
     return metrics
 
 

@@ -1,0 +1,176 @@
+"""The run specification: everything one run needs from its scenario, read once and frozen.
+
+:func:`run_spec` is the one place that reads a :class:`~quadsim.scenario.Scenario` for a run;
+the builders of :mod:`quadsim.assembly.build`, the metrics and the run's outputs take the
+:class:`RunSpec` (or the numbers they use), and nothing below this layer sees a Scenario.
+The airframe comes with the scenario (read from its MJCF once, when the scenario is checked).
+A run's result carries its specification on (:class:`FlownRun`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from quadsim.errors import ScenarioError
+from quadsim.scenario import Scenario
+from quadsim.scenario.schema import Controller, Effects, is_plugin
+from quadsim.sim.airframe import Airframe
+from quadsim.sim.feasibility import feasibility
+from quadsim.sim.loop import RunResult
+
+#: from this team size up, ``physics.actuation: auto`` applies the rotors as forces (docs/benchmarks.md, large teams)
+FORCES_FROM_N = 4
+
+
+def _frozen(values: Any) -> np.ndarray:
+    arr = np.array(values, dtype=float)
+    arr.flags.writeable = False
+    return arr
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """What a run flies: the scenario's numbers, resolved and checked, and its airframe.
+
+    Attributes
+    ----------
+    name, plant, controller_name : the scenario's ``name``, ``plant`` and ``controller.name``
+    policy : where the policies come from: ``learned``, ``model`` or ``plug-in``
+    seed : the one seed of the run
+    n_quads : N
+    duration : simulated time [s]
+    airframe_path : the airframe's MJCF file
+    airframe : its parameters (:class:`~quadsim.sim.airframe.Airframe`)
+    rotor_range : ``(low, high)`` of every rotor command ω² (:attr:`Airframe.command_range`)
+    timestep, integrator, contacts, paper_attitude_model : ``physics``
+    rotor_forces : whether the MuJoCo plant applies the rotors as generalised forces (:func:`rotor_forces`)
+    effects : ``physics.effects``
+    attitude_period : [s]; ``steps_per_attitude`` physics steps each, ``position_every`` per position step
+    offsets : (N, 3) δ_i [m]
+    faults : ``(quad, rotor, effectiveness, time)`` per fault, 1-based, in scenario order
+    initial_p, initial_v, initial_euler : (N, 3) the team at t = 0
+    leader_dynamics : A_p0 (6, 6); ``leader_initial`` x_p0(0) (6,)
+    adjacency, pin_gains : the communication graph; ``observer_gain`` γ; ``observer_own_offset``: ς(0) = δ̄_i
+    controller : the scenario's ``controller`` section (gains, compensation, limits, params)
+    """
+
+    name: str
+    plant: str
+    controller_name: str
+    policy: str
+    seed: int
+    n_quads: int
+    duration: float
+    airframe_path: Path
+    airframe: Airframe
+    rotor_range: tuple[float, float]
+    timestep: float
+    integrator: str
+    contacts: bool
+    paper_attitude_model: str
+    rotor_forces: bool
+    effects: Effects
+    attitude_period: float
+    steps_per_attitude: int
+    position_every: int
+    offsets: np.ndarray
+    faults: tuple[tuple[int, int, float, float], ...]
+    initial_p: np.ndarray
+    initial_v: np.ndarray
+    initial_euler: np.ndarray
+    leader_dynamics: np.ndarray
+    leader_initial: np.ndarray
+    adjacency: np.ndarray
+    pin_gains: np.ndarray
+    observer_gain: float
+    observer_own_offset: bool
+    controller: Controller
+
+    @property
+    def fault_times(self) -> list[float]:
+        return [f[3] for f in self.faults]
+
+
+def rotor_forces(scenario: Scenario) -> bool:
+    """Whether the MuJoCo plant applies the rotors as generalised forces (``physics.actuation``).
+
+    ``auto`` does from :data:`FORCES_FROM_N` quadrotors up, where that is faster than the site
+    actuators, unless the integrator is RK4 (its stages would need the forces re-evaluated).
+    """
+    ph = scenario.physics
+    if ph.actuation == "forces" and ph.integrator == "RK4":
+        raise ScenarioError(scenario.name, "physics.actuation", "forces need the Euler or an implicit integrator, not RK4")
+    if ph.actuation == "auto":
+        return scenario.n_quads >= FORCES_FROM_N and ph.integrator != "RK4"
+    return ph.actuation == "forces"
+
+
+def _policy_source(scenario: Scenario) -> str:
+    name = scenario.controller.name
+    if is_plugin(name):
+        return "plug-in"
+    return "model" if name == "model_based" else scenario.controller.policy
+
+
+def run_spec(scenario: Scenario) -> RunSpec:
+    """The scenario's :class:`RunSpec` (its airframe as the scenario read it, :meth:`Scenario.read_airframe`)."""
+    n = scenario.n_quads
+    tm, ph, lead = scenario.team, scenario.physics, scenario.leader
+    airframe = scenario.read_airframe()
+    zeros = np.zeros((n, 3))
+    return RunSpec(
+        name=scenario.name,
+        plant=scenario.plant,
+        controller_name=scenario.controller.name,
+        policy=_policy_source(scenario),
+        seed=scenario.seed,
+        n_quads=n,
+        duration=float(scenario.duration),
+        airframe_path=scenario.airframe_path,
+        airframe=airframe,
+        rotor_range=airframe.command_range,
+        timestep=ph.timestep,
+        integrator=ph.integrator,
+        contacts=ph.contacts,
+        paper_attitude_model=ph.paper_attitude_model,
+        rotor_forces=rotor_forces(scenario),
+        effects=ph.effects,
+        attitude_period=1.0 / scenario.rates.attitude,
+        steps_per_attitude=scenario.steps_per_attitude(),
+        position_every=scenario.attitude_per_position(),
+        offsets=_frozen(scenario.offsets()),
+        faults=tuple((f.quad, f.rotor, f.effectiveness, f.time) for f in scenario.faults),
+        initial_p=_frozen(tm.initial_positions),
+        initial_v=_frozen(zeros if tm.initial_velocities is None else tm.initial_velocities),
+        initial_euler=_frozen(zeros if tm.initial_euler is None else tm.initial_euler),
+        leader_dynamics=_frozen(lead.matrix()),
+        leader_initial=_frozen(lead.initial_state),
+        adjacency=_frozen(scenario.graph.adjacency),
+        pin_gains=_frozen(scenario.graph.pin_gains),
+        observer_gain=float(scenario.observer.gain),
+        observer_own_offset=scenario.observer.initial_state == "own_offset",
+        controller=scenario.controller,
+    )
+
+
+def fault_feasibility(scenario: Scenario) -> list[dict[str, Any]]:
+    """:func:`quadsim.sim.feasibility.feasibility` of the scenario's faults on its airframe."""
+    airframe = scenario.read_airframe()
+    faults = [(f.quad, f.rotor, f.effectiveness, f.time) for f in scenario.faults]
+    return feasibility(faults, airframe.command_range, airframe.hover_command)
+
+
+@dataclass
+class FlownRun(RunResult):
+    """A run's result with what it flew: its :class:`RunSpec` and its team's MJCF (None: not composed)."""
+
+    spec: RunSpec | None = None
+    team_xml: str | None = None
+
+    @classmethod
+    def of(cls, result: RunResult, spec: RunSpec, team_xml: str | None) -> FlownRun:
+        return cls(**{f.name: getattr(result, f.name) for f in fields(RunResult)}, spec=spec, team_xml=team_xml)
