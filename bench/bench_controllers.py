@@ -25,7 +25,7 @@ from common import bare_step_rate_of, machine  # noqa: E402
 
 from quadsim.assembly import build  # noqa: E402
 from quadsim.assembly.spec import rotor_forces, run_spec  # noqa: E402
-from quadsim.run import execute, resolve_policies  # noqa: E402
+from quadsim.run import fly, resolve_policies  # noqa: E402
 from quadsim.scenario import load_scenario  # noqa: E402
 from quadsim.sim.team import build_team  # noqa: E402
 
@@ -47,7 +47,7 @@ def closed_rate(scenario, policies, fused: bool, repeats: int, compiled: bool = 
     for _ in range(repeats):
         controller = build.build_controller(run_spec(scenario), policies)
         controller.fused = fused and controller.fused
-        result = execute(scenario, policies=policies, controller=controller, compiled=compiled)
+        result = fly(scenario, policies=policies, controller=controller, compiled=compiled)
         flown = float(result.log["t"][-1])
         best, diverged = max(best, flown / result.wall_time), result.diverged
     return best, diverged
@@ -69,7 +69,7 @@ def main() -> None:
         for name in args.controllers.split(","):
             sc = load_scenario("scenarios/paper_triangle.yaml", [f"plant={plant}", f"controller.name={name}", f"duration={args.duration}"])
             policies = resolve_policies(sc)
-            execute(sc.model_copy(update={"duration": 0.1}), policies=policies)  # compile / load the kernels
+            fly(sc.model_copy(update={"duration": 0.1}), policies=policies)  # compile / load the kernels
             ref, _ = closed_rate(sc, policies, False, args.repeats)
             fused = chains = bare = 0.0
             for _ in range(args.repeats):  # in turns: a load that comes and goes falls on all alike

@@ -24,7 +24,7 @@ import numpy as np  # noqa: E402
 from common import machine  # noqa: E402
 
 from quadsim.assembly import build  # noqa: E402
-from quadsim.run import execute  # noqa: E402
+from quadsim.run import fly  # noqa: E402
 from quadsim.scenario import load_scenario  # noqa: E402
 from quadsim.sim.airframe import Airframe  # noqa: E402
 from quadsim.sim.plants.base import TeamState  # noqa: E402
@@ -107,7 +107,7 @@ def closed_loop(controller: str, repeats: int, backend: str = "numba") -> tuple[
     try:
         best, simulated, diverged = np.inf, 0.0, False
         for _ in range(repeats):
-            result = execute(scenario)
+            result = fly(scenario)
             simulated = float(result.log["t"][-1])
             diverged = result.diverged
             best = min(best, result.wall_time)

@@ -14,7 +14,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 from common import bare_step_rate_of, closed_loop_rate, machine  # noqa: E402
 
-from quadsim.assembly.build import rotor_forces  # noqa: E402
+from quadsim.assembly.spec import rotor_forces  # noqa: E402
 from quadsim.scenario import load_scenario, parse_scenario  # noqa: E402
 from quadsim.sim.team import build_team  # noqa: E402
 

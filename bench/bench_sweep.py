@@ -84,14 +84,14 @@ def rate(workers: int, sweep: dict, repeats: int) -> tuple[float, float, float]:
 
 def _fly_control(overrides: list[str], flights: int) -> float:
     """In a plain process: one warm-up flight, then ``flights`` flights; their wall time [s]."""
-    from quadsim.run import execute
+    from quadsim.run import fly
     from quadsim.scenario import load_scenario
 
     scenario = load_scenario(PAPER, overrides)
-    execute(scenario)
+    fly(scenario)
     start = time.perf_counter()
     for _ in range(flights):
-        execute(scenario)
+        fly(scenario)
     return time.perf_counter() - start
 
 

@@ -48,7 +48,7 @@ import numpy as np  # noqa: E402
 from bench_sim import bare_step_rate, ring_scenario  # noqa: E402
 from common import closed_loop_rate, machine  # noqa: E402
 
-from quadsim.assembly.build import FORCES_FROM_N, rotor_forces  # noqa: E402
+from quadsim.assembly.spec import FORCES_FROM_N, rotor_forces  # noqa: E402
 from quadsim.scenario import parse_scenario  # noqa: E402
 from quadsim.sim.plants.base import TeamState  # noqa: E402
 from quadsim.sim.plants.mujoco_plant import MujocoPlant  # noqa: E402

@@ -31,11 +31,11 @@ def machine() -> str:
 def closed_loop_rate(scenario, repeats: int, compiled: bool = True) -> float:
     """Best real-time factor of ``repeats`` runs of the scenario's closed loop (building and learning excluded);
     ``compiled=False``: the Python loop even where the compiled one flies (``quadsim.sim.compiled_loop``)."""
-    from quadsim.run import execute
+    from quadsim.run import fly
 
     best = np.inf
     for _ in range(repeats):
-        result = execute(scenario, compiled=compiled)
+        result = fly(scenario, compiled=compiled)
         if result.diverged:
             raise SystemExit(f"{scenario.name}: the benchmark run diverged ({result.divergence})")
         best = min(best, result.wall_time)

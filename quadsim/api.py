@@ -95,23 +95,23 @@ def run(scenario: Scenario | str | Path | dict, controller: type | None = None, 
     cache : :class:`~quadsim.learning.cache.CacheSettings` for learned policies
     """
     from quadsim.output.metrics import compute_metrics
-    from quadsim.run import execute
+    from quadsim.run import fly
 
     s = scenario if isinstance(scenario, Scenario) else load(scenario)
     if controller is None:
-        result = execute(s, progress=progress, cache=cache)
+        result = fly(s, progress=progress, cache=cache)
     else:
-        result = _execute_with(s, controller, progress)
+        result = _fly_with(s, controller, progress)
     return Run(s, result, compute_metrics(s, result))
 
 
-def _execute_with(s: Scenario, controller_class: type, progress: bool) -> RunResult:
+def _fly_with(s: Scenario, controller_class: type, progress: bool) -> RunResult:
     from quadsim.assembly.plugin_context import context_of
     from quadsim.assembly.spec import run_spec
-    from quadsim.run import execute
+    from quadsim.run import fly
 
     name = f"{controller_class.__module__}:{controller_class.__qualname__}"
-    return execute(s, progress=progress, controller=controller_class(context_of(run_spec(s))), controller_name=name)
+    return fly(s, progress=progress, controller=controller_class(context_of(run_spec(s))), controller_name=name)
 
 
 def compare(scenario, controllers: list[str], plants: list[str], out_dir: str | Path, **kwargs) -> dict[str, Any]:

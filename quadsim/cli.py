@@ -40,7 +40,8 @@ def _out_dir(args, scenario, default_leaf: str | None = None) -> Path:
 
 def cmd_run(args) -> int:
     from quadsim.assembly.spec import fault_feasibility
-    from quadsim.run import execute, summary_table, write_outputs
+    from quadsim.run import fly as execute
+    from quadsim.run import summary_table, write_outputs
     from quadsim.sim.feasibility import feasibility_lines
 
     scenario = _load(args)

@@ -1,6 +1,6 @@
 """One run of a scenario, start to finish: specification → policies → plant → closed loop → outputs.
 
-``execute`` flies; ``write_outputs`` writes the run directory (every file whole
+``fly`` flies it; ``write_outputs`` writes the run directory (every file whole
 or not at all): ``scenario.yaml``, ``team.xml``, ``log.npz``, ``metrics.json``,
 ``figures/``.  A run reads its scenario once (:func:`~quadsim.assembly.spec.run_spec`), and its
 result carries that specification and the team's MJCF to the outputs (:class:`FlownRun`).
@@ -43,7 +43,7 @@ def _policies(scenario: Scenario, spec: RunSpec | None, progress: bool, cache: C
     return learned_policies(scenario, progress=progress, cache=cache)
 
 
-def execute(
+def fly(
     scenario: Scenario,
     policies: PolicySet | None = None,
     progress: bool = False,
@@ -88,7 +88,7 @@ def execute(
 def write_outputs(scenario: Scenario, result, out_dir: Path, figures: bool = True) -> dict[str, Any]:
     """Write the run directory; return the metrics.
 
-    ``result`` is what :func:`execute` returned (its specification and team are reused), or any
+    ``result`` is what :func:`fly` returned (its specification and team are reused), or any
     :class:`~quadsim.sim.loop.RunResult` of the scenario.
     """
     flown = result if isinstance(result, FlownRun) else FlownRun.of(result, run_spec(scenario), None)

@@ -19,7 +19,7 @@ import yaml
 from quadsim.assembly import build
 from quadsim.assembly.spec import run_spec
 from quadsim.output.metrics import compute_metrics
-from quadsim.run import execute, resolve_policies
+from quadsim.run import fly, resolve_policies
 from quadsim.scenario import load_scenario
 from quadsim.sim.loop import simulate
 
@@ -48,7 +48,7 @@ def test_model_based_formation_accuracy(load_paper, plant):
     """Acceptance: ‖p − p_ref‖ < 5 cm at t = 4 s and < 1 cm at the end of the 20 s run, every quad."""
     s = load_paper(f"plant={plant}", "controller.name=model_based", "faults=[]")
     assert s.duration == 20.0
-    result = execute(s)
+    result = fly(s)
     assert not result.diverged, result.divergence
     log = result.log
     assert log["t"][-1] == pytest.approx(20.0)
@@ -66,7 +66,7 @@ def test_halving_the_physics_step(load_paper):
     for dt in (0.001, 0.0005):
         s = load_paper("controller.name=model_based", MILD_FAULT, f"physics.timestep={dt}", "duration=10")
         assert s.steps_per_attitude() == round(0.005 / dt)
-        result = execute(s)
+        result = fly(s)
         assert not result.diverged, result.divergence
         metrics[dt] = compute_metrics(s, result)
     for key in ("formation_error_at_4s_m", "rms_error_post_fault_m", "max_error_post_fault_m"):
@@ -80,7 +80,7 @@ def test_halving_the_physics_step(load_paper):
 @pytest.mark.parametrize("plant", ["mujoco", "paper"])
 def test_two_runs_are_bitwise_identical(load_paper, plant):
     s = load_paper(f"plant={plant}", "controller.name=model_based", MILD_FAULT.replace("4.0", "0.5"), "duration=1.5")
-    a, b = execute(s).log, execute(s).log
+    a, b = fly(s).log, fly(s).log
     assert a.keys() == b.keys()
     for key in a:
         assert a[key].shape == b[key].shape and a[key].tobytes() == b[key].tobytes(), key
@@ -90,9 +90,9 @@ ONE_RUN = """
 import sys
 import numpy as np
 from quadsim.scenario import load_scenario
-from quadsim.run import execute
+from quadsim.run import fly
 s = load_scenario(sys.argv[1], sys.argv[3:])
-np.savez(sys.argv[2], **execute(s).log)
+np.savez(sys.argv[2], **fly(s).log)
 """
 
 

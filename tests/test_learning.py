@@ -28,7 +28,7 @@ from quadsim.learning.flights import LearningError
 from quadsim.learning.learn import learn
 from quadsim.learning.policy_npz import load_policy, load_policy_file
 from quadsim.output.metrics import compute_metrics
-from quadsim.run import execute
+from quadsim.run import fly
 from quadsim.scenario import load_scenario
 
 REPO = Path(__file__).resolve().parents[1]
@@ -232,8 +232,8 @@ def test_learned_policies_fly_like_model_based(learned, leader):
     over = [f"plant={plant}"] + LEADERS[leader]
     sc_learned = load_scenario(PAPER, over + FLIGHT)
     sc_model = load_scenario(PAPER, over + BASELINE)
-    m_learned = compute_metrics(sc_learned, execute(sc_learned, policies=policies))
-    m_model = compute_metrics(sc_model, execute(sc_model))
+    m_learned = compute_metrics(sc_learned, fly(sc_learned, policies=policies))
+    m_model = compute_metrics(sc_model, fly(sc_model))
     assert not m_learned["diverged"] and not m_model["diverged"]
     got = np.array(m_learned["formation_error_at_4s_m"])
     ref = np.array(m_model["formation_error_at_4s_m"])

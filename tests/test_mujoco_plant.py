@@ -337,10 +337,10 @@ def test_model_file_compiles_and_hovers_without_warnings(path):
 
 
 def test_team_xml_of_a_run_loads_on_its_own(tmp_path, load_paper):
-    from quadsim.run import execute, write_outputs
+    from quadsim.run import fly, write_outputs
 
     s = load_paper("duration=0.05", "controller.name=model_based", "faults=[]")
-    write_outputs(s, execute(s), tmp_path, figures=False)
+    write_outputs(s, fly(s), tmp_path, figures=False)
     text = (tmp_path / "team.xml").read_text()
     alone = mujoco.MjModel.from_xml_string(text)
     ref = build_team(s.airframe_path, s.n_quads, s.physics.timestep, s.physics.contacts, s.physics.integrator).model

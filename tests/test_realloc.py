@@ -17,7 +17,7 @@ from quadsim import resources
 from quadsim.assembly.spec import fault_feasibility, run_spec
 from quadsim.output.detection import detection_metrics
 from quadsim.output.metrics import compute_metrics
-from quadsim.run import execute
+from quadsim.run import fly
 from quadsim.sim.airframe import Airframe
 from quadsim.sim.feasibility import lowest_attainable_effectiveness
 
@@ -107,7 +107,7 @@ def test_detection_metrics_from_a_synthetic_log(load_paper):
 @pytest.fixture(scope="module")
 def papers_faults_realloc(load_paper):
     scenario = load_paper("controller.name=realloc")
-    result = execute(scenario)
+    result = fly(scenario)
     return scenario, result, compute_metrics(scenario, result)
 
 
@@ -140,5 +140,5 @@ def test_realloc_logs_its_estimate_and_flags(papers_faults_realloc):
 
 def test_other_controllers_have_no_detection_metrics(load_paper):
     scenario = load_paper("controller.name=model_based", "duration=1", "faults=[]")
-    m = compute_metrics(scenario, execute(scenario))
+    m = compute_metrics(scenario, fly(scenario))
     assert m["fault_detection"] is None

@@ -18,7 +18,7 @@ import pytest
 
 from quadsim.assembly import build
 from quadsim.assembly.spec import rotor_forces, run_spec
-from quadsim.run import execute
+from quadsim.run import fly
 from quadsim.scenario import ScenarioError, load_scenario, parse_scenario
 from quadsim.sim.faults import Fault, FaultSchedule
 from quadsim.sim.plants.base import TeamState
@@ -199,7 +199,7 @@ def test_closed_loop_flights_agree(flight):
     for actuation in ("actuators", "forces"):
         s = with_actuation(scenario, actuation)
         assert rotor_forces(s) == (actuation == "forces")
-        result = execute(s)
+        result = fly(s)
         assert not result.diverged, result.divergence
         logs[actuation] = result.log
     a, f = logs["actuators"], logs["forces"]
@@ -284,7 +284,7 @@ def test_team_xml_of_a_forces_run_has_the_actuators(tmp_path):
 
     s = parse_scenario(ring(10, 0.05, faults=False), "ring10")
     assert rotor_forces(s)
-    write_outputs(s, execute(s), tmp_path, figures=False)
+    write_outputs(s, fly(s), tmp_path, figures=False)
     team = load_team_xml(tmp_path / "team.xml")
     assert team.actuated and team.model.nu == 40 and team.rotor_geom_ids.shape == (10, 4)
 

@@ -24,7 +24,7 @@ from quadsim.experiments.common import passes
 from quadsim.learning import flights as flights_module
 from quadsim.learning.cache import CacheSettings, learn_and_write, learned_policies
 from quadsim.learning.learn import LearningFailure, learn
-from quadsim.run import execute
+from quadsim.run import fly
 from quadsim.scenario import load_scenario, parse_scenario
 from quadsim.sim.plants.base import SANE_BOUNDS, TeamState, first_bad_quad, surely_sane
 
@@ -96,7 +96,7 @@ def _tilts(log):
 def test_a_ring_of_thirty_from_zero_observers_flies_within_the_tilt_limit():
     """The references start up to 6 m away.  The attitude reference never asks for more than 35°;
     the vehicles follow it within the attitude loop's tracking error (measured max 31.7°)."""
-    result = execute(_ring(30))
+    result = fly(_ring(30))
     assert result.divergence is None
     er = result.log["euler_ref"]
     ref_tilt = np.arccos(np.clip(np.cos(er[..., 0]) * np.cos(er[..., 1]), -1.0, 1.0))
@@ -106,7 +106,7 @@ def test_a_ring_of_thirty_from_zero_observers_flies_within_the_tilt_limit():
 
 def test_without_limits_the_same_ring_flips():
     """The negative control: the exact inversion with no tilt limit turns a quadrotor over (0.2 s)."""
-    result = execute(_ring(30, {"max_tilt_deg": None, "max_tilt_rate_deg": None}))
+    result = fly(_ring(30, {"max_tilt_deg": None, "max_tilt_rate_deg": None}))
     assert result.divergence is not None and result.divergence.time < 1.0
 
 
@@ -178,7 +178,7 @@ def test_one_pass_rule_for_compare_and_envelope():
 
 def test_the_last_log_row_has_its_own_commands(load_paper):
     scenario = load_paper("duration=1", "faults=[]", "controller.name=model_based")
-    log = execute(scenario).log
+    log = fly(scenario).log
     assert not np.array_equal(log["rotor_cmd"][-1], log["rotor_cmd"][-2])
 
 
@@ -193,7 +193,7 @@ def test_swarm100_flies_its_faults_from_zero_observers():
     assert scenario.n_quads == 100 and int(np.count_nonzero(scenario.graph.pin_gains)) == 4
     links = np.count_nonzero(np.asarray(scenario.graph.adjacency), axis=1)
     assert links.max() <= 3 and (links[1:] >= 1).all()
-    result = execute(scenario)
+    result = fly(scenario)
     assert result.divergence is None
     er = result.log["euler_ref"]
     assert np.arccos(np.clip(np.cos(er[..., 0]) * np.cos(er[..., 1]), -1, 1)).max() <= TILT + 1e-9
@@ -211,7 +211,7 @@ def test_the_3d_figure_has_equal_axes_and_the_slots(tmp_path, load_paper):
 
     from quadsim.output import figures
 
-    log = execute(load_paper("duration=1", "faults=[]", "controller.name=model_based")).log
+    log = fly(load_paper("duration=1", "faults=[]", "controller.name=model_based")).log
     captured = {}
     real_save = figures.save
 

@@ -1,6 +1,6 @@
 """`compare` and `envelope` on the sweep engine: the same numbers in this process, on two Dask
 workers (through the command line's ``--workers 2``) and from the plain sequential loop they
-replaced (each run flown with ``execute`` and measured with ``compute_metrics``, one after
+replaced (each run flown with ``fly`` and measured with ``compute_metrics``, one after
 another).  Every run is a 3 s paper-scenario flight with the model's policies (nothing is
 learned), one fault at 0.5 s, so the post-fault RMS window [2.5 s, 3 s] holds samples.
 Timing fields (``wall_time_s``, ``real_time_factor``) are left out of every comparison.
@@ -21,7 +21,7 @@ from quadsim.experiments.compare import compare
 from quadsim.experiments.envelope import envelope
 from quadsim.experiments.sweep import TIMING_COLUMNS
 from quadsim.output.metrics import chattering, compute_metrics, control_effort
-from quadsim.run import execute
+from quadsim.run import fly
 from quadsim.scenario import ScenarioError, load_scenario
 
 REPO = Path(__file__).resolve().parent.parent
@@ -55,7 +55,7 @@ def sequential_metrics(s, controller: str, faults: list[dict] | None = None):
     """One run the way the loops before the sweep engine flew it: (metrics, log)."""
     run = variant(s, "mujoco", controller, faults)
     policies = plant_policies(s, "mujoco", [controller], progress=False)[controller]
-    result = execute(run, policies=policies)
+    result = fly(run, policies=policies)
     return compute_metrics(run, result), result.log
 
 

@@ -45,7 +45,8 @@ class RunSpec:
     duration : simulated time [s]
     airframe_path : the airframe's MJCF file
     airframe : its parameters (:class:`~quadsim.sim.airframe.Airframe`)
-    rotor_range : ``(low, high)`` of every rotor command ω² (:attr:`Airframe.command_range`)
+    rotor_range : ``(low, high)`` a rotor command ω² can mean (:attr:`Airframe.command_range`)
+    clip_range : ``(low, high)`` the plant clips rotor commands to (:attr:`Airframe.clip_range`)
     timestep, integrator, contacts, paper_attitude_model : ``physics``
     rotor_forces : whether the MuJoCo plant applies the rotors as generalised forces (:func:`rotor_forces`)
     effects : ``physics.effects``
@@ -68,6 +69,7 @@ class RunSpec:
     airframe_path: Path
     airframe: Airframe
     rotor_range: tuple[float, float]
+    clip_range: tuple[float, float]
     timestep: float
     integrator: str
     contacts: bool
@@ -133,6 +135,7 @@ def run_spec(scenario: Scenario) -> RunSpec:
         airframe_path=scenario.airframe_path,
         airframe=airframe,
         rotor_range=airframe.command_range,
+        clip_range=airframe.clip_range,
         timestep=ph.timestep,
         integrator=ph.integrator,
         contacts=ph.contacts,

@@ -42,7 +42,8 @@ from quadsim.experiments.common import (
 )
 from quadsim.output.figures import mark_faults, quad_colour, save  # also selects the Agg backend
 from quadsim.output.metrics import chattering, control_effort, formation_error
-from quadsim.run import execute, write_outputs
+from quadsim.run import fly as execute
+from quadsim.run import write_outputs
 from quadsim.scenario import Scenario
 
 if TYPE_CHECKING:

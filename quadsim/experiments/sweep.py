@@ -493,7 +493,7 @@ def build_points(sweep: Sweep, source: str, folder: Path, axes: list[AxisInfo] |
 def fly_point(scenario: Scenario, policies: PolicySet | None) -> dict[str, Any]:
     """The default point function: fly the scenario (no files written) and return its ``metrics.json``."""
     from quadsim.output.metrics import compute_metrics
-    from quadsim.run import execute
+    from quadsim.run import fly as execute
 
     return compute_metrics(scenario, execute(scenario, policies=policies))
 

@@ -30,7 +30,8 @@ from quadsim.learning.flights import LearningError
 from quadsim.output.figures import mark_faults, save
 from quadsim.output.metrics import formation_error
 from quadsim.progress import Progress
-from quadsim.run import execute, resolve_policies, write_outputs
+from quadsim.run import fly as execute
+from quadsim.run import resolve_policies, write_outputs
 from quadsim.scenario import Scenario, parse_scenario
 from quadsim.scenario.schema import Effects
 

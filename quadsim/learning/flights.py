@@ -225,7 +225,7 @@ def attitude_flight(
     kp, kd = ph.behaviour_gains
     kpz, kdz, kiz = scenario.learning.altitude_gains
     z_ref = start.p[:, 2].copy()
-    bounds = spec.rotor_range
+    bounds = spec.clip_range
     state = {"u_int": np.zeros(n), "applied": np.zeros((n, 4)), "trim": []}
     recorder = _SampleRecorder(t_att)
 
@@ -286,7 +286,7 @@ def position_flight(
     observer = DistributedObserver(np.zeros((n, n)), np.ones(n), 1.0, np.zeros((6, 6)), np.zeros((n, 3)))
     controller = FormationController(config, observer)
     leader = np.zeros(6)
-    bounds = spec.rotor_range
+    bounds = spec.clip_range
     u_z = {"applied": hover.copy()}
     recorder = _SampleRecorder(t_att)
 

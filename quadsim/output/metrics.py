@@ -16,6 +16,9 @@ from quadsim.scenario import Scenario
 from quadsim.sim.feasibility import feasibility
 from quadsim.sim.loop import RunResult
 
+#: the post-fault RMS error is taken over [t_s + this, end] [s]: the transient of the fault left out
+RMS_DELAY_S = 2.0
+
 
 def formation_error(log: dict[str, np.ndarray]) -> np.ndarray:
     """``‖p_i − p_0 − δ_i‖`` over time, ``(T, N)``."""
@@ -63,7 +66,7 @@ def run_metrics(spec: RunSpec, result: RunResult) -> dict[str, Any]:
     if t_s is not None:
         k = _sample_before(t, t_s)
         at_fault = err[k] if k is not None else None
-        window = t >= t_s + 2.0 - 1e-9
+        window = t >= t_s + RMS_DELAY_S - 1e-9
         if window.any() and div is None:  # a diverged run has no post-fault RMS: it did not finish
             rms_post = np.sqrt(np.mean(err[window] ** 2, axis=0))
         window = t >= t_s - 1e-9
@@ -90,8 +93,8 @@ def run_metrics(spec: RunSpec, result: RunResult) -> dict[str, Any]:
         "formation_error_at_4s_m": _per_quad(err[k4] if k4 is not None else None),
         "formation_error_final_m": _per_quad(err[-1] if t.size else None),
         "observer_error_final": _per_quad(obs),
-        "rotor_command_clipped_fraction": _per_quad(clipped_fraction(log, spec.rotor_range)),
-        "rotor_command_clipped_span_s": clipped_span(log, spec.rotor_range),
+        "rotor_command_clipped_fraction": _per_quad(clipped_fraction(log, spec.clip_range)),
+        "rotor_command_clipped_span_s": clipped_span(log, spec.clip_range),
         "max_rotor_command": float(np.nanmax(log["rotor_cmd"])) if t.size else None,
         "min_rotor_command": float(np.nanmin(log["rotor_cmd"])) if t.size else None,
         "fault_feasibility": feasibility(list(spec.faults), spec.rotor_range, spec.airframe.hover_command),
@@ -102,28 +105,29 @@ def run_metrics(spec: RunSpec, result: RunResult) -> dict[str, Any]:
     }
 
 
-def _outside(log: dict[str, np.ndarray], rotor_range: tuple[float, float]) -> np.ndarray:
-    """(T, N): whether a rotor command of the quadrotor lay outside the rotors' range at each sample."""
+def _outside(log: dict[str, np.ndarray], clip_range: tuple[float, float]) -> np.ndarray:
+    """(T, N): whether a rotor command of the quadrotor lay outside the range the plant clips to, per sample."""
     cmd = log["rotor_cmd"]
-    return ((cmd < rotor_range[0]) | (cmd > rotor_range[1])).any(axis=2)
+    return ((cmd < clip_range[0]) | (cmd > clip_range[1])).any(axis=2)
 
 
-def clipped_fraction(log: dict[str, np.ndarray], rotor_range: tuple[float, float]) -> np.ndarray | None:
-    """Per quad, the fraction of samples where a rotor command lay outside the rotors' range.
+def clipped_fraction(log: dict[str, np.ndarray], clip_range: tuple[float, float]) -> np.ndarray | None:
+    """Per quad, the fraction of samples where a rotor command lay outside the range the plant clips to
+    (:attr:`~quadsim.sim.airframe.Airframe.clip_range`).
 
     The plants clip such commands (a rotor cannot push, nor spin past its limit):
     a run that leans on clipping says so here (docs/paper-notes.md §4).
     """
     if log["t"].size == 0:
         return None
-    return _outside(log, rotor_range).mean(axis=0)
+    return _outside(log, clip_range).mean(axis=0)
 
 
-def clipped_span(log: dict[str, np.ndarray], rotor_range: tuple[float, float]) -> list[list[float] | None] | None:
-    """Per quad, ``[first, last]`` time [s] a rotor command lay outside the rotors' range (None: never)."""
+def clipped_span(log: dict[str, np.ndarray], clip_range: tuple[float, float]) -> list[list[float] | None] | None:
+    """Per quad, ``[first, last]`` time [s] a rotor command lay outside the range the plant clips to (None: never)."""
     if log["t"].size == 0:
         return None
-    outside, t = _outside(log, rotor_range), log["t"]
+    outside, t = _outside(log, clip_range), log["t"]
     return [[float(t[k[0]]), float(t[k[-1]])] if k.size else None for k in (np.flatnonzero(outside[:, i]) for i in range(outside.shape[1]))]
 
 

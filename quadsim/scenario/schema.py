@@ -412,6 +412,12 @@ class Scenario(_Strict):
         """Folder of the scenario file it was loaded from (None for a scenario built from a dict)."""
         return self._base_dir
 
+    def __eq__(self, other: object) -> bool:
+        """Equal fields and the same folder: the airframe read with a scenario is not part of it."""
+        if not isinstance(other, Scenario):
+            return NotImplemented
+        return self.__dict__ == other.__dict__ and self._base_dir == other._base_dir
+
     def read_airframe(self) -> Airframe:
         """The airframe's parameters, read from its MJCF once per scenario (the check at loading reads it).
 

@@ -54,11 +54,19 @@ class Airframe:
 
     @property
     def command_range(self) -> tuple[float, float]:
-        """``(low, high)`` of every rotor command ω² as floats: :attr:`rotor_range`, or ``(0, ∞)`` for an
-        unlimited actuator (ω² is a square: a rotor cannot push).  The one range the controller, the
-        feasibility check, the learning flights' applied inputs and the metrics use."""
+        """``(low, high)`` a rotor command ω² can mean: :attr:`rotor_range`, or ``(0, ∞)`` for an unlimited
+        actuator (ω² is a square: a rotor cannot push).  What the controller, a plug-in and the
+        feasibility check work within."""
         bounds = self.rotor_range
         return (0.0, float("inf")) if bounds is None else (float(bounds[0]), float(bounds[1]))
+
+    @property
+    def clip_range(self) -> tuple[float, float]:
+        """``(low, high)`` the plants clip every rotor command to: :attr:`rotor_range`, or ``(−∞, ∞)`` for an
+        unlimited actuator, which applies what it is given.  What the learning flights record as applied
+        and what the metrics count as clipped."""
+        bounds = self.rotor_range
+        return (-float("inf"), float("inf")) if bounds is None else (float(bounds[0]), float(bounds[1]))
 
     @property
     def b_p(self) -> float:
