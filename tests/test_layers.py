@@ -268,3 +268,16 @@ def test_no_two_modules_share_a_name():
             seen[path.stem].append(module)
     shared = {name: mods for name, mods in seen.items() if len(mods) > 1}
     assert shared == {}, shared
+
+
+def test_readme_writes_the_same_layer_order():
+    """README.md's architecture section names the layers in the order of :data:`LAYERS`."""
+    text = (REPO / "README.md").read_text()
+    section = text[text.index("## Architecture") :]
+    line = section[section.index("`controllers` (model-free") :]
+    line = line[: line.index("`cli`") + len("`cli`")]
+    written = line.replace("\n", " ").split("`")[1::2]
+    layer_of = {name.removeprefix("quadsim."): value for name, value in LAYERS.items() if name != "quadsim"}
+    ranks = [layer_of[name] for name in written]
+    assert ranks == sorted(ranks), list(zip(written, ranks))
+    assert set(written) == set(layer_of), set(layer_of) ^ set(written)
