@@ -39,14 +39,15 @@ def _out_dir(args, scenario, default_leaf: str | None = None) -> Path:
 
 
 def cmd_run(args) -> int:
-    from quadsim.sim.feasibility import fault_feasibility, feasibility_lines
-    from quadsim.sim.run import execute, summary_table, write_outputs
+    from quadsim.assembly.spec import fault_feasibility
+    from quadsim.run import fly, summary_table, write_outputs
+    from quadsim.sim.feasibility import feasibility_lines
 
     scenario = _load(args)
     out = _out_dir(args, scenario)
     for line in feasibility_lines(fault_feasibility(scenario)):
         print(line)
-    result = execute(scenario, progress=not args.quiet, cache=_cache(args))
+    result = fly(scenario, progress=not args.quiet, cache=_cache(args))
     metrics = write_outputs(scenario, result, out)
     print(summary_table(metrics))
     print(f"outputs in {out}/")

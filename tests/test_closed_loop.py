@@ -16,11 +16,12 @@ import numpy as np
 import pytest
 import yaml
 
+from quadsim.assembly import build
+from quadsim.assembly.spec import run_spec
 from quadsim.output.metrics import compute_metrics
+from quadsim.run import fly, resolve_policies
 from quadsim.scenario import load_scenario
-from quadsim.sim import build
 from quadsim.sim.loop import simulate
-from quadsim.sim.run import execute, resolve_policies
 
 REPO = Path(__file__).resolve().parent.parent
 E6 = np.array([[1.5, 1.0, 0.0], [-1.5, 1.75, 0.0], [0.0, -2.75, 0.0]])
@@ -47,7 +48,7 @@ def test_model_based_formation_accuracy(load_paper, plant):
     """Acceptance: ‖p − p_ref‖ < 5 cm at t = 4 s and < 1 cm at the end of the 20 s run, every quad."""
     s = load_paper(f"plant={plant}", "controller.name=model_based", "faults=[]")
     assert s.duration == 20.0
-    result = execute(s)
+    result = fly(s)
     assert not result.diverged, result.divergence
     log = result.log
     assert log["t"][-1] == pytest.approx(20.0)
@@ -65,7 +66,7 @@ def test_halving_the_physics_step(load_paper):
     for dt in (0.001, 0.0005):
         s = load_paper("controller.name=model_based", MILD_FAULT, f"physics.timestep={dt}", "duration=10")
         assert s.steps_per_attitude() == round(0.005 / dt)
-        result = execute(s)
+        result = fly(s)
         assert not result.diverged, result.divergence
         metrics[dt] = compute_metrics(s, result)
     for key in ("formation_error_at_4s_m", "rms_error_post_fault_m", "max_error_post_fault_m"):
@@ -79,7 +80,7 @@ def test_halving_the_physics_step(load_paper):
 @pytest.mark.parametrize("plant", ["mujoco", "paper"])
 def test_two_runs_are_bitwise_identical(load_paper, plant):
     s = load_paper(f"plant={plant}", "controller.name=model_based", MILD_FAULT.replace("4.0", "0.5"), "duration=1.5")
-    a, b = execute(s).log, execute(s).log
+    a, b = fly(s).log, fly(s).log
     assert a.keys() == b.keys()
     for key in a:
         assert a[key].shape == b[key].shape and a[key].tobytes() == b[key].tobytes(), key
@@ -89,9 +90,9 @@ ONE_RUN = """
 import sys
 import numpy as np
 from quadsim.scenario import load_scenario
-from quadsim.sim.run import execute
+from quadsim.run import fly
 s = load_scenario(sys.argv[1], sys.argv[3:])
-np.savez(sys.argv[2], **execute(s).log)
+np.savez(sys.argv[2], **fly(s).log)
 """
 
 
@@ -120,13 +121,13 @@ SCENARIOS = sorted((REPO / "scenarios").glob("*.yaml"))
 
 
 def fly_short(s):
-    plant = build.build_plant(s)
-    controller = build.build_controller(s, resolve_policies(s))
+    plant = build.build_plant(run_spec(s))
+    controller = build.build_controller(run_spec(s), resolve_policies(s))
     result = simulate(
         plant,
         controller,
-        build.build_leader(s),
-        build.initial_state(s),
+        build.build_leader(run_spec(s)),
+        build.initial_state(run_spec(s)),
         s.offsets(),
         s.duration,
         1.0 / s.rates.attitude,

@@ -15,10 +15,10 @@ from typing import TYPE_CHECKING, Any, get_args
 
 import numpy as np
 
-from quadsim.learning.policies import PolicySet
+from quadsim.assembly.policy_set import PolicySet
+from quadsim.run import resolve_policies
 from quadsim.scenario import ControllerName, PlantName, Scenario, ScenarioError, parse_scenario
 from quadsim.sim.plugins import PLUGIN_PATTERN, load_class
-from quadsim.sim.run import resolve_policies
 
 if TYPE_CHECKING:
     from quadsim.learning.cache import CacheSettings
@@ -70,7 +70,7 @@ def plant_policies(
 ) -> dict[str, PolicySet | None]:
     """Policies per controller on ``plant``: resolved (learned) once for ftc, ftc_practical and nominal.
 
-    ``model_based`` maps to None: :func:`quadsim.sim.run.execute` resolves its model policies.
+    ``model_based`` maps to None: :func:`quadsim.run.fly` resolves its model policies.
     """
     learners = [c for c in controllers if c in POLICY_CONTROLLERS]
     shared = resolve_policies(variant(scenario, plant, learners[0]), progress=progress, cache=cache) if learners else None

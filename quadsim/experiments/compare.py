@@ -22,6 +22,8 @@ from typing import TYPE_CHECKING, Any
 import matplotlib.pyplot as plt
 import numpy as np
 
+from quadsim.assembly.policy_set import PolicySet
+from quadsim.atomic import write_json, write_text
 from quadsim.experiments.common import (
     DEFAULT_THRESHOLD_M,
     INF_NOTE,
@@ -38,12 +40,10 @@ from quadsim.experiments.common import (
 )
 from quadsim.experiments.engine import fly_runs, run_point
 from quadsim.experiments.styles import COMPENSATED_STYLES, controller_colour, controller_style
-from quadsim.learning.policies import PolicySet
-from quadsim.output.atomic import write_json, write_text
 from quadsim.output.figures import mark_faults, quad_colour, save  # also selects the Agg backend
 from quadsim.output.metrics import chattering, control_effort, formation_error
+from quadsim.run import fly, write_outputs
 from quadsim.scenario import Scenario
-from quadsim.sim.run import execute, write_outputs
 
 if TYPE_CHECKING:
     from quadsim.learning.cache import CacheSettings
@@ -63,7 +63,7 @@ def fly_run(variant_scenario: Scenario, policies: PolicySet | None, out_dir: str
     (a worker), so ``out_dir`` must be reachable from there.
     """
     out_dir = Path(out_dir)
-    result = execute(variant_scenario, policies=policies)
+    result = fly(variant_scenario, policies=policies)
     run_dir = out_dir / "runs" / f"{variant_scenario.plant}_{variant_scenario.controller.name}"
     metrics = write_outputs(variant_scenario, result, run_dir)
     t_s = first_fault_time(variant_scenario)

@@ -20,17 +20,17 @@ from collections.abc import Callable
 from functools import partial
 from typing import Any
 
+from quadsim.assembly.policy_set import PolicySet
 from quadsim.experiments.points import Point, scenario_key
-from quadsim.learning.policies import PolicySet
 from quadsim.output.metrics import compute_metrics
 from quadsim.progress import Progress
+from quadsim.run import fly
 from quadsim.scenario import Scenario, ScenarioError
-from quadsim.sim.run import execute
 
 
 def fly_point(scenario: Scenario, policies: PolicySet | None) -> dict[str, Any]:
     """The default point function: fly the scenario (no files written) and return its ``metrics.json``."""
-    return compute_metrics(scenario, execute(scenario, policies=policies))
+    return compute_metrics(scenario, fly(scenario, policies=policies))
 
 
 def default_workers() -> int:

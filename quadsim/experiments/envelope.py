@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 import matplotlib.pyplot as plt
 import numpy as np
 
+from quadsim.atomic import write_json
 from quadsim.experiments.common import (
     DEFAULT_THRESHOLD_M,
     INF_NOTE,
@@ -34,7 +35,6 @@ from quadsim.experiments.common import (
 )
 from quadsim.experiments.engine import fly_point, fly_runs, run_point
 from quadsim.experiments.styles import controller_colour, controller_style
-from quadsim.output.atomic import write_json
 from quadsim.output.figures import save  # also selects the Agg backend
 from quadsim.scenario import Scenario, ScenarioError
 from quadsim.sim.airframe import Airframe

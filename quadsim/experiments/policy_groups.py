@@ -5,12 +5,12 @@ dispatched, and handed to the workers; no worker learns.
 
 from __future__ import annotations
 
+from quadsim.assembly.policy_set import PolicySet
 from quadsim.experiments.points import Point
 from quadsim.learning.cache import CacheSettings
 from quadsim.learning.key import learning_key
-from quadsim.learning.policies import PolicySet
+from quadsim.run import resolve_policies
 from quadsim.scenario import Scenario
-from quadsim.sim.run import resolve_policies
 
 
 def _learned(scenario: Scenario) -> bool:

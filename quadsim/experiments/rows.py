@@ -23,11 +23,11 @@ from typing import Any
 
 import numpy as np
 
+from quadsim.assembly.policy_set import PolicySet
+from quadsim.atomic import atomic_path, write_text
 from quadsim.experiments.engine import fly_point
 from quadsim.experiments.points import Point, is_number
 from quadsim.experiments.sweep_file import DEFAULT_RETRIES
-from quadsim.learning.policies import PolicySet
-from quadsim.output.atomic import atomic_path, write_text
 from quadsim.scenario import Scenario
 
 #: per-quadrotor metrics of metrics.json (a list, or None): also as worst_* and mean_* columns

@@ -27,6 +27,7 @@ from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from quadsim.atomic import write_json, write_text, write_yaml
 from quadsim.experiments.engine import dispatch
 from quadsim.experiments.points import AxisInfo, Point, build_points, expand_axes
 from quadsim.experiments.policy_groups import policy_groups
@@ -42,13 +43,12 @@ from quadsim.experiments.rows import (
 from quadsim.experiments.sweep_figures import curves_figure, divergence_figure, heatmap_figure
 from quadsim.experiments.sweep_file import Sweep, read_sweep
 from quadsim.experiments.sweep_markdown import sweep_markdown
-from quadsim.output.atomic import write_json, write_text, write_yaml
 from quadsim.progress import Progress
 from quadsim.scenario import Scenario, ScenarioError
 
 if TYPE_CHECKING:
+    from quadsim.assembly.policy_set import PolicySet
     from quadsim.learning.cache import CacheSettings
-    from quadsim.learning.policies import PolicySet
 
 
 def run_sweep(

@@ -28,7 +28,7 @@ import imageio_ffmpeg  # noqa: E402
 import mediapy  # noqa: E402
 import mujoco  # noqa: E402
 
-from quadsim.output.atomic import atomic_path  # noqa: E402
+from quadsim.atomic import atomic_path  # noqa: E402
 
 OFFSCREEN_BACKENDS = ("egl", "osmesa")
 INSTALL_HINT = (
@@ -151,7 +151,7 @@ def atomic_video_writer(out: str | Path, shape: tuple[int, int], fps: float) -> 
     """An H.264/yuv420p MP4 writer whose file appears whole at ``out`` or not at all.
 
     Frames stream to ffmpeg (the one imageio-ffmpeg ships; x264 at ``X264_CRF`` with
-    ``X264_ARGS``) into a temporary file beside ``out`` (:func:`quadsim.output.atomic.atomic_path`),
+    ``X264_ARGS``) into a temporary file beside ``out`` (:func:`quadsim.atomic.atomic_path`),
     which replaces ``out`` when the block ends without error and is deleted otherwise
     (Ctrl-C included); an earlier file at ``out`` survives a failure untouched.
 

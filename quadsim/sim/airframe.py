@@ -53,6 +53,22 @@ class Airframe:
         return (0.0 if self.rotor_min is None else self.rotor_min), self.rotor_limit
 
     @property
+    def command_range(self) -> tuple[float, float]:
+        """``(low, high)`` a rotor command ω² can mean: :attr:`rotor_range`, or ``(0, ∞)`` for an unlimited
+        actuator (ω² is a square: a rotor cannot push).  What the controller, a plug-in and the
+        feasibility check work within."""
+        bounds = self.rotor_range
+        return (0.0, float("inf")) if bounds is None else (float(bounds[0]), float(bounds[1]))
+
+    @property
+    def clip_range(self) -> tuple[float, float]:
+        """``(low, high)`` the plants clip every rotor command to: :attr:`rotor_range`, or ``(−∞, ∞)`` for an
+        unlimited actuator, which applies what it is given.  What the learning flights record as applied
+        and what the metrics count as clipped."""
+        bounds = self.rotor_range
+        return (-float("inf"), float("inf")) if bounds is None else (float(bounds[0]), float(bounds[1]))
+
+    @property
     def b_p(self) -> float:
         """Position input gain b_p = k_w / m of eq. (6)."""
         return self.thrust_coeff / self.mass
