@@ -11,119 +11,62 @@ position policy outputs the deviation ``v*`` from the hover command; ``u*_p = u_
 With ``gravity="feedforward"`` the part of ``u*_p`` at zero state (the hover thrust) is
 fed forward and only the rest is compensated; with ``gravity="literal"`` the whole
 ``u*_p`` goes through (14), as the paper writes it.
+
+A step is one compiled call (:func:`.formation_kernels.position_attitude_step`, or
+:func:`.formation_kernels.formation_step` with the estimator) on the controller's
+:class:`.formation_plan.StepPlan`, whose buffers hold its state; a compiled loop
+(``quadsim.sim.compiled_loop``) calls the same kernel on the same plan
+(:meth:`FormationController.compiled_plan`).  The numpy path (:mod:`.formation_numpy`) flies
+what the chains do not cover: a policy that is not affine, an exploration input, a reference
+override.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Callable
+from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
-from .allocation import G_M_INV, allocate
-from .attitude_reference import exact_attitude_reference, limit_thrust_vector, paper_attitude_reference
+from .allocation import G_M_INV
 from .effectiveness import EffectivenessEstimator, FaultDetector
 from .fault_allocation import allocate_with_effectiveness
-from .formation_kernels import BOUND, NO_COMPENSATION, SIGNED, attitude_chain, effectiveness_chain, position_chain
-from .ftc import Compensator, CompensatorConfig
-from .kernels import as_float64, measured_outputs_into
-from .observer import DistributedObserver, FactoredTransition, ObserverIntegrator
-from .policy import PolynomialPolicy
-from .tracking import angles_near
+from .formation_config import EffectivenessConfig, FormationConfig
+from .formation_kernels import formation_step, position_attitude_step
+from .formation_numpy import NumpyLoops
+from .formation_plan import (
+    BOUND,
+    SIGNED,
+    AttitudeLaw,
+    Compensation,
+    EffectivenessLaw,
+    EffectivenessState,
+    Estimate,
+    ObserverPlan,
+    PositionLaw,
+    PositionState,
+    StepPlan,
+    no_compensation,
+    no_effectiveness,
+    observer_plan,
+)
+from .ftc import Compensator
+from .kernels import as_float64
+from .observer import DistributedObserver, ObserverIntegrator
+
+__all__ = ["EffectivenessConfig", "FormationConfig", "FormationController", "CompiledController", "CompiledPlan"]
 
 
-@dataclass
-class EffectivenessConfig:
-    """Rotor effectiveness from flight data and the allocation that uses it (controllers ``realloc``).
-
-    Attributes
-    ----------
-    B : (N, 4, 4) healthy input map ``y = B ω² + offset``, ``y = [f, ω̇_x, ω̇_y, ω̇_z]`` (from data)
-    offset : (N, 4)
-    residual_std : (N, 4) output noise the estimator weighs the outputs by
-    rotor_range : (low, high) the actuators' command range (ω²), the flight computer's own limits
-    forgetting_time : memory of the recursive least squares [s]
-    gravity : g [m/s²] of the accelerometer reference
-    threshold, dwell, release_ratio : the fault detector's (:class:`~.effectiveness.FaultDetector`)
-    reallocate : invert the estimated map (True) or only estimate and detect (False, allocation (4))
-    confidence_sigmas : the detector sees ``ρ̂ + this · standard error``, an upper confidence bound
-    rate_scale : body rate [rad/s] at which a sample's weight halves: the map ``B`` leaves out the
-        gyroscopic term ``ω × I ω``, which grows as ``|ω|²`` (weight ``1 / (1 + |ω|²/rate_scale²)``)
-    """
-
-    B: np.ndarray
-    offset: np.ndarray
-    residual_std: np.ndarray
-    rotor_range: tuple[float, float]
-    forgetting_time: float = 0.1
-    gravity: float = 9.81
-    threshold: float = 0.15
-    dwell: float = 0.05
-    release_ratio: float = 0.5
-    reallocate: bool = True
-    rate_scale: float = 10.0
-    confidence_sigmas: float = 2.0
-
-
-@dataclass
-class FormationConfig:
-    """Everything the controller is built from (no plant model in here).
-
-    Attributes
-    ----------
-    attitude_period : attitude-loop period [s]
-    position_every : attitude steps per position step
-    position_policy : v*(X_p), X_p = [p; ṗ; p̂_r; dp̂_r] (12) → (3), deviation from hover
-    attitude_policy : u*_τ(X_Θ), X_Θ = [Θ; dΘ; Θ_r; dΘ_r] (12) → (3)
-    hover_command : (N,) u_h, the Σω² of hover (measured from data, or from the model)
-    r_position, r_attitude : (3,) diagonals of R_p, R_Θ
-    position_compensation, attitude_compensation : None for no compensation
-    gravity : "feedforward" | "literal"
-    attitude_reference : "exact" | "paper"
-    yaw_reference : ψ_r [rad]
-    observer_initial : (N, 6) ς(0); zeros if None
-    reference_override : for learning flights: ``t -> (N, 6)`` replaces the observer
-        state ς (the reference is then the learning episode's own, docs/paper-notes.md §6)
-    position_exploration : for learning flights: ``t -> (N, 3)`` added to ``u_p``
-        (the behaviour input of Algorithm 3.2)
-    effectiveness : rotor effectiveness estimation, fault detection and fault-aware allocation
-        (None: allocation (4) with ``G_m``)
-    max_tilt : largest tilt of the thrust axis the position loop may ask for [rad] (None: no limit)
-    max_tilt_rate : largest rate of change of the roll and pitch references [rad/s] (None: no limit)
-    thrust_range : ``(low, high)`` collective the position loop may ask for (None: no limit)
-    """
-
-    attitude_period: float
-    position_every: int
-    position_policy: PolynomialPolicy
-    attitude_policy: PolynomialPolicy
-    hover_command: np.ndarray
-    r_position: np.ndarray = field(default_factory=lambda: np.ones(3))
-    r_attitude: np.ndarray = field(default_factory=lambda: np.ones(3))
-    position_compensation: CompensatorConfig | None = None
-    attitude_compensation: CompensatorConfig | None = None
-    gravity: str = "feedforward"
-    attitude_reference: str = "exact"
-    yaw_reference: float = 0.0
-    observer_initial: np.ndarray | None = None
-    reference_override: Callable[[float], np.ndarray] | None = None
-    position_exploration: Callable[[float], np.ndarray] | None = None
-    effectiveness: EffectivenessConfig | None = None
-    max_tilt: float | None = None
-    max_tilt_rate: float | None = None
-    thrust_range: tuple[float, float] | None = None
-
-
-class FormationController:
+class FormationController(NumpyLoops):
     """``reset()`` then ``step(t, measurement, leader_state) -> rotor commands (N, 4)``.
 
     ``measurement`` has attributes ``p, v, euler, euler_rate``, each ``(N, 3)``.
     After each step, ``self.signals`` holds the internals a log records.
 
-    ``fused``: run each loop as one compiled chain (:mod:`.formation_kernels`) where the
-    configuration allows it — affine policies, no exploration input, no reference override —
-    and the numpy reference path otherwise (``fused=False``: always the reference path).
-    Both give the same commands to round-off (``tests/test_formation_kernels.py``).
+    ``fused``: step by the compiled chains (:mod:`.formation_kernels`) where the configuration
+    allows it — affine policies, no exploration input, no reference override — and by the numpy
+    path otherwise (``fused=False``: always the numpy path).  Both give the same commands to
+    round-off (``tests/test_formation_kernels.py``).
     """
 
     def __init__(self, config: FormationConfig, observer: DistributedObserver, fused: bool = True):
@@ -157,23 +100,23 @@ class FormationController:
         self.euler_ref = np.zeros((n, 3))
         self.euler_ref[:, 2] = c.yaw_reference
         self.euler_ref_rate = np.zeros((n, 3))
-        self.u_z = np.asarray(c.hover_command, dtype=float).copy()
+        self.u_z = np.array(c.hover_command, dtype=float)
         self.u_p = np.zeros((n, 3))
         self.u_p[:, 2] = self.u_z
+        self.u_tau = np.zeros((n, 3))
         self._hover_ff = self._gravity_feedforward()
         self.signals: dict[str, np.ndarray] = {}
-        self._no_estimate = np.zeros((n, 1))
         self.limited = np.zeros(n, dtype=bool)
+        self.allocation_level = np.zeros(n)
         self._reset_effectiveness()
         if self.fused:
-            self._prepare_fused()
+            self._prepare_plan()
+        else:
+            self._reset_numpy()
 
     def _reset_effectiveness(self) -> None:
         e = self.config.effectiveness
         self.estimator = self.detector = None
-        self._previous = None  # (v, Θ, dΘ) of the last attitude step
-        self._applied = None  # the commands the rotors received since then (clipped to their range)
-        self.allocation_level = np.zeros(self.n)
         if e is None:
             return
         # the map was fitted at a noise level; a floor of 1 % of each output's hover scale keeps
@@ -182,393 +125,226 @@ class FormationController:
         sigma = np.maximum(np.asarray(e.residual_std, dtype=float), 0.01 * hover_scale)
         self.estimator = EffectivenessEstimator(e.B, e.offset, e.forgetting_time, self.config.attitude_period, residual_std=sigma)
         self.detector = FaultDetector(self.n, e.threshold, e.dwell, e.release_ratio)
-        self._outputs, self._weight = np.empty((self.n, 4)), np.empty(self.n)
 
     def _gravity_feedforward(self) -> np.ndarray:
         ff = self.config.position_policy.at_zero()
         ff[:, 2] += self.config.hover_command
         return ff
 
-    # --- position subsystem ----------------------------------------------------------
-    def _position_step(self, t: float, meas) -> None:
-        if self.fused:
-            return self._position_step_fused(t, meas)
-        c = self.config
-        X_p = np.concatenate([meas.p, meas.v, self.zeta], axis=1)
-        u_star = c.position_policy(X_p)
-        u_star[:, 2] += c.hover_command
-        if self.pos_comp is None:
-            u_p = u_star
-        elif c.gravity == "feedforward":
-            u_p = self._hover_ff + self.pos_comp.step(t, u_star - self._hover_ff, self.position_period)
-        else:
-            u_p = self.pos_comp.step(t, u_star, self.position_period)
-        if c.position_exploration is not None:
-            u_p = u_p + c.position_exploration(t)
-        if c.max_tilt is not None or c.thrust_range is not None:
-            low, high = c.thrust_range if c.thrust_range is not None else (0.0, np.inf)
-            u_p, self.limited = limit_thrust_vector(u_p, np.pi / 2 - 1e-9 if c.max_tilt is None else c.max_tilt, low, high)
-            if self.pos_comp is not None:
-                self.pos_comp.hold(self.limited)
-        if c.attitude_reference == "exact":
-            u_z, phi_r, theta_r = exact_attitude_reference(u_p, meas.euler[:, 2])
-        else:
-            u_z, phi_r, theta_r = paper_attitude_reference(u_p, meas.euler)
-        new_ref = np.stack([phi_r, theta_r, np.full(self.n, c.yaw_reference)], axis=1)
-        if c.max_tilt_rate is not None:  # a flight stack slews its attitude reference, it does not jump it
-            # along the straight line in (φ_r, θ_r): the set of tilts within a limit is convex there
-            # (log cos φ + log cos θ is concave), so a slewed reference never leaves it
-            d = new_ref[:, :2] - self.euler_ref[:, :2]
-            length = np.sqrt(np.einsum("ni,ni->n", d, d))
-            step = c.max_tilt_rate * self.position_period
-            new_ref[:, :2] = self.euler_ref[:, :2] + d * np.minimum(1.0, step / np.maximum(length, 1e-300))[:, None]
-        first = self.k == 0
-        self.euler_ref_rate = np.zeros_like(new_ref) if first else (new_ref - self.euler_ref) / self.position_period
-        self.euler_ref = new_ref
-        self.u_p, self.u_z = u_p, u_z
-
-    # --- attitude subsystem ----------------------------------------------------------
-    def _attitude_step(self, t: float, meas) -> np.ndarray:
-        if self.fused:
-            return self._attitude_step_fused(t, meas)
-        c = self.config
-        euler = angles_near(meas.euler, self.euler_ref)
-        X_att = np.concatenate([euler, meas.euler_rate, self.euler_ref, self.euler_ref_rate], axis=1)
-        u_star = c.attitude_policy(X_att)
-        u_tau = u_star if self.att_comp is None else self.att_comp.step(t, u_star, c.attitude_period)
-        self.u_tau = u_tau
-        if c.effectiveness is None:
-            return allocate(u_tau, self.u_z)
-        return self._allocate_with_estimate(t, meas, u_tau)
-
-    def _allocate_with_estimate(self, t: float, meas, u_tau: np.ndarray) -> np.ndarray:
-        """Update ρ̂ from the last interval, detect, and invert ``G_m diag(ρ̂)`` within the rotor range."""
-        e = self.config.effectiveness
-        if self._previous is not None:
-            v0, euler0, rate0 = self._previous
-            # y of eq. (y = B diag(ρ) ω² + c) and the weight 1/(1 + |ω|²/rate_scale²), one compiled call
-            y, weight = self._outputs, self._weight
-            measured_outputs_into(
-                y, weight, v0, as_float64(meas.v), euler0, as_float64(meas.euler), rate0, as_float64(meas.euler_rate),
-                self.config.attitude_period, e.gravity, e.rate_scale,
-            )  # fmt: skip
-            rho = self.estimator.update(y, self._applied, weight)
-            # flag on an upper confidence bound: a dip the data do not yet support raises nothing
-            self.detector.update(t, rho + e.confidence_sigmas * self.estimator.confidence)
-        self._previous = (np.array(meas.v, dtype=float), np.array(meas.euler, dtype=float), np.array(meas.euler_rate, dtype=float))
-        lo, hi = e.rotor_range
-        if e.reallocate:
-            v = np.concatenate([u_tau, self.u_z[:, None]], axis=1)
-            commands, self.allocation_level, _ = allocate_with_effectiveness(v, self.estimator.rho, lo, hi)
-        else:
-            commands = allocate(u_tau, self.u_z)
-        self._applied = np.clip(commands, lo, hi)
-        return commands
-
-    # --- the same two loops as compiled chains (.formation_kernels) ----------------------
-    # Each chain's argument list is built once (constants, and the state buffers the chains update
-    # in place); a step sets only the entries that change: numba's per-argument cost is then all
-    # that remains of the call's overhead.
-    def _prepare_fused(self) -> None:
-        """The argument lists of the compiled chains, and the buffers they keep state in."""
+    # --- the plan of the compiled step: constants, and the buffers that hold the state -------
+    def _prepare_plan(self) -> None:
+        """The :class:`.formation_plan.StepPlan` (and the ``realloc`` chain's law and state) of this controller."""
         c, n = self.config, self.n
         low, high = c.thrust_range if c.thrust_range is not None else (0.0, np.inf)
         max_tilt = np.pi / 2 - 1e-9 if c.max_tilt is None else c.max_tilt
-        # the limit's constants exactly as limit_thrust_vector computes them
-        limit_args = (
-            c.max_tilt is not None or c.thrust_range is not None,
-            float(low * np.cos(max_tilt)), float(high), float(np.tan(max_tilt)), float(high),
-        )  # fmt: skip
-        self._limits = limit_args[0]
         slew = c.max_tilt_rate is not None
-        ref_args = (
-            c.attitude_reference == "exact", float(c.yaw_reference), slew,
-            float(c.max_tilt_rate * self.position_period) if slew else 0.0,
+        pos_comp, pos_hat = _compensation(self.pos_comp, self.position_period, n)
+        att_comp, att_hat = _compensation(self.att_comp, c.attitude_period, n)
+        position = PositionLaw(
+            lin=_array(c.position_policy._lin), const=_array(c.position_policy._const), hover=_array(c.hover_command),
+            hover_ff=_array(self._hover_ff), feedforward=c.gravity == "feedforward", compensation=pos_comp,
+            # the limit's constants as limit_thrust_vector has them
+            limit=c.max_tilt is not None or c.thrust_range is not None, z_low=float(low * np.cos(max_tilt)),
+            z_high=float(high), tan_tilt=float(np.tan(max_tilt)), u_max=float(high),
+            exact=c.attitude_reference == "exact", yaw_ref=float(c.yaw_reference),
+            slew=slew, slew_step=float(c.max_tilt_rate * self.position_period) if slew else 0.0, period=float(self.position_period),
         )  # fmt: skip
-        self.euler_ref = np.ascontiguousarray(self.euler_ref)
-        e = c.effectiveness
-        position_comp = self._compensation_constants(self.pos_comp, self.position_period)  # its û_next goes first
-        # position_chain: outputs 0–5, measurements 6, 7, 9, ς 8, û 17, σ 18, first step 34 (set per step)
-        self._pos_args = [
-            None, None, None, None, None, None, None, None, None, None,
-            c.position_policy._lin, c.position_policy._const, np.ascontiguousarray(c.hover_command, dtype=float),
-            np.ascontiguousarray(self._hover_ff, dtype=float), c.gravity == "feedforward",
-            *position_comp[:3], *position_comp[4:], *limit_args, *ref_args, True, self.position_period,
-        ]  # fmt: skip
-        # attitude_chain: outputs 0, 1, measurements 2, 3, Θ_r 4, dΘ_r 5, û 10, 11, σ 12, u_z 20 (set per step)
-        self._att_args = [
-            None, None, None, None, None, None, c.attitude_policy._lin, c.attitude_policy._const,
-            *self._compensation_constants(self.att_comp, c.attitude_period), e is None, None, G_M_INV,
-        ]  # fmt: skip
-        self._eff_args = None
+        attitude = AttitudeLaw(
+            _array(c.attitude_policy._lin), _array(c.attitude_policy._const), att_comp, c.effectiveness is None, _array(G_M_INV)
+        )
+        out = PositionState(self.u_p, self.u_z, self.euler_ref, self.euler_ref_rate, self.limited)
+        self._plan = StepPlan(position, attitude, int(c.position_every), pos_hat, att_hat, out, self.u_tau, np.zeros((n, 4)))
+        self._signals = {
+            "zeta": self.zeta, "u_p": self.u_p, "u_tau": self.u_tau, "euler_ref": self.euler_ref,
+            "u_hat_position": pos_hat.used, "u_hat_attitude": att_hat.used,  # the û each law used at t
+        }  # fmt: skip
+        e, est, det = c.effectiveness, self.estimator, self.detector
         if e is None:
+            self._effectiveness = None
             return
-        self._prev_v, self._prev_euler, self._prev_rate = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
-        self._applied_buf = np.empty((n, 4))
         self._exact_level = np.zeros(n, dtype=int)
-        est, det = self.estimator, self.detector
-        # effectiveness_chain: commands 0, have_previous 7, measurements 8–10, samples 20, t 30, u_τ 35, u_z 36 (per step)
-        self._eff_args = [
-            None, self._applied_buf, self._outputs, self._weight, self._prev_v, self._prev_euler, self._prev_rate,
-            False, None, None, None, c.attitude_period, float(e.gravity), float(e.rate_scale),
-            est.rho, est.P, est.resid_var, est._Bw, est._cw, est.sigma, 0,
-            est.lam, est.rho_min, est.rho_max, est.p_min, est.p_max, float(e.confidence_sigmas),
-            det._flags, det._below_since, det._first, 0.0, det.raise_level, det.clear_level, det.dwell,
-            bool(e.reallocate), None, None, G_M_INV, float(e.rotor_range[0]), float(e.rotor_range[1]),
-        ]  # fmt: skip
-
-    def _compensation_constants(self, comp: Compensator | None, dt: float) -> tuple:
-        """``(kind, r_diag, û, û_next, σ, k_σ, leak, dt, per_channel, clip_max, û_max)`` of a chain;
-        ``û``, ``û_next`` and ``σ`` are placeholders that :meth:`_estimate_step` gives each step."""
-        if comp is None:
-            none_hat = np.zeros((self.n, 1))
-            return (NO_COMPENSATION, np.ones(3), none_hat, none_hat, 1.0, 0.0, 0.0, dt, False, -1.0, 0.0)
-        k = comp.config
-        if k.signed:
-            return (SIGNED, comp.r_diag, None, None, 1.0, float(k.k_sigma), float(k.leak), dt, True, -1.0, float(k.u_hat_max))
-        clip_max = float(k.u_hat_max) if k.mode == "practical" else -1.0
-        return (BOUND, comp.r_diag, None, None, 1.0, float(k.k_sigma), 0.0, dt, bool(k.per_channel), clip_max, 0.0)
-
-    @staticmethod
-    def _estimate_step(comp: Compensator, t: float) -> tuple[np.ndarray, np.ndarray, float]:
-        """``(û (N, k), û_next (N, k), σ(t))`` for a chain, taking the step as :meth:`.Compensator.step` would:
-        ``applied`` becomes the estimate now used, ``u_hat`` the (new) array the chain writes the next one into."""
-        u_hat = comp.u_hat
-        nxt = np.empty_like(u_hat)
-        comp.applied, comp.u_hat = u_hat, nxt
-        sigma = 1.0 if comp.config.signed else comp.sigma(t)
-        return (u_hat, nxt, sigma) if u_hat.ndim == 2 else (u_hat[:, None], nxt[:, None], sigma)
-
-    def _position_step_fused(self, t: float, meas) -> None:
-        """:meth:`_position_step` as one compiled call (:func:`.formation_kernels.position_chain`)."""
-        n, a = self.n, self._pos_args
-        u_p, u_z, rate, limited = np.empty((n, 3)), np.empty(n), np.empty((n, 3)), np.empty(n, dtype=bool)
-        euler_ref = self.euler_ref.copy()  # the last step's Θ_r in, the new one out
-        a[0], a[1], a[2], a[3], a[5] = u_p, u_z, euler_ref, rate, limited
-        a[6], a[7], a[8], a[9] = as_float64(meas.p), as_float64(meas.v), as_float64(self.zeta), as_float64(meas.euler)
-        if self.pos_comp is None:
-            a[4] = a[17]  # nothing is written into it
-        else:
-            a[17], a[4], a[18] = self._estimate_step(self.pos_comp, t)
-        a[34] = self.k == 0
-        position_chain(*a)
-        if self._limits:
-            self.limited = limited
-        self.euler_ref, self.euler_ref_rate, self.u_p, self.u_z = euler_ref, rate, u_p, u_z
-
-    def _attitude_step_fused(self, t: float, meas) -> np.ndarray:
-        """:meth:`_attitude_step` (and :meth:`_allocate_with_estimate`) as one or two compiled calls."""
-        n, a = self.n, self._att_args
-        u_tau, commands = np.empty((n, 3)), np.empty((n, 4))
-        euler, rate = as_float64(meas.euler), as_float64(meas.euler_rate)
-        a[0], a[1], a[2], a[3], a[4], a[5], a[20] = u_tau, commands, euler, rate, self.euler_ref, self.euler_ref_rate, self.u_z
-        if self.att_comp is not None:
-            a[10], a[11], a[12] = self._estimate_step(self.att_comp, t)
-        attitude_chain(*a)
-        self.u_tau = u_tau
-        b = self._eff_args
-        if b is None:
-            return commands
-        est = self.estimator
-        have_previous = self._previous is not None
-        if have_previous:
-            est.samples += 1
-        b[0], b[7], b[8], b[9], b[10], b[20], b[30], b[35], b[36] = (
-            commands, have_previous, as_float64(meas.v), euler, rate, est.samples, float(t), u_tau, self.u_z,
+        law = EffectivenessLaw(
+            dt=float(c.attitude_period), gravity=float(e.gravity), rate_scale=float(e.rate_scale),
+            Bw=_array(est._Bw), cw=_array(est._cw), sigma=_array(est.sigma), lam=est.lam, rho_min=est.rho_min,
+            rho_max=est.rho_max, p_min=est.p_min, p_max=est.p_max, confidence_sigmas=float(e.confidence_sigmas),
+            raise_level=det.raise_level, clear_level=det.clear_level, dwell=det.dwell, reallocate=bool(e.reallocate),
+            g_inv=_array(G_M_INV), lo=float(e.rotor_range[0]), hi=float(e.rotor_range[1]),
         )  # fmt: skip
-        attained = effectiveness_chain(*b)
-        self._previous = (self._prev_v, self._prev_euler, self._prev_rate)
-        self._applied = self._applied_buf
-        if attained:
-            self.allocation_level = self._exact_level
-            return commands
-        lo, hi = b[38], b[39]
-        v = np.concatenate([u_tau, self.u_z[:, None]], axis=1)
-        commands, self.allocation_level, _ = allocate_with_effectiveness(v, est.rho, lo, hi)
-        self._applied[:] = np.clip(commands, lo, hi)
-        return commands
-
-    # --- the whole step for a compiled loop (quadsim.sim.compiled_loop) ----------------------
-    def compiled_plan(self, p: np.ndarray, v: np.ndarray, euler: np.ndarray, euler_rate: np.ndarray, times) -> CompiledPlan | None:
-        """The chains' argument tuples for :func:`.formation_kernels.formation_step`, or None where it cannot fly this controller.
-
-        Call right after :meth:`reset`.  ``p, v, euler, euler_rate`` (N, 3) are the buffers a
-        compiled loop measures into; ``times`` the times of all the steps it will take (σ(t) of
-        the compensators is taken for every step from them, by :meth:`.Compensator.sigmas`, σ(t) of each).
-        None for a configuration the chains do not cover (not :attr:`fused`: a policy that is
-        not affine, an exploration input, a reference override; or an RK4 observer).
-        """
-        T = self._integrator._transition
-        if not self.fused or self.k != 0 or T is None:
-            return None
-        c, n = self.config, self.n
-        bufs = dict(
-            zeta=np.array(self.zeta, dtype=float), u_p=self.u_p.copy(), u_z=self.u_z.copy(), u_tau=np.zeros((n, 3)),
-            euler_ref=self.euler_ref.copy(), euler_ref_rate=self.euler_ref_rate.copy(), commands=np.zeros((n, 4)),
-            limited=np.zeros(n, dtype=bool),
+        state = EffectivenessState(
+            applied=np.empty((n, 4)), y=np.empty((n, 4)), weight=np.empty(n),
+            v_prev=np.empty((n, 3)), euler_prev=np.empty((n, 3)), rate_prev=np.empty((n, 3)),
+            rho=est.rho, P=est.P, resid_var=est.resid_var, flags=det._flags, below_since=det._below_since, first=det._first,
         )  # fmt: skip
-        pos_hat, pos_applied = self._compiled_estimates(self.pos_comp, self._pos_args[17])
-        att_hat, att_applied = self._compiled_estimates(self.att_comp, self._att_args[10])
-        pos = list(self._pos_args)
-        pos[0], pos[1], pos[2], pos[3], pos[4], pos[5] = (
-            bufs["u_p"], bufs["u_z"], bufs["euler_ref"], bufs["euler_ref_rate"], pos_hat, bufs["limited"],
-        )  # fmt: skip
-        pos[6], pos[7], pos[8], pos[9], pos[17], pos[18], pos[34] = p, v, bufs["zeta"], euler, pos_applied, 1.0, False
-        att = list(self._att_args)
-        att[0], att[1], att[2], att[3], att[4], att[5] = (
-            bufs["u_tau"], bufs["commands"], euler, euler_rate, bufs["euler_ref"], bufs["euler_ref_rate"],
-        )  # fmt: skip
-        att[10], att[11], att[12], att[20] = att_applied, att_hat, 1.0, bufs["u_z"]
-        # the log's realloc signals: NaN where the controller has none, as for an absent signal
-        level, estimate, detected = np.full(n, np.nan), np.full((n, 4), np.nan), np.full((n, 4), np.nan)
-        if self._eff_args is not None:
-            eff = list(self._eff_args)
-            estimate = self.estimator.rho
-        else:  # arguments of the same types, never read (has_eff False): one compiled loop for every controller
-            none, empty = np.zeros((0, 3)), np.zeros((0, 4))
-            eff = [empty, empty, empty, np.zeros(0), none, none, none, False, None, None, None, 0.0, 0.0, 0.0,
-                   empty, np.zeros((0, 4, 4)), np.zeros(0), np.zeros((0, 4, 4)), empty, empty, 0, 0.0, 0.0, 0.0,
-                   0.0, 0.0, 0.0, np.zeros((0, 4), dtype=bool), empty, empty, 0.0, 0.0, 0.0, 0.0, False, None, None,
-                   G_M_INV, 0.0, 0.0]  # fmt: skip
-        eff[0], eff[7], eff[8], eff[9], eff[10] = bufs["commands"], False, v, euler, euler_rate
-        eff[20], eff[30], eff[35], eff[36] = 0, 0.0, bufs["u_tau"], bufs["u_z"]
-        dense = factored = None
-        dense = factored = None
-        # both, the one not used empty: the same argument types for either
-        dense, factored = (np.zeros((0, 0)), np.zeros(0)), (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0),
-                                                            np.zeros((0, 0)), np.zeros((0, 0)))  # fmt: skip
-        if isinstance(T, FactoredTransition):
-            factored = (*T.rows, T.leader, T.constant)
-        else:
-            dense = (T, self._integrator._stacked)
-        sigma = [
-            np.ones(len(times)) if comp is None or comp.config.signed else comp.sigmas(times)
-            for comp in (self.pos_comp, self.att_comp)
-        ]  # fmt: skip
-        has_eff = self._eff_args is not None
-        pos, att, eff = (tuple(_writeable(x) for x in args) for args in (pos, att, eff))
-        return CompiledPlan(
-            self, pos, att, eff, has_eff, sigma[0], sigma[1], int(c.position_every),
-            int(self.estimator.samples if has_eff else 0), isinstance(T, FactoredTransition), dense, factored,
-            pos_applied, att_applied, level, estimate, detected, **bufs,
-        )  # fmt: skip
+        self._effectiveness = (law, state)
 
-    @staticmethod
-    def _compiled_estimates(comp: Compensator | None, none_hat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(û_next, û)`` buffers (N, k) of a compensator for :func:`.formation_kernels.formation_step`."""
-        if comp is None:
-            return none_hat, none_hat  # nothing is written into it
-        columns = comp.u_hat if comp.u_hat.ndim == 2 else comp.u_hat[:, None]
-        return np.array(columns, dtype=float), np.array(columns, dtype=float)
-
-    def _per_channel(self, comp: Compensator | None) -> np.ndarray:
-        """Estimator state per input channel, (N, 3) — or (N, 1) for the paper's single û,
-        which broadcasts to every channel."""
-        if comp is None:
-            return self._no_estimate
-        return comp.applied if comp.applied.ndim == 2 else comp.applied[:, None]
-
+    # --- a step ---------------------------------------------------------------------------
     def step(self, t: float, meas, leader_state: np.ndarray) -> np.ndarray:
         """Rotor commands ``ω̄²`` (N, 4) at time ``t`` from measurements and the leader's state."""
-        if self.config.reference_override is not None:
-            self.zeta = self.config.reference_override(t)
-        if self.k % self.config.position_every == 0:
-            self._position_step(t, meas)
-        commands = self._attitude_step(t, meas)
-        self.signals = {
-            "zeta": self.zeta,
-            "u_p": self.u_p,
-            "u_tau": self.u_tau,
-            "euler_ref": self.euler_ref,
-            "u_hat_position": self._per_channel(self.pos_comp),
-            "u_hat_attitude": self._per_channel(self.att_comp),  # the û each law used at t
-        }
+        if not self.fused:
+            return self._step_numpy(t, meas, leader_state)
+        plan, k = self._plan, self.k
+        p, v, euler, rate = as_float64(meas.p), as_float64(meas.v), as_float64(meas.euler), as_float64(meas.euler_rate)
+        sigma_position = _sigma(self.pos_comp, t) if k % plan.position_every == 0 else 1.0
+        sigma_attitude = _sigma(self.att_comp, t)
+        if self._effectiveness is None:
+            position_attitude_step(plan, p, v, euler, rate, self.zeta, k, sigma_position, sigma_attitude)
+        else:
+            est = self.estimator
+            if k > 0:
+                est.samples += 1
+            law, state = self._effectiveness
+            attained = formation_step(
+                plan, law, state, p, v, euler, rate, self.zeta, k, float(t), sigma_position, sigma_attitude, est.samples
+            )
+            self.allocation_level = self._exact_level if attained else self.fallback_allocation()
+        signals = self._signals
+        signals["zeta"] = self.zeta
         if self.estimator is not None:
-            self.signals["effectiveness_estimate"] = self.estimator.rho
-            self.signals["fault_detected"] = self.detector.flags
-            self.signals["allocation_level"] = self.allocation_level
-        if self.config.reference_override is None:
+            signals.update(
+                effectiveness_estimate=self.estimator.rho, fault_detected=self.detector.flags, allocation_level=self.allocation_level
+            )
+        self.signals = signals
+        self.zeta = self._integrator.step(self.zeta, leader_state)
+        self.k += 1
+        return plan.commands.copy()
+
+    def fallback_allocation(self) -> np.ndarray:
+        """The fault-aware allocation of the step just taken, where its attainable case did not hold
+        (:func:`.formation_kernels.effectiveness_chain` returned False): the commands and the ones the
+        estimator takes as applied, in place; returns the allocation level (N,)."""
+        plan, (law, state) = self._plan, self._effectiveness
+        v = np.concatenate([plan.u_tau, plan.out.u_z[:, None]], axis=1)
+        commands, level, _ = allocate_with_effectiveness(v, self.estimator.rho, law.lo, law.hi)
+        plan.commands[:] = commands
+        state.applied[:] = np.clip(commands, law.lo, law.hi)
+        return level
+
+    def _step_numpy(self, t: float, meas, leader_state: np.ndarray) -> np.ndarray:
+        """:meth:`step` by the numpy path (:mod:`.formation_numpy`)."""
+        c = self.config
+        if c.reference_override is not None:
+            self.zeta = c.reference_override(t)
+        if self.k % c.position_every == 0:
+            self._position_step_numpy(t, meas)
+        commands = self._attitude_step_numpy(t, meas)
+        self.signals = self._numpy_signals()
+        if c.reference_override is None:
             self.zeta = self._integrator.step(self.zeta, leader_state)
         self.k += 1
         return commands
 
+    # --- the whole step for a compiled loop (quadsim.sim.compiled_loop) ----------------------
+    def why_not_compiled(self) -> str | None:
+        """Why a compiled loop cannot fly this controller's steps (None: it can)."""
+        if not self.fused:
+            return (
+                "the controller's step is not its compiled chains (a policy that is not affine, an exploration input, a reference override)"
+            )
+        if self._integrator.method != "exact":
+            return "the observer steps by RK4"
+        return None
 
-def _writeable(x):
-    """A read-only array (a broadcast view) as a writeable copy (numba types the two apart), anything else as it is."""
-    return np.array(x) if isinstance(x, np.ndarray) and not x.flags.writeable else x
+    def compiled_plan(self, times: np.ndarray) -> CompiledPlan | None:
+        """What a compiled loop needs to take this controller's steps at ``times`` (all of them), or
+        None where it cannot (:meth:`why_not_compiled`, or not right after :meth:`reset`).
+
+        σ(t) of the compensators is taken for every step at once (:meth:`.Compensator.sigmas`).
+        The plan's buffers are the controller's own; :meth:`CompiledPlan.finish` hands the rest back.
+        """
+        if self.why_not_compiled() is not None or self.k != 0:
+            return None
+        n = self.n
+        has_eff = self._effectiveness is not None
+        law, state = self._effectiveness if has_eff else no_effectiveness()
+        # the log's realloc signals: NaN where the controller has none, as for an absent signal
+        estimate = self.estimator.rho if has_eff else np.full((n, 4), np.nan)
+        sigma = [
+            np.ones(len(times)) if comp is None or comp.config.signed else comp.sigmas(times) for comp in (self.pos_comp, self.att_comp)
+        ]
+        transition = self._integrator._transition
+        observer = observer_plan(transition, getattr(self._integrator, "_stacked", None))
+        kernel = CompiledController(
+            self._plan, law, state, has_eff, sigma[0], sigma[1], int(self.estimator.samples if has_eff else 0), observer,
+            np.array(self.zeta, dtype=float), estimate, np.full((n, 4), np.nan), np.full(n, np.nan),
+        )  # fmt: skip
+        return CompiledPlan(self, kernel)
+
+
+class CompiledController(NamedTuple):
+    """A :class:`FormationController` for a compiled loop: what its step kernel takes, and the log's buffers.
+
+    ``step``, ``effectiveness``, ``effectiveness_state`` are the arguments of
+    :func:`.formation_kernels.formation_step` (``has_effectiveness``; stand-ins otherwise, never
+    read: one compiled loop for every controller); ``sigma_position``, ``sigma_attitude`` σ(t) of
+    each step; ``samples0`` the estimator's count before the first; ``observer`` and ``zeta`` (ς,
+    advanced in place) of :func:`.formation_kernels.advance_observer`; ``estimate`` (ρ̂),
+    ``detected`` (the flags, as floats) and ``level`` (the allocation level) the ``realloc``
+    signals of the log, NaN without it.
+    """
+
+    step: StepPlan
+    effectiveness: EffectivenessLaw
+    effectiveness_state: EffectivenessState
+    has_effectiveness: bool
+    sigma_position: np.ndarray
+    sigma_attitude: np.ndarray
+    samples0: int
+    observer: ObserverPlan
+    zeta: np.ndarray
+    estimate: np.ndarray
+    detected: np.ndarray
+    level: np.ndarray
 
 
 @dataclass
 class CompiledPlan:
-    """A :class:`FormationController` laid out for :func:`.formation_kernels.formation_step`: the chains'
-    argument tuples and the buffers they share, which hold the controller's state while a compiled
-    loop flies it (:meth:`FormationController.compiled_plan`); :meth:`finish` hands it back.
-
-    The buffers are also what the loop logs per step: ``zeta`` (ς used at the step), ``u_p``,
-    ``u_tau``, ``euler_ref``, ``u_hat_position`` and ``u_hat_attitude`` (the estimates the laws
-    used, (N, k)), and ``estimate`` (ρ̂), ``detected`` (the flags, as floats) and ``level`` (the
-    allocation level), NaN but for ``realloc`` (``has_eff``).  Whatever the controller, the
-    arguments have the same types (``eff`` of a controller without one, and the observer form not
-    used, are empty stand-ins): numba compiles one loop for them all.
-    """
+    """A :class:`FormationController` while a compiled loop flies it (:meth:`FormationController.compiled_plan`)."""
 
     controller: FormationController
-    pos: tuple
-    att: tuple
-    eff: tuple
-    has_eff: bool
-    sigma_pos: np.ndarray
-    sigma_att: np.ndarray
-    position_every: int
-    samples0: int
-    is_factored: bool
-    dense: tuple
-    factored: tuple
-    u_hat_position: np.ndarray
-    u_hat_attitude: np.ndarray
-    level: np.ndarray
-    estimate: np.ndarray
-    detected: np.ndarray
-    zeta: np.ndarray
-    u_p: np.ndarray
-    u_z: np.ndarray
-    u_tau: np.ndarray
-    euler_ref: np.ndarray
-    euler_ref_rate: np.ndarray
-    commands: np.ndarray
-    limited: np.ndarray
+    kernel: CompiledController
 
     def fallback_allocation(self) -> None:
-        """The fault-aware allocation of the step just taken, where its attainable case did not hold
-        (what :meth:`FormationController._attitude_step_fused` does then): ``commands``, ``level``
-        and the commands the estimator takes as applied, in place."""
-        lo, hi = self.eff[38], self.eff[39]  # the rotor range, as the chain has it
-        v = np.concatenate([self.u_tau, self.u_z[:, None]], axis=1)
-        commands, level, _ = allocate_with_effectiveness(v, self.controller.estimator.rho, lo, hi)
-        self.commands[:] = commands
-        self.level[:] = level
-        self.eff[1][:] = np.clip(commands, lo, hi)
+        """:meth:`FormationController.fallback_allocation` of the step just taken, its level into the log's buffer."""
+        self.kernel.level[:] = self.controller.fallback_allocation()
 
     def finish(self, steps: int) -> None:
         """Hand the state back to the controller after ``steps`` steps, as if it had taken them itself
         (its ``signals`` those of the last one)."""
-        ctl = self.controller
+        ctl, kernel = self.controller, self.kernel
         ctl.k = steps
-        ctl.zeta = self.zeta.copy()
-        ctl.u_p, ctl.u_z, ctl.u_tau = self.u_p.copy(), self.u_z.copy(), self.u_tau.copy()
-        ctl.euler_ref, ctl.euler_ref_rate, ctl.limited = self.euler_ref.copy(), self.euler_ref_rate.copy(), self.limited.copy()
-        for comp, used, nxt in ((ctl.pos_comp, self.u_hat_position, self.pos[4]), (ctl.att_comp, self.u_hat_attitude, self.att[11])):
-            if comp is not None:
-                comp.applied, comp.u_hat = used.reshape(comp.u_hat.shape).copy(), nxt.reshape(comp.u_hat.shape).copy()
-        ctl.signals = {
-            "zeta": ctl.zeta, "u_p": ctl.u_p, "u_tau": ctl.u_tau, "euler_ref": ctl.euler_ref,
-            "u_hat_position": ctl._per_channel(ctl.pos_comp), "u_hat_attitude": ctl._per_channel(ctl.att_comp),
-        }  # fmt: skip
-        if self.has_eff:
-            ctl.estimator.samples = self.samples0 + max(steps - 1, 0)
-            ctl._previous = (self.eff[4].copy(), self.eff[5].copy(), self.eff[6].copy()) if steps else None
-            ctl._applied = self.eff[1].copy()
-            ctl.allocation_level = self.level.astype(int)
+        ctl.zeta = kernel.zeta.copy()
+        ctl.signals = dict(ctl._signals, zeta=ctl.zeta)
+        if kernel.has_effectiveness:
+            ctl.estimator.samples = kernel.samples0 + max(steps - 1, 0)
+            ctl.allocation_level = kernel.level.astype(int)
             ctl.signals.update(
                 effectiveness_estimate=ctl.estimator.rho, fault_detected=ctl.detector.flags, allocation_level=ctl.allocation_level
             )
+
+
+def _compensation(comp: Compensator | None, dt: float, n: int) -> tuple[Compensation, Estimate]:
+    """A compensator's constants, and its estimate as the chains keep it: two (N, k) buffers, which
+    the compensator's own ``applied`` and ``u_hat`` then view."""
+    if comp is None:
+        return no_compensation(n, dt)
+    k = comp.config
+    shape = comp.u_hat.shape
+    columns = comp.u_hat.reshape(n, -1)
+    hat = Estimate(np.array(columns, dtype=float), np.array(columns, dtype=float))
+    comp.applied, comp.u_hat = hat.used.reshape(shape), hat.next.reshape(shape)
+    r_diag = _array(comp.r_diag)
+    if k.signed:
+        return Compensation(SIGNED, r_diag, float(k.k_sigma), float(k.leak), dt, True, -1.0, float(k.u_hat_max)), hat
+    clip_max = float(k.u_hat_max) if k.mode == "practical" else -1.0
+    return Compensation(BOUND, r_diag, float(k.k_sigma), 0.0, dt, bool(k.per_channel), clip_max, 0.0), hat
+
+
+def _sigma(comp: Compensator | None, t: float) -> float:
+    """σ(t) of a compensator for a chain (1 where the law has none)."""
+    return 1.0 if comp is None or comp.config.signed else comp.sigma(t)
+
+
+def _array(x) -> np.ndarray:
+    """``x`` as a C-contiguous, writeable float64 array (numba types a read-only or strided one apart)."""
+    a = np.ascontiguousarray(x, dtype=float)
+    return a if a.flags.writeable else a.copy()

@@ -1,7 +1,9 @@
 """Compiled per-step chains of the formation controller (numba, loops over the team).
 
 One call per loop and step instead of a few dozen tiny numpy operations (≈ 1 µs each of
-per-call overhead on a small team):
+per-call overhead on a small team).  Each chain takes the named structures of
+:mod:`.formation_plan` (the constants of its law, the buffers it updates in place) and the
+per-step scalars as arguments of their own:
 
 * :func:`position_chain` — position state ``X_p = [p; ṗ; ς]`` (10), affine policy ``u*_p`` plus
   hover (E11), compensation (14)/(15) or the signed practical variant, the flight stack's
@@ -12,10 +14,9 @@ per-call overhead on a small team):
 * :func:`effectiveness_chain` — the ``realloc`` step: measured outputs, forgetting RLS of ρ̂,
   the upper confidence bound, the fault detector and the attainable case of the fault-aware
   allocation ``ω² = diag(ρ̂)⁻¹ G_m⁻¹ v``;
-* :func:`formation_step` and :func:`advance_observer` — the whole controller step from the
-  three chains' argument tuples (:meth:`.formation.FormationController.compiled_plan`), for a
-  loop that is itself compiled (``quadsim.sim.compiled_loop``); :func:`position_attitude_step`
-  is that step for a controller without the estimator.
+* :func:`position_attitude_step` and :func:`formation_step` — a whole controller step, without
+  and with the estimator: what :meth:`.formation.FormationController.step` calls, and what a
+  compiled loop calls (``quadsim.sim.compiled_loop``); :func:`advance_observer` — one period of (9).
 
 The numpy functions stay the documentation and the reference: :func:`.attitude_reference.
 limit_thrust_vector`, :func:`.attitude_reference.exact_attitude_reference`,
@@ -32,6 +33,7 @@ import math
 
 import numpy as np
 
+from .formation_plan import BOUND, NO_COMPENSATION, SIGNED
 from .jit import compiled
 from .kernels import (
     affine_policy,
@@ -46,56 +48,44 @@ from .kernels import (
 )
 
 __all__ = [
-    "NO_COMPENSATION", "BOUND", "SIGNED", "position_chain", "attitude_chain", "effectiveness_chain", "formation_step",
-    "position_attitude_step", "advance_observer",
+    "position_chain", "attitude_chain", "effectiveness_chain", "formation_step", "position_attitude_step",
+    "advance_observer",
 ]  # fmt: skip
-
-#: Compensation kinds of the chains: none, the bound law (14)/(22) with estimator (15)/(23), the signed variant.
-NO_COMPENSATION, BOUND, SIGNED = 0, 1, 2
 
 _MIN_THRUST = 1e-6  # as in .attitude_reference
 
 
 @compiled
-def _compensate(out, u_hat_next, u_star, kind, r_diag, u_hat, sigma, k_sigma, leak, dt, per_channel, clip_max, u_hat_max):
-    """``out`` = the compensated input of ``u_star`` (a copy of it for ``NO_COMPENSATION``), ``û`` advanced."""
-    if kind == BOUND:
-        bound_compensation(out, u_hat_next, u_star, r_diag, u_hat, sigma, k_sigma, dt, per_channel, clip_max)
-    elif kind == SIGNED:
-        signed_compensation(out, u_hat_next, u_star, r_diag, u_hat, k_sigma, leak, dt, u_hat_max)
-    else:
+def _compensate(out, u_star, comp, hat, sigma):
+    """``out`` = the compensated input of ``u_star`` (a copy of it for ``NO_COMPENSATION``); the
+    estimate ``hat`` (:class:`.formation_plan.Estimate`) takes its step: ``used ← next``, then ``next`` written."""
+    if comp.kind == NO_COMPENSATION:
         out[:, :] = u_star
+        return
+    hat.used[:, :] = hat.next
+    if comp.kind == BOUND:
+        bound_compensation(out, hat.next, u_star, comp.r_diag, hat.used, sigma, comp.k_sigma, comp.dt, comp.per_channel, comp.clip_max)
+    elif comp.kind == SIGNED:
+        signed_compensation(out, hat.next, u_star, comp.r_diag, hat.used, comp.k_sigma, comp.leak, comp.dt, comp.u_hat_max)
 
 
 @compiled
-def position_chain(
-    u_p, u_z, euler_ref, euler_ref_rate, u_hat_next, limited,
-    p, v, zeta, euler, lin, const, hover, hover_ff, feedforward,
-    kind, r_diag, u_hat, sigma, k_sigma, leak, dt, per_channel, clip_max, u_hat_max,
-    limit, z_low, z_high, tan_tilt, u_max, exact, yaw_ref, slew, slew_step, first, period,
-):  # fmt: skip
+def position_chain(law, state, hat, p, v, zeta, euler, sigma, first):
     """One position-loop step for the team, in place.
 
     Parameters
     ----------
-    u_p, u_z : out, (N, 3) position input after compensation and limits, (N,) collective ``u_z``
-    euler_ref, euler_ref_rate : in/out, (N, 3): ``Θ_r`` of the last step in, the new ``Θ_r`` and
-        ``dΘ_r = (Θ_r − Θ_r,prev)/period`` out (zero on the ``first`` step)
-    u_hat_next : out, the estimator state after this step (shaped like ``u_hat``)
-    limited : out, (N,) bool, where the thrust-vector limit was active
+    law : :class:`.formation_plan.PositionLaw`
+    state : :class:`.formation_plan.PositionState`, written (``euler_ref`` holds the last step's
+        ``Θ_r`` on entry; ``dΘ_r = (Θ_r − Θ_r,prev)/period``, zero on the ``first`` step)
+    hat : :class:`.formation_plan.Estimate` of the position compensator
     p, v, zeta, euler : (N, 3), (N, 3), (N, 6) observer state ς, (N, 3) measured ``Θ``
-    lin, const : the affine position policy ``v* = X_pᵀ L + c`` (:func:`.kernels.affine_policy`)
-    hover, hover_ff : (N,) ``u_h``, (N, 3) the policy at zero plus ``u_h e3`` (E11)
-    feedforward : compensate ``u* − hover_ff`` (True) or the whole ``u*`` (False, as (14) writes it)
-    kind, r_diag, u_hat, sigma, k_sigma, leak, dt, per_channel, clip_max, u_hat_max : the compensation
-        (``kind`` one of :data:`NO_COMPENSATION`, :data:`BOUND`, :data:`SIGNED`; see :mod:`.kernels`)
-    limit, z_low, z_high, tan_tilt, u_max : the thrust-vector limit (:func:`.attitude_reference.limit_thrust_vector`)
-        with ``z_low = u_min cos(max_tilt)``, ``z_high = u_max``, ``tan_tilt = tan(max_tilt)``
-    exact : the exact inversion of (5) (E13), else (17) as printed
-    yaw_ref : ψ_r
-    slew, slew_step : limit the roll/pitch reference's change to ``slew_step`` per step (along a line)
-    first, period : the first step (zero reference rate), the position period [s]
+    sigma : σ(t) of the compensator at this step
+    first : the first step of the run
     """
+    comp = law.compensation
+    u_p, u_z, euler_ref, euler_ref_rate, limited = state
+    compensated = comp.kind != NO_COMPENSATION
     n = p.shape[0]
     X = np.empty((n, 12))
     for i in range(n):
@@ -105,21 +95,23 @@ def position_chain(
         for j in range(6):
             X[i, 6 + j] = zeta[i, j]
     u_star = np.empty((n, 3))
-    affine_policy(u_star, X, lin, const)
+    affine_policy(u_star, X, law.lin, law.const)
+    hover_ff = law.hover_ff
     for i in range(n):
-        u_star[i, 2] += hover[i]
-    if feedforward and kind != NO_COMPENSATION:
+        u_star[i, 2] += law.hover[i]
+    if law.feedforward and compensated:
         for i in range(n):
             for j in range(3):
                 u_star[i, j] = u_star[i, j] - hover_ff[i, j]
-    _compensate(u_p, u_hat_next, u_star, kind, r_diag, u_hat, sigma, k_sigma, leak, dt, per_channel, clip_max, u_hat_max)
-    if feedforward and kind != NO_COMPENSATION:
+    _compensate(u_p, u_star, comp, hat, sigma)
+    if law.feedforward and compensated:
         for i in range(n):
             for j in range(3):
                 u_p[i, j] = hover_ff[i, j] + u_p[i, j]
+    z_low, z_high, tan_tilt, u_max = law.z_low, law.z_high, law.tan_tilt, law.u_max
     for i in range(n):
         limited[i] = False
-        if limit:  # vertical priority: z in range, then the horizontal part scaled down, direction kept
+        if law.limit:  # vertical priority: z in range, then the horizontal part scaled down, direction kept
             z = min(max(u_p[i, 2], z_low), z_high)
             hx, hy = u_p[i, 0], u_p[i, 1]
             h_norm = math.sqrt(hx * hx + hy * hy)
@@ -130,11 +122,11 @@ def position_chain(
                 u_p[i, 0] = hx * scale
                 u_p[i, 1] = hy * scale
                 u_p[i, 2] = z
-                if kind != NO_COMPENSATION:  # anti-windup (Compensator.hold): keep the estimate the law used
-                    for k in range(u_hat.shape[1]):
-                        u_hat_next[i, k] = u_hat[i, k]
+                if compensated:  # anti-windup (Compensator.hold): keep the estimate the law used
+                    for k in range(hat.used.shape[1]):
+                        hat.next[i, k] = hat.used[i, k]
         ux, uy, uz = u_p[i, 0], u_p[i, 1], u_p[i, 2]
-        if exact:
+        if law.exact:
             sy, cy = math.sin(euler[i, 2]), math.cos(euler[i, 2])
             u_z[i] = max(math.sqrt(ux * ux + uy * uy + uz * uz), _MIN_THRUST)
             phi_r = math.asin(min(max((ux * sy - uy * cy) / u_z[i], -1.0), 1.0))
@@ -145,32 +137,29 @@ def position_chain(
             u_z[i] = _MIN_THRUST if abs(c) < _MIN_THRUST else c
             phi_r = math.asin(min(max((math.cos(phi) * math.sin(theta) * math.sin(psi) - uy / u_z[i]) / math.cos(psi), -1.0), 1.0))
             theta_r = math.asin(min(max((ux / u_z[i] - math.sin(phi) * math.sin(psi)) / math.cos(psi) / math.cos(phi), -1.0), 1.0))
-        if slew:  # along the straight line in (φ_r, θ_r), which keeps the tilt limit (convex there)
+        if law.slew:  # along the straight line in (φ_r, θ_r), which keeps the tilt limit (convex there)
             d0, d1 = phi_r - euler_ref[i, 0], theta_r - euler_ref[i, 1]
-            f = min(1.0, slew_step / max(math.sqrt(d0 * d0 + d1 * d1), 1e-300))
+            f = min(1.0, law.slew_step / max(math.sqrt(d0 * d0 + d1 * d1), 1e-300))
             phi_r = euler_ref[i, 0] + d0 * f
             theta_r = euler_ref[i, 1] + d1 * f
-        new0, new1, new2 = phi_r, theta_r, yaw_ref
+        new0, new1, new2 = phi_r, theta_r, law.yaw_ref
         if first:
             euler_ref_rate[i, 0] = euler_ref_rate[i, 1] = euler_ref_rate[i, 2] = 0.0
         else:
-            euler_ref_rate[i, 0] = (new0 - euler_ref[i, 0]) / period
-            euler_ref_rate[i, 1] = (new1 - euler_ref[i, 1]) / period
-            euler_ref_rate[i, 2] = (new2 - euler_ref[i, 2]) / period
+            euler_ref_rate[i, 0] = (new0 - euler_ref[i, 0]) / law.period
+            euler_ref_rate[i, 1] = (new1 - euler_ref[i, 1]) / law.period
+            euler_ref_rate[i, 2] = (new2 - euler_ref[i, 2]) / law.period
         euler_ref[i, 0], euler_ref[i, 1], euler_ref[i, 2] = new0, new1, new2
 
 
 @compiled
-def attitude_chain(
-    u_tau, commands, euler, rate, euler_ref, euler_ref_rate, lin, const,
-    kind, r_diag, u_hat, u_hat_next, sigma, k_sigma, leak, dt, per_channel, clip_max, u_hat_max,
-    allocate, u_z, g_inv,
-):  # fmt: skip
-    """One attitude-loop step for the team, in place: ``u_τ`` (N, 3), and ``ω̄²`` (N, 4) by (4) if ``allocate``.
+def attitude_chain(law, hat, u_tau, commands, euler, rate, euler_ref, euler_ref_rate, u_z, sigma):
+    """One attitude-loop step for the team, in place: ``u_τ`` (N, 3), and ``ω̄²`` (N, 4) by (4) if ``law.allocate``.
 
-    ``Θ`` is taken within ±π of ``Θ_r`` (:func:`.tracking.angles_near`); the policy is
-    :func:`.kernels.affine_policy` on ``X_Θ = [Θ; dΘ; Θ_r; dΘ_r]``; the compensation arguments are
-    those of :func:`position_chain`; ``g_inv`` is ``G_m⁻¹`` of (4).
+    ``law`` is an :class:`.formation_plan.AttitudeLaw`, ``hat`` the compensator's
+    :class:`.formation_plan.Estimate` and ``sigma`` its σ(t).  ``Θ`` is taken within ±π of
+    ``Θ_r`` (:func:`.tracking.angles_near`); the policy is :func:`.kernels.affine_policy` on
+    ``X_Θ = [Θ; dΘ; Θ_r; dΘ_r]``.
     """
     n = euler.shape[0]
     two_pi = 2.0 * math.pi
@@ -186,25 +175,22 @@ def attitude_chain(
             X[i, 6 + j] = r
             X[i, 9 + j] = euler_ref_rate[i, j]
     u_star = np.empty((n, 3))
-    affine_policy(u_star, X, lin, const)
-    _compensate(u_tau, u_hat_next, u_star, kind, r_diag, u_hat, sigma, k_sigma, leak, dt, per_channel, clip_max, u_hat_max)
-    if allocate:
-        allocate_into(commands, u_tau, u_z, g_inv)
+    affine_policy(u_star, X, law.lin, law.const)
+    _compensate(u_tau, u_star, law.compensation, hat, sigma)
+    if law.allocate:
+        allocate_into(commands, u_tau, u_z, law.g_inv)
 
 
 @compiled
-def effectiveness_chain(
-    commands, applied, y, weight, v_prev, euler_prev, rate_prev, have_previous, v, euler, rate,
-    dt, gravity, rate_scale, rho, P, resid_var, Bw, cw, sigma, samples, lam, rho_min, rho_max, p_min, p_max,
-    confidence_sigmas, flags, below_since, first, t, raise_level, clear_level, dwell,
-    reallocate, u_tau, u_z, g_inv, lo, hi,
-):  # fmt: skip
+def effectiveness_chain(law, state, commands, v, euler, rate, u_tau, u_z, have_previous, samples, t):
     """The ``realloc`` step for the team, in place; True when the fault-aware allocation was attainable.
 
-    With the interval since the last step (``have_previous``): outputs ``y`` and weights
-    (:func:`.kernels.measured_outputs_into`), one RLS sample with the commands ``applied`` over it
-    (:func:`.kernels.rls_update`, ``samples`` the count after it), and the detector
-    (:func:`.kernels.detector_update`) on ``ρ̂ + confidence_sigmas · sqrt(max(σ̂², 1) P_jj / (1 + λ))``
+    ``law`` is an :class:`.formation_plan.EffectivenessLaw`, ``state`` an
+    :class:`.formation_plan.EffectivenessState`.  With the interval since the last step
+    (``have_previous``): outputs ``y`` and weights (:func:`.kernels.measured_outputs_into`), one
+    RLS sample with the commands ``applied`` over it (:func:`.kernels.rls_update`, ``samples`` the
+    count after it), and the detector (:func:`.kernels.detector_update`) at time ``t`` on
+    ``ρ̂ + confidence_sigmas · sqrt(max(σ̂², 1) P_jj / (1 + λ))``
     (:attr:`.effectiveness.EffectivenessEstimator.confidence`).  The measurement is then kept
     (``*_prev``).  Commands: ``G_m⁻¹ [u_τ; u_z]`` when not ``reallocate``; else
     ``w = (G_m⁻¹ v) / ρ̂`` when every ``ρ̂ > 0`` and ``lo ≤ w ≤ hi`` (the attainable case of
@@ -212,22 +198,27 @@ def effectiveness_chain(
     ``commands`` and ``applied`` are left to the caller.  ``applied`` = commands clipped to ``[lo, hi]``.
     """
     n = v.shape[0]
+    s = state
+    rho, P, lo, hi = s.rho, s.P, law.lo, law.hi
     if have_previous:
-        measured_outputs_into(y, weight, v_prev, v, euler_prev, euler, rate_prev, rate, dt, gravity, rate_scale)
-        rls_update(rho, P, resid_var, Bw, cw, sigma, y, applied, weight, samples, lam, rho_min, rho_max, p_min, p_max)
+        measured_outputs_into(s.y, s.weight, s.v_prev, v, s.euler_prev, euler, s.rate_prev, rate, law.dt, law.gravity, law.rate_scale)
+        rls_update(
+            rho, P, s.resid_var, law.Bw, law.cw, law.sigma, s.y, s.applied, s.weight, samples, law.lam, law.rho_min,
+            law.rho_max, law.p_min, law.p_max,
+        )  # fmt: skip
         level = np.empty((n, 4))
         for i in range(n):
-            scale = max(resid_var[i], 1.0)
+            scale = max(s.resid_var[i], 1.0)
             for j in range(4):
-                level[i, j] = rho[i, j] + confidence_sigmas * math.sqrt(P[i, j, j] * scale / (1.0 + lam))
-        detector_update(flags, below_since, first, t, level, raise_level, clear_level, dwell)
+                level[i, j] = rho[i, j] + law.confidence_sigmas * math.sqrt(P[i, j, j] * scale / (1.0 + law.lam))
+        detector_update(s.flags, s.below_since, s.first, t, level, law.raise_level, law.clear_level, law.dwell)
     for i in range(n):
         for j in range(3):
-            v_prev[i, j] = v[i, j]
-            euler_prev[i, j] = euler[i, j]
-            rate_prev[i, j] = rate[i, j]
-    allocate_into(commands, u_tau, u_z, g_inv)
-    if reallocate:
+            s.v_prev[i, j] = v[i, j]
+            s.euler_prev[i, j] = euler[i, j]
+            s.rate_prev[i, j] = rate[i, j]
+    allocate_into(commands, u_tau, u_z, law.g_inv)
+    if law.reallocate:
         for i in range(n):
             for j in range(4):
                 if not (rho[i, j] > 0.0):
@@ -238,62 +229,51 @@ def effectiveness_chain(
                 if not (w >= lo and w <= hi):  # NaN fails too: the full allocation then
                     return False
                 commands[i, j] = w
+    applied = s.applied
     for i in range(n):
         for j in range(4):
             applied[i, j] = min(max(commands[i, j], lo), hi)
     return True
 
 
-# --------------------------------------------------------------------------- the whole step, for a compiled loop
-# The slots of the chains' argument tuples that change from step to step (the rest are constants and
-# the buffers the chains update in place), which formation_step sets; numba wants them as literals:
-# position_chain: û_next 4, kind 15, û 17, σ 18, first 34; attitude_chain: kind 8, û 10, û_next 11,
-# σ 12; effectiveness_chain: have_previous 7, samples 20, t 30.
-
-
 @compiled
-def formation_step(k, t, pos, att, eff, sigma_pos, sigma_att, position_every, samples0):
-    """Attitude step ``k`` (time ``t``) of a :class:`.formation.FormationController` with the estimator, in place.
-
-    ``pos``, ``att`` are the argument tuples of :func:`position_chain` and :func:`attitude_chain`,
-    ``eff`` that of :func:`effectiveness_chain`, each holding the controller's buffers
-    (:meth:`.formation.FormationController.compiled_plan`); the slots that change per step are
-    set here: ``σ(t_k)`` from ``sigma_pos``/``sigma_att`` (per step), the first step, and for the
-    estimator whether an interval lies behind (``k > 0``) and its sample count ``samples0 + k``.
-    Each compensator keeps two buffers, the estimate the law uses (``û``, logged) and the one it
-    writes (``û_next``): ``û`` takes ``û_next`` before each of its steps, as
-    :meth:`.formation.FormationController._estimate_step` swaps them.  Returns False when the
-    fault-aware allocation was not attainable (the caller then allocates, as the controller does).
-    A controller without the estimator takes :func:`position_attitude_step` alone.
-    """
-    position_attitude_step(k, pos, att, sigma_pos, sigma_att, position_every)
-    return effectiveness_chain(*(eff[:7] + (k > 0,) + eff[8:20] + (samples0 + k,) + eff[21:30] + (t,) + eff[31:]))
-
-
-@compiled
-def position_attitude_step(k, pos, att, sigma_pos, sigma_att, position_every):
-    """The attitude step of a controller without the estimator (and the first part of
+def position_attitude_step(plan, p, v, euler, rate, zeta, k, sigma_position, sigma_attitude):
+    """Attitude step ``k`` of a controller without the estimator, in place (and the first part of
     :func:`formation_step`): the position chain on its steps, then the attitude chain.
 
-    Kept apart so that such a controller's loop does not hand the estimator's ~30 stand-in
-    arrays to a call every step: numba counts a reference to every array of an argument tuple on
-    entry and exit, each an atomic instruction (about 0.3 µs a step for that tuple).
+    ``plan`` is the controller's :class:`.formation_plan.StepPlan`; ``p, v, euler, rate`` the
+    measurement, ``zeta`` (N, 6) the observer state ς; ``sigma_position``, ``sigma_attitude`` σ(t)
+    of the two compensators at this step.  Kept apart from :func:`formation_step` so that such a
+    controller's step is not handed the estimator's stand-in arrays: numba counts a reference to
+    every array of its arguments on entry and exit, each an atomic instruction.
     """
-    if k % position_every == 0:
-        if pos[15] != NO_COMPENSATION:
-            pos[17][:, :] = pos[4]
-        position_chain(*(pos[:18] + (sigma_pos[k],) + pos[19:34] + (k == 0,) + pos[35:]))
-    if att[8] != NO_COMPENSATION:
-        att[10][:, :] = att[11]
-    attitude_chain(*(att[:12] + (sigma_att[k],) + att[13:]))
+    out = plan.out
+    if k % plan.position_every == 0:
+        position_chain(plan.position, out, plan.position_hat, p, v, zeta, euler, sigma_position, k == 0)
+    attitude_chain(
+        plan.attitude, plan.attitude_hat, plan.u_tau, plan.commands, euler, rate, out.euler_ref, out.euler_ref_rate, out.u_z,
+        sigma_attitude,
+    )  # fmt: skip
 
 
 @compiled
-def advance_observer(zeta, is_factored, dense, factored, leader):
-    """One exact period of observer (9) in place: ``factored = (indptr, indices, data, E_6, H)``
-    (:func:`.kernels.observer_factored_advance`) if ``is_factored``, else ``dense = (T, stacked)``
-    (:func:`.kernels.observer_dense_step`)."""
-    if is_factored:
-        observer_factored_advance(factored[0], factored[1], factored[2], factored[3], factored[4], zeta, leader)
+def formation_step(plan, law, state, p, v, euler, rate, zeta, k, t, sigma_position, sigma_attitude, samples):
+    """Attitude step ``k`` (time ``t``) of a controller with the estimator, in place.
+
+    :func:`position_attitude_step`, then :func:`effectiveness_chain` with ``law`` and ``state``
+    (an interval lies behind for ``k > 0``; ``samples`` the estimator's count after this step).
+    Returns False when the fault-aware allocation was not attainable (the caller then allocates).
+    """
+    position_attitude_step(plan, p, v, euler, rate, zeta, k, sigma_position, sigma_attitude)
+    return effectiveness_chain(law, state, plan.commands, v, euler, rate, plan.u_tau, plan.out.u_z, k > 0, samples, t)
+
+
+@compiled
+def advance_observer(zeta, observer, leader):
+    """One exact period of observer (9) in place, as :class:`.formation_plan.ObserverPlan` ``observer``
+    holds it: :func:`.kernels.observer_factored_advance` or :func:`.kernels.observer_dense_step`."""
+    if observer.is_factored:
+        f = observer.factored
+        observer_factored_advance(f[0], f[1], f[2], f[3], f[4], zeta, leader)
     else:
-        zeta[:, :] = observer_dense_step(dense[0], dense[1], zeta, leader)
+        zeta[:, :] = observer_dense_step(observer.dense[0], observer.dense[1], zeta, leader)

@@ -15,17 +15,14 @@ import pytest
 from quadsim.controllers.allocation import G_M_INV, allocate
 from quadsim.controllers.attitude_reference import exact_attitude_reference, limit_thrust_vector, paper_attitude_reference
 from quadsim.controllers.formation import EffectivenessConfig, FormationConfig, FormationController
-from quadsim.controllers.formation_kernels import NO_COMPENSATION, attitude_chain, position_chain
+from quadsim.controllers.formation_kernels import attitude_chain, position_chain
+from quadsim.controllers.formation_plan import AttitudeLaw, PositionLaw, PositionState, no_compensation
 from quadsim.controllers.ftc import CompensatorConfig
 from quadsim.controllers.observer import DistributedObserver
 from quadsim.controllers.policy import PolynomialPolicy
 from quadsim.controllers.tracking import angles_near
 
 N, HOVER = 3, 9.81
-
-
-def _no_comp():
-    return (NO_COMPENSATION, np.ones(3), np.zeros((N, 1)), 1.0, 0.0, 0.0, 0.005, False, -1.0, 0.0)
 
 
 @pytest.mark.parametrize("exact", [True, False])
@@ -39,13 +36,14 @@ def test_position_chain_is_limit_then_attitude_reference(exact, limit):
         hover = np.full(N, HOVER)
         const = u_req - hover[:, None] * [0, 0, 1]  # a constant policy: u* = u_req
         lin = np.zeros((N, 12, 3))
-        u_p, u_z, ref, rate, limited = np.empty((N, 3)), np.empty(N), np.zeros((N, 3)), np.empty((N, 3)), np.empty(N, bool)
-        kind, r, u_hat, sigma, k_sigma, leak, dt, per_channel, clip_max, u_hat_max = _no_comp()
-        position_chain(
-            u_p, u_z, ref, rate, u_hat.copy(), limited, rng.normal(size=(N, 3)), rng.normal(size=(N, 3)), rng.normal(size=(N, 6)),
-            euler, lin, const, hover, np.zeros((N, 3)), True, kind, r, u_hat, sigma, k_sigma, leak, dt, per_channel, clip_max,
-            u_hat_max, limit, low * np.cos(max_tilt), high, np.tan(max_tilt), high, exact, 0.3, False, 0.0, True, 0.02,
+        state = PositionState(np.empty((N, 3)), np.empty(N), np.zeros((N, 3)), np.empty((N, 3)), np.empty(N, bool))
+        u_p, u_z, ref, rate, limited = state
+        comp, hat = no_compensation(N, 0.02)
+        law = PositionLaw(
+            lin, const, hover, np.zeros((N, 3)), True, comp, limit, low * np.cos(max_tilt), high, np.tan(max_tilt), high, exact,
+            0.3, False, 0.0, 0.02,
         )  # fmt: skip
+        position_chain(law, state, hat, rng.normal(size=(N, 3)), rng.normal(size=(N, 3)), rng.normal(size=(N, 6)), euler, 1.0, True)
         want, want_limited = limit_thrust_vector(u_req, max_tilt, low, high) if limit else (u_req, np.zeros(N, bool))
         np.testing.assert_allclose(u_p, want, rtol=0, atol=1e-12)
         np.testing.assert_array_equal(limited, want_limited)
@@ -65,11 +63,9 @@ def test_attitude_chain_wraps_near_the_reference_then_allocates():
         rate, ref_rate = rng.normal(size=(N, 3)), rng.normal(size=(N, 3))
         u_z = rng.uniform(5, 15, N)
         u_tau, commands = np.empty((N, 3)), np.empty((N, 4))
-        kind, r, u_hat, sigma, k_sigma, leak, dt, per_channel, clip_max, u_hat_max = _no_comp()
-        attitude_chain(
-            u_tau, commands, euler, rate, ref, ref_rate, policy._lin, policy._const,
-            kind, r, u_hat, u_hat.copy(), sigma, k_sigma, leak, dt, per_channel, clip_max, u_hat_max, True, u_z, G_M_INV,
-        )  # fmt: skip
+        comp, hat = no_compensation(N, 0.005)
+        law = AttitudeLaw(policy._lin, policy._const, comp, True, G_M_INV)
+        attitude_chain(law, hat, u_tau, commands, euler, rate, ref, ref_rate, u_z, 1.0)
         X = np.concatenate([angles_near(euler, ref), rate, ref, ref_rate], axis=1)
         want = np.einsum("nmk,nk->nm", policy.gains(), -X) + policy._const
         np.testing.assert_allclose(u_tau, want, rtol=1e-13, atol=1e-12)

@@ -33,6 +33,7 @@ import ctypes
 import glob
 import os
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -44,8 +45,8 @@ from quadsim.controllers.formation import CompiledPlan, FormationController
 from quadsim.controllers.formation_kernels import advance_observer, formation_step, position_attitude_step
 from quadsim.controllers.jit import compiled
 from quadsim.sim.kernels import screened_free_joints
-from quadsim.sim.plants.mujoco_plant import MujocoPlant
-from quadsim.sim.plants.rotor_forces import _body_wrench_into, _generalized_forces_into
+from quadsim.sim.plants.mujoco_plant import CompiledPhysics, MujocoPlant
+from quadsim.sim.plants.rotor_forces import body_wrench_into, generalized_forces_into
 from quadsim.sim.plugins import checked_commands
 from quadsim.sim.recorder import FINITE, LogRecorder, record_row
 
@@ -55,6 +56,15 @@ CHUNK = 200
 DONE, CHUNK_END, CHECK, ALLOCATE, PHYSICS, NOT_FINITE = range(6)
 #: Slots of :func:`_fly`'s ``io`` (int64): the step, the physics steps taken, why it stopped, the first bad rotor command.
 STEP, PHYSICS_STEPS, STATUS, BAD_CTRL = range(4)
+
+
+class Measurement(NamedTuple):
+    """The buffers (N, 3) the compiled loop measures into: ``p, ṗ, Θ, dΘ``."""
+
+    p: np.ndarray
+    v: np.ndarray
+    euler: np.ndarray
+    euler_rate: np.ndarray
 
 
 def _mj_step_address() -> int:
@@ -83,10 +93,7 @@ def _call_mj_step(typingctx, function, model, data):
 
 
 @compiled
-def _fly(
-    io, stop, screen, resume, times, leaders, log, truth, mj, free, screen_limits, use_forces, forces, actuators, meas, ctl, observer,
-    signals,
-):  # fmt: skip
+def _fly(io, stop, screen, resume, times, leaders, log, truth, mj_step, physics, per_step, next_event, meas, ctl):
     """Steps ``io[STEP]`` … of the closed loop until ``stop`` or something for Python; the reason in ``io[STATUS]``.
 
     Per step, as :func:`quadsim.sim.loop.simulate` and the plant take it: measure the free joints
@@ -95,7 +102,7 @@ def _fly(
     step); the controller (:func:`~quadsim.controllers.formation_kernels.formation_step` with the
     estimator, :func:`~quadsim.controllers.formation_kernels.position_attitude_step` without); the
     log row (:func:`~quadsim.sim.recorder.record_row`); the observer; then the physics: the
-    commands into the rotor forces (:func:`~quadsim.sim.plants.rotor_forces._body_wrench_into`,
+    commands into the rotor forces (:func:`~quadsim.sim.plants.rotor_forces.body_wrench_into`,
     then per physics step the generalised forces and ``mj_step``) or into ``ctrl`` (``mj_step``
     per physics step).  ``resume`` 1 starts step ``io[STEP]`` at its log row (after
     :data:`ALLOCATE`).
@@ -105,53 +112,53 @@ def _fly(
     io : (4,) int64, see :data:`STEP` …
     times, leaders : (T,) the steps' times, (T, 6) the leader's states; the last step is T − 1
     log, truth : the log buffer (T, width); the true effectiveness (N, 4) for the log
-    mj : ``(mj_step, model, data)`` addresses, the physics steps per attitude step, the next fault event's physics step
-    free : ``(qpos, qvel, qpos_adr, qvel_adr, warnings)`` of the plant
-    use_forces, forces, actuators : ``(body_wrench, params, wrench, qfrc, com, no_extra)`` of the rotor
-        forces if ``use_forces``, else ``(ctrl, actuator ids (4N,))`` (the other an empty stand-in)
-    meas : ``(p, v, euler, euler_rate)`` buffers, which ``ctl``'s tuples hold too
-    ctl : ``(pos, att, eff, has_eff, sigma_pos, sigma_att, position_every, samples0)``: :func:`formation_step`'s
-        arguments and ``has_eff``, whether the controller has the estimator
-    observer : ``(zeta, is_factored, dense, factored)`` of :func:`~quadsim.controllers.formation_kernels.advance_observer`
-    signals : ``(u_p, u_tau, euler_ref, u_hat_position, u_hat_attitude, estimate, detected, level, commands)``:
-        ``detected`` and ``level`` float buffers the loop fills from the estimator (``has_eff``); the
-        last three reach the log only with one (:func:`~quadsim.sim.recorder.record_row`'s ``realloc``)
+    mj_step : the address of ``mj_step``
+    physics : the plant's :class:`~quadsim.sim.plants.mujoco_plant.CompiledPhysics`
+    per_step, next_event : physics steps per attitude step; the physics step of the next fault event
+    meas : the :class:`Measurement` buffers
+    ctl : the controller's :class:`~quadsim.controllers.formation.CompiledController`
 
     Every argument has the same type whichever the plant's rotors, observer and controller: one
     compilation (tens of seconds, then cached on disk) serves every run.
     """
-    fn, model, data, per_step, next_event = mj
-    qpos, qvel, qpos_adr, qvel_adr, warnings = free
+    free, forces = physics.free, physics.forces
     p, v, euler, rate = meas
-    pos, att, eff, has_eff, sigma_pos, sigma_att, position_every, samples0 = ctl
-    zeta, is_factored, dense, factored = observer
-    u_p, u_tau, euler_ref, u_hat_p, u_hat_a, estimate, detected, level, commands = signals
+    plan, zeta, has_eff = ctl.step, ctl.zeta, ctl.has_effectiveness
+    out, commands = plan.out, plan.commands
+    estimate, detected, level = ctl.estimate, ctl.detected, ctl.level
+    p_lim, v_lim, rate_lim, pitch_lim = physics.screen
     last = times.shape[0] - 1
     k = io[STEP]
     while True:
         if resume == 0:
-            ok = screened_free_joints(p, v, euler, rate, qpos, qvel, qpos_adr, qvel_adr, warnings, *screen_limits)
+            ok = screened_free_joints(
+                p, v, euler, rate, free.qpos, free.qvel, free.qpos_adr, free.qvel_adr, free.warnings, p_lim, v_lim, rate_lim, pitch_lim
+            )
             if screen and k > 0 and not (ok and io[BAD_CTRL] < 0):
                 io[STEP], io[STATUS] = k, CHECK
                 return
             screen = True
+            sigma_position, sigma_attitude = ctl.sigma_position[k], ctl.sigma_attitude[k]
             if has_eff:
-                attained = formation_step(k, times[k], pos, att, eff, sigma_pos, sigma_att, position_every, samples0)
+                attained = formation_step(
+                    plan, ctl.effectiveness, ctl.effectiveness_state, p, v, euler, rate, zeta, k, times[k], sigma_position,
+                    sigma_attitude, ctl.samples0 + k,
+                )  # fmt: skip
                 if not attained:
                     io[STEP], io[STATUS] = k, ALLOCATE
                     return
                 level[:] = 0.0
             else:
-                position_attitude_step(k, pos, att, sigma_pos, sigma_att, position_every)
+                position_attitude_step(plan, p, v, euler, rate, zeta, k, sigma_position, sigma_attitude)
         if has_eff:
-            flags = eff[27]
+            flags = ctl.effectiveness_state.flags
             for i in range(flags.shape[0]):
                 for j in range(4):
                     detected[i, j] = 1.0 if flags[i, j] else 0.0
         resume = 0
         done = record_row(
-            log[k], times[k], p, v, euler, rate, commands, leaders[k], truth, zeta, u_p, u_tau, euler_ref, u_hat_p, u_hat_a,
-            estimate, detected, level, has_eff,
+            log[k], times[k], p, v, euler, rate, commands, leaders[k], truth, zeta, out.u_p, plan.u_tau, out.euler_ref,
+            plan.position_hat.used, plan.attitude_hat.used, estimate, detected, level, has_eff,
         )  # fmt: skip
         if done != FINITE:
             io[STEP], io[STATUS] = k, NOT_FINITE
@@ -159,26 +166,27 @@ def _fly(
         if k == last:
             io[STEP], io[STATUS] = k, DONE
             return
-        advance_observer(zeta, is_factored, dense, factored, leaders[k])
+        advance_observer(zeta, ctl.observer, leaders[k])
         if io[PHYSICS_STEPS] + per_step >= next_event:  # a fault takes effect in this step's window: plant.step applies it
             io[STEP], io[STATUS] = k, PHYSICS
             return
-        if use_forces:
-            body_wrench, params, wrench, qfrc, com, no_extra = forces
-            bad = _body_wrench_into(body_wrench, commands, params, wrench)
+        if physics.use_forces:
+            bad = body_wrench_into(forces.body_wrench, commands, forces.params, forces.wrench)
             if bad >= 0 and io[BAD_CTRL] < 0:
                 io[BAD_CTRL] = bad
             for _ in range(per_step):
-                _generalized_forces_into(qfrc, qpos, qpos_adr, qvel_adr, com, body_wrench, no_extra)
-                _call_mj_step(fn, model, data)
+                generalized_forces_into(
+                    forces.qfrc, free.qpos, free.qpos_adr, free.qvel_adr, forces.com, forces.body_wrench, forces.no_extra
+                )
+                _call_mj_step(mj_step, physics.model, physics.data)
         else:
-            ctrl, ids = actuators
+            ctrl, ids = physics.ctrl, physics.actuators
             n = commands.shape[0]
             for i in range(n):
                 for j in range(4):
                     ctrl[ids[4 * i + j]] = commands[i, j]
             for _ in range(per_step):
-                _call_mj_step(fn, model, data)
+                _call_mj_step(mj_step, physics.model, physics.data)
         io[PHYSICS_STEPS] += per_step
         k += 1
         if k >= stop:
@@ -190,16 +198,11 @@ def why_not_compiled(plant, controller) -> str | None:
     """Why :func:`compiled_loop` cannot fly this pair (None: it can)."""
     if type(plant) is not MujocoPlant:
         return f"the plant is {type(plant).__name__}, not the MuJoCo plant"
-    if plant._fidelity is not None:
-        return "the physics effects (lag, drag, wind, noise) step in Python"
-    if not plant.model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT:
-        return "contacts are on (MuJoCo reports some of their failures as errors, which only the bindings turn into exceptions)"
     if type(controller) is not FormationController:
         return f"the controller is {type(controller).__name__}, not the formation controller"
-    if not controller.fused:
-        return "the controller's step is not its compiled chains (a policy that is not affine, an exploration input, a reference override)"
-    if controller._integrator._transition is None:
-        return "the observer steps by RK4"
+    reason = plant.why_not_compiled() or controller.why_not_compiled()
+    if reason is not None:
+        return reason
     try:
         _MJ_STEP()
     except OSError as exc:
@@ -213,43 +216,25 @@ class CompiledLoop:
 
     plant: MujocoPlant
     plan: CompiledPlan
-    meas: tuple
+    meas: Measurement
     io: np.ndarray
 
     def run(self, recorder: LogRecorder, times: np.ndarray, leaders: np.ndarray, per_step: int, bar, controller_name: str):
         """Fly all steps (or until a divergence) into ``recorder``; returns ``(last step, divergence or None)``."""
         plant, plan, io = self.plant, self.plan, self.io
-        d, m = plant.data, plant.model
         rotors = plant.rotors
-        free = (d.qpos, d.qvel, plant._qpos_adr, plant._qvel_adr, plant._warnings)
-        screen = tuple(float(x) for x in plant._screen)
-        # both, the one not used empty: the same argument types for either (one compilation)
-        empty2, empty3 = np.zeros((0, 6)), np.zeros((0, 4, 6))
-        forces = (empty2, np.zeros((5, 0, 4)), empty3, np.zeros(0), np.zeros((0, 3)), empty2)
-        actuators = (np.zeros(0), np.zeros(0, dtype=np.int64))
-        if rotors is not None:
-            forces = (rotors._body_wrench, rotors._params, rotors._wrench, d.qfrc_applied, rotors._com, rotors._no_extra)
-        else:
-            actuators = (d.ctrl, np.ascontiguousarray(plant._act, dtype=np.int64))
-        ctl = (plan.pos, plan.att, plan.eff, plan.has_eff, plan.sigma_pos, plan.sigma_att, plan.position_every, plan.samples0)
-        observer = (plan.zeta, plan.is_factored, plan.dense, plan.factored)
-        signals = (
-            plan.u_p, plan.u_tau, plan.euler_ref, plan.u_hat_position, plan.u_hat_attitude, plan.estimate, plan.detected,
-            plan.level, plan.commands,
-        )  # fmt: skip
-        address = (_MJ_STEP(), m._address, d._address)
+        ctl = plan.kernel
+        physics: CompiledPhysics = plant.compiled_inputs()
         io[:] = (0, plant.steps, DONE, -1 if rotors is None or rotors.bad_ctrl is None else rotors.bad_ctrl)
         last = len(times) - 1
         screen_next, resume, divergence = True, 0, None
         while True:
             stop = min(int(io[STEP]) + CHUNK, last + 1)
-            mj = (*address, int(per_step), _next_event(plant))
             before = int(io[STEP])
-            _fly(io, stop, screen_next, resume, times, leaders, recorder.buffer, plant.effectiveness, mj, free, screen,
-                 rotors is not None, forces, actuators, self.meas, ctl, observer, signals)  # fmt: skip
+            _fly(io, stop, screen_next, resume, times, leaders, recorder.buffer, plant.effectiveness, _MJ_STEP(), physics,
+                 int(per_step), plant.next_event_step(), self.meas, ctl)  # fmt: skip
             k, status = int(io[STEP]), int(io[STATUS])
-            plant.steps = int(io[PHYSICS_STEPS])
-            plant._measured = None
+            plant.stepped_to(int(io[PHYSICS_STEPS]))
             if rotors is not None and io[BAD_CTRL] >= 0 and rotors.bad_ctrl is None:
                 rotors.bad_ctrl = int(io[BAD_CTRL])
             bar.update(k - before)
@@ -266,13 +251,13 @@ class CompiledLoop:
                 plan.fallback_allocation()
                 resume = 1
             elif status == PHYSICS:
-                plant.step(plan.commands, per_step)
+                plant.step(ctl.step.commands, per_step)
                 io[PHYSICS_STEPS], io[STEP] = plant.steps, k + 1
                 bar.update(1)
                 if rotors is not None and rotors.bad_ctrl is not None:
                     io[BAD_CTRL] = rotors.bad_ctrl
             elif status == NOT_FINITE:
-                checked_commands(controller_name, plan.commands, plant.n_quads, float(times[k]))  # raises, naming the quadrotor
+                checked_commands(controller_name, ctl.step.commands, plant.n_quads, float(times[k]))  # raises, naming the quadrotor
                 raise AssertionError("record_row saw a command that is not finite; checked_commands did not")  # pragma: no cover
         plan.finish(k + 1)
         return k, divergence
@@ -288,19 +273,13 @@ def _MJ_STEP() -> int:
     return _address_cache[0]
 
 
-def _next_event(plant: MujocoPlant) -> int:
-    """The physics step of the plant's next fault event (a huge number for none)."""
-    nxt = plant._next_event
-    return int(nxt) if np.isfinite(nxt) else np.iinfo(np.int64).max // 2
-
-
 def compiled_loop(plant, controller, times) -> CompiledLoop | None:
     """The compiled loop for a reset plant and controller (None where :func:`why_not_compiled` says why not)."""
     if why_not_compiled(plant, controller) is not None:
         return None
-    n = plant.n_quads
-    meas = tuple(np.empty((n, 3)) for _ in range(4))
-    plan = controller.compiled_plan(*meas, times)
+    plan = controller.compiled_plan(times)
     if plan is None:
         return None
+    n = plant.n_quads
+    meas = Measurement(*(np.empty((n, 3)) for _ in range(4)))
     return CompiledLoop(plant, plan, meas, np.zeros(4, dtype=np.int64))

@@ -16,13 +16,15 @@ all degrees of freedom per actuator, and per body of ``xfrc_applied`` (docs/mujo
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import mujoco
 import numpy as np
 
 from quadsim.sim.faults import FaultSchedule
 from quadsim.sim.kernels import screened_free_joints
 from quadsim.sim.plants.base import SANE_BOUNDS, Divergence, Plant, TeamState, first_bad_quad, screen_limits
-from quadsim.sim.plants.rotor_forces import RotorForces
+from quadsim.sim.plants.rotor_forces import RotorForceBuffers, RotorForces
 from quadsim.sim.rotations import euler_rates_to_body_rates, euler_to_quat
 from quadsim.sim.team import Team
 
@@ -32,6 +34,40 @@ _WARNING_NAMES = {int(w): name for name, w in mujoco.mjtWarning.__members__.item
 #: integrators that evaluate the forces once per step, at its start, so forces set before ``mj_step`` from its
 #: initial state are exact
 SINGLE_STAGE = (mujoco.mjtIntegrator.mjINT_EULER, mujoco.mjtIntegrator.mjINT_IMPLICIT, mujoco.mjtIntegrator.mjINT_IMPLICITFAST)
+
+
+class FreeJoints(NamedTuple):
+    """The free joints a compiled loop measures (:func:`~quadsim.sim.kernels.screened_free_joints`):
+    MuJoCo's ``qpos`` and ``qvel``, each quadrotor's addresses in them (N,) int64, and the
+    warning counts MuJoCo keeps (a view)."""
+
+    qpos: np.ndarray
+    qvel: np.ndarray
+    qpos_adr: np.ndarray
+    qvel_adr: np.ndarray
+    warnings: np.ndarray
+
+
+class CompiledPhysics(NamedTuple):
+    """What a compiled loop needs to measure and step a :class:`MujocoPlant` (:meth:`MujocoPlant.compiled_inputs`).
+
+    Attributes
+    ----------
+    model, data : the addresses of ``mjModel`` and ``mjData`` (for ``mj_step``)
+    free : the free joints
+    screen : the measurement screen's limits (floats, :func:`~quadsim.sim.plants.base.screen_limits`)
+    use_forces : the rotors act as forces (``forces``), else as actuators (``ctrl`` at ``actuators`` (4N,) int64)
+    forces, ctrl, actuators : the one not used holds empty stand-ins of the same types
+    """
+
+    model: int
+    data: int
+    free: FreeJoints
+    screen: tuple
+    use_forces: bool
+    forces: RotorForceBuffers
+    ctrl: np.ndarray
+    actuators: np.ndarray
 
 
 class MujocoPlant(Plant):
@@ -152,6 +188,38 @@ class MujocoPlant(Plant):
         )  # fmt: skip
         self._measured = state
         return state
+
+    # --- for a loop that steps the physics itself (quadsim.sim.compiled_loop) ----------------
+    def why_not_compiled(self) -> str | None:
+        """Why a compiled loop cannot step this plant (None: it can)."""
+        if self._fidelity is not None:
+            return "the physics effects (lag, drag, wind, noise) step in Python"
+        if not self.model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT:
+            return "contacts are on (MuJoCo reports some of their failures as errors, which only the bindings turn into exceptions)"
+        return None
+
+    def compiled_inputs(self) -> CompiledPhysics:
+        """The buffers and addresses a compiled loop measures and steps the plant with."""
+        d = self.data
+        free = FreeJoints(d.qpos, d.qvel, self._qpos_adr, self._qvel_adr, self._warnings)
+        screen = tuple(float(x) for x in self._screen)
+        if self.rotors is not None:
+            return CompiledPhysics(
+                self.model._address, d._address, free, screen, True, self.rotors.compiled_inputs(), np.zeros(0), np.zeros(0, dtype=np.int64)
+            )
+        ids = np.ascontiguousarray(self._act, dtype=np.int64)
+        return CompiledPhysics(self.model._address, d._address, free, screen, False, RotorForceBuffers.empty(), d.ctrl, ids)
+
+    def next_event_step(self) -> int:
+        """The physics step of the next fault event (a huge number for none)."""
+        nxt = self._next_event
+        return int(nxt) if np.isfinite(nxt) else np.iinfo(np.int64).max // 2
+
+    def stepped_to(self, steps: int) -> None:
+        """The physics was stepped outside :meth:`step` (a compiled loop) to physics step ``steps``: count them,
+        and measure afresh."""
+        self.steps = int(steps)
+        self._measured = None
 
     def _warning(self) -> Divergence | None:
         if not self.data.warning.number.any():

@@ -20,6 +20,7 @@ by name per step.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -151,7 +152,7 @@ def rotor_wrench_map(model: mujoco.MjModel, site_ids: np.ndarray, gear: np.ndarr
 
 
 @compiled
-def _body_wrench_into(out, ctrl, params, wrench):
+def body_wrench_into(out, ctrl, params, wrench):
     """Sum the rotors into one body-frame wrench per quadrotor, as MuJoCo's actuation does with ``ctrl``.
 
     ``out`` (N, 6) force [:3] and torque [3:]; ``ctrl`` (N, 4); ``params`` (5, N, 4) the control's
@@ -191,7 +192,7 @@ def _body_wrench_into(out, ctrl, params, wrench):
 
 
 @compiled
-def _generalized_forces_into(qfrc, qpos, qpos_adr, qvel_adr, com, body_wrench, extra):
+def generalized_forces_into(qfrc, qpos, qpos_adr, qvel_adr, com, body_wrench, extra):
     """The rotors' wrench as the generalised forces of each quadrotor's free joint.
 
     ``qfrc`` (nv,) is ``qfrc_applied`` and ``qpos`` MuJoCo's; ``qpos_adr``, ``qvel_adr`` (N,) the
@@ -245,6 +246,25 @@ def _generalized_forces_into(qfrc, qpos, qpos_adr, qvel_adr, com, body_wrench, e
         qfrc[v + 5] = t2 + c0 * f1 - c1 * f0
 
 
+class RotorForceBuffers(NamedTuple):
+    """What a compiled loop needs to apply the rotor forces (:meth:`RotorForces.compiled_inputs`):
+    :func:`body_wrench_into`'s ``out`` (``body_wrench``), ``params`` and ``wrench``, and
+    :func:`generalized_forces_into`'s ``qfrc`` (MuJoCo's ``qfrc_applied``), ``com`` and ``extra``
+    (``no_extra``, zeros)."""
+
+    body_wrench: np.ndarray
+    params: np.ndarray
+    wrench: np.ndarray
+    qfrc: np.ndarray
+    com: np.ndarray
+    no_extra: np.ndarray
+
+    @classmethod
+    def empty(cls) -> RotorForceBuffers:
+        """Stand-ins of the same types, for a plant without rotor forces (never read)."""
+        return cls(np.zeros((0, 6)), np.zeros((5, 0, 4)), np.zeros((0, 4, 6)), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 6)))
+
+
 class RotorForces:
     """Rotor actuators applied as the generalised forces ``qfrc_applied`` of each quadrotor's free joint.
 
@@ -254,7 +274,7 @@ class RotorForces:
     effectiveness; clip to ``forcerange``) and sums the four rotors into one body-frame wrench
     per quadrotor.  Per physics step, before ``mj_step``, :meth:`apply` turns it, with the
     orientation in ``qpos`` and any extra world-frame wrench (drag), into the free joints'
-    generalised forces in ``qfrc_applied`` (:func:`_generalized_forces_into`).  Both are one
+    generalised forces in ``qfrc_applied`` (:func:`generalized_forces_into`).  Both are one
     compiled call over the whole team.
 
     Parameters
@@ -317,7 +337,7 @@ class RotorForces:
     def command(self, ctrl: np.ndarray) -> None:
         """Take the controls ``(N, 4)`` for the following physics steps."""
         ctrl = np.ascontiguousarray(ctrl, dtype=float).reshape(self.actuators.gain.shape)
-        bad = _body_wrench_into(self._body_wrench, ctrl, self._params, self._wrench)
+        bad = body_wrench_into(self._body_wrench, ctrl, self._params, self._wrench)
         if bad >= 0 and self.bad_ctrl is None:
             self.bad_ctrl = int(bad)
 
@@ -332,4 +352,9 @@ class RotorForces:
         else:
             plus = self._extra
             plus[:, :3], plus[:, 3:] = extra
-        _generalized_forces_into(self._qfrc, self._qpos, self._qpos_adr, self._qvel_adr, self._com, self._body_wrench, plus)
+        generalized_forces_into(self._qfrc, self._qpos, self._qpos_adr, self._qvel_adr, self._com, self._body_wrench, plus)
+
+    def compiled_inputs(self) -> RotorForceBuffers:
+        """The buffers a compiled loop applies the forces with, each command and physics step, as
+        :meth:`command` and :meth:`apply` (without an extra wrench) do."""
+        return RotorForceBuffers(self._body_wrench, self._params, self._wrench, self._qfrc, self._com, self._no_extra)

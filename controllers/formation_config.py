@@ -1,0 +1,98 @@
+"""The configuration of the team's formation controller (:class:`.formation.FormationController`).
+
+Everything the controller is built from, and no plant model: the policies, the rates, the
+compensation (14), (15), (22), (23), the limits of the flight stack and the rotor-effectiveness
+estimation of ``realloc``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from .ftc import CompensatorConfig
+from .policy import PolynomialPolicy
+
+
+@dataclass
+class EffectivenessConfig:
+    """Rotor effectiveness from flight data and the allocation that uses it (controllers ``realloc``).
+
+    Attributes
+    ----------
+    B : (N, 4, 4) healthy input map ``y = B ω² + offset``, ``y = [f, ω̇_x, ω̇_y, ω̇_z]`` (from data)
+    offset : (N, 4)
+    residual_std : (N, 4) output noise the estimator weighs the outputs by
+    rotor_range : (low, high) the actuators' command range (ω²), the flight computer's own limits
+    forgetting_time : memory of the recursive least squares [s]
+    gravity : g [m/s²] of the accelerometer reference
+    threshold, dwell, release_ratio : the fault detector's (:class:`~.effectiveness.FaultDetector`)
+    reallocate : invert the estimated map (True) or only estimate and detect (False, allocation (4))
+    confidence_sigmas : the detector sees ``ρ̂ + this · standard error``, an upper confidence bound
+    rate_scale : body rate [rad/s] at which a sample's weight halves: the map ``B`` leaves out the
+        gyroscopic term ``ω × I ω``, which grows as ``|ω|²`` (weight ``1 / (1 + |ω|²/rate_scale²)``)
+    """
+
+    B: np.ndarray
+    offset: np.ndarray
+    residual_std: np.ndarray
+    rotor_range: tuple[float, float]
+    forgetting_time: float = 0.1
+    gravity: float = 9.81
+    threshold: float = 0.15
+    dwell: float = 0.05
+    release_ratio: float = 0.5
+    reallocate: bool = True
+    rate_scale: float = 10.0
+    confidence_sigmas: float = 2.0
+
+
+@dataclass
+class FormationConfig:
+    """Everything the controller is built from (no plant model in here).
+
+    Attributes
+    ----------
+    attitude_period : attitude-loop period [s]
+    position_every : attitude steps per position step
+    position_policy : v*(X_p), X_p = [p; ṗ; p̂_r; dp̂_r] (12) → (3), deviation from hover
+    attitude_policy : u*_τ(X_Θ), X_Θ = [Θ; dΘ; Θ_r; dΘ_r] (12) → (3)
+    hover_command : (N,) u_h, the Σω² of hover (measured from data, or from the model)
+    r_position, r_attitude : (3,) diagonals of R_p, R_Θ
+    position_compensation, attitude_compensation : None for no compensation
+    gravity : "feedforward" | "literal"
+    attitude_reference : "exact" | "paper"
+    yaw_reference : ψ_r [rad]
+    observer_initial : (N, 6) ς(0); zeros if None
+    reference_override : for learning flights: ``t -> (N, 6)`` replaces the observer
+        state ς (the reference is then the learning episode's own, docs/paper-notes.md §6)
+    position_exploration : for learning flights: ``t -> (N, 3)`` added to ``u_p``
+        (the behaviour input of Algorithm 3.2)
+    effectiveness : rotor effectiveness estimation, fault detection and fault-aware allocation
+        (None: allocation (4) with ``G_m``)
+    max_tilt : largest tilt of the thrust axis the position loop may ask for [rad] (None: no limit)
+    max_tilt_rate : largest rate of change of the roll and pitch references [rad/s] (None: no limit)
+    thrust_range : ``(low, high)`` collective the position loop may ask for (None: no limit)
+    """
+
+    attitude_period: float
+    position_every: int
+    position_policy: PolynomialPolicy
+    attitude_policy: PolynomialPolicy
+    hover_command: np.ndarray
+    r_position: np.ndarray = field(default_factory=lambda: np.ones(3))
+    r_attitude: np.ndarray = field(default_factory=lambda: np.ones(3))
+    position_compensation: CompensatorConfig | None = None
+    attitude_compensation: CompensatorConfig | None = None
+    gravity: str = "feedforward"
+    attitude_reference: str = "exact"
+    yaw_reference: float = 0.0
+    observer_initial: np.ndarray | None = None
+    reference_override: Callable[[float], np.ndarray] | None = None
+    position_exploration: Callable[[float], np.ndarray] | None = None
+    effectiveness: EffectivenessConfig | None = None
+    max_tilt: float | None = None
+    max_tilt_rate: float | None = None
+    thrust_range: tuple[float, float] | None = None

@@ -1,0 +1,127 @@
+"""The formation controller's step in numpy: the path of a policy that is not affine, an
+exploration input or a reference override (the learning flights, docs/paper-notes.md §6).
+
+:class:`NumpyLoops` is the numpy half of :class:`.formation.FormationController`; the other
+half flies the compiled chains (:mod:`.formation_kernels`), and both give the same commands to
+round-off (``tests/test_formation_kernels.py``).  The state lives on the controller: ``zeta``,
+``u_p``, ``u_z``, ``u_tau``, ``euler_ref``, ``euler_ref_rate``, ``limited``, the compensators
+``pos_comp``, ``att_comp`` and the estimator and detector of ``realloc``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .allocation import allocate
+from .attitude_reference import exact_attitude_reference, limit_thrust_vector, paper_attitude_reference
+from .fault_allocation import allocate_with_effectiveness
+from .kernels import as_float64, measured_outputs_into
+from .tracking import angles_near
+
+
+class NumpyLoops:
+    """The position and attitude steps of a :class:`.formation.FormationController` in numpy."""
+
+    def _reset_numpy(self) -> None:
+        """The memory of the numpy path: the last attitude step's measurement and the commands applied since."""
+        self._previous = None  # (v, Θ, dΘ) of the last attitude step
+        self._applied = None  # the commands the rotors received since then (clipped to their range)
+        if self.estimator is not None:
+            self._outputs, self._weight = np.empty((self.n, 4)), np.empty(self.n)
+
+    def _position_step_numpy(self, t: float, meas) -> None:
+        """Position state (10), policy plus hover (E11), compensation (14)/(15), exploration, the
+        thrust-vector limit, attitude references (17), their slew limit and rate."""
+        c = self.config
+        X_p = np.concatenate([meas.p, meas.v, self.zeta], axis=1)
+        u_star = c.position_policy(X_p)
+        u_star[:, 2] += c.hover_command
+        if self.pos_comp is None:
+            u_p = u_star
+        elif c.gravity == "feedforward":
+            u_p = self._hover_ff + self.pos_comp.step(t, u_star - self._hover_ff, self.position_period)
+        else:
+            u_p = self.pos_comp.step(t, u_star, self.position_period)
+        if c.position_exploration is not None:
+            u_p = u_p + c.position_exploration(t)
+        if c.max_tilt is not None or c.thrust_range is not None:
+            low, high = c.thrust_range if c.thrust_range is not None else (0.0, np.inf)
+            u_p, self.limited = limit_thrust_vector(u_p, np.pi / 2 - 1e-9 if c.max_tilt is None else c.max_tilt, low, high)
+            if self.pos_comp is not None:
+                self.pos_comp.hold(self.limited)
+        if c.attitude_reference == "exact":
+            u_z, phi_r, theta_r = exact_attitude_reference(u_p, meas.euler[:, 2])
+        else:
+            u_z, phi_r, theta_r = paper_attitude_reference(u_p, meas.euler)
+        new_ref = np.stack([phi_r, theta_r, np.full(self.n, c.yaw_reference)], axis=1)
+        if c.max_tilt_rate is not None:  # a flight stack slews its attitude reference, it does not jump it
+            # along the straight line in (φ_r, θ_r): the set of tilts within a limit is convex there
+            # (log cos φ + log cos θ is concave), so a slewed reference never leaves it
+            d = new_ref[:, :2] - self.euler_ref[:, :2]
+            length = np.sqrt(np.einsum("ni,ni->n", d, d))
+            step = c.max_tilt_rate * self.position_period
+            new_ref[:, :2] = self.euler_ref[:, :2] + d * np.minimum(1.0, step / np.maximum(length, 1e-300))[:, None]
+        first = self.k == 0
+        self.euler_ref_rate = np.zeros_like(new_ref) if first else (new_ref - self.euler_ref) / self.position_period
+        self.euler_ref = new_ref
+        self.u_p, self.u_z = u_p, u_z
+
+    def _attitude_step_numpy(self, t: float, meas) -> np.ndarray:
+        """Attitude state (18), policy, compensation (22)/(23), and allocation (4) or the estimator's."""
+        c = self.config
+        euler = angles_near(meas.euler, self.euler_ref)
+        X_att = np.concatenate([euler, meas.euler_rate, self.euler_ref, self.euler_ref_rate], axis=1)
+        u_star = c.attitude_policy(X_att)
+        u_tau = u_star if self.att_comp is None else self.att_comp.step(t, u_star, c.attitude_period)
+        self.u_tau = u_tau
+        if c.effectiveness is None:
+            return allocate(u_tau, self.u_z)
+        return self._allocate_with_estimate(t, meas, u_tau)
+
+    def _allocate_with_estimate(self, t: float, meas, u_tau: np.ndarray) -> np.ndarray:
+        """Update ρ̂ from the last interval, detect, and invert ``G_m diag(ρ̂)`` within the rotor range."""
+        e = self.config.effectiveness
+        if self._previous is not None:
+            v0, euler0, rate0 = self._previous
+            # y of eq. (y = B diag(ρ) ω² + c) and the weight 1/(1 + |ω|²/rate_scale²), one compiled call
+            y, weight = self._outputs, self._weight
+            measured_outputs_into(
+                y, weight, v0, as_float64(meas.v), euler0, as_float64(meas.euler), rate0, as_float64(meas.euler_rate),
+                self.config.attitude_period, e.gravity, e.rate_scale,
+            )  # fmt: skip
+            rho = self.estimator.update(y, self._applied, weight)
+            # flag on an upper confidence bound: a dip the data do not yet support raises nothing
+            self.detector.update(t, rho + e.confidence_sigmas * self.estimator.confidence)
+        self._previous = (np.array(meas.v, dtype=float), np.array(meas.euler, dtype=float), np.array(meas.euler_rate, dtype=float))
+        lo, hi = e.rotor_range
+        if e.reallocate:
+            v = np.concatenate([u_tau, self.u_z[:, None]], axis=1)
+            commands, self.allocation_level, _ = allocate_with_effectiveness(v, self.estimator.rho, lo, hi)
+        else:
+            commands = allocate(u_tau, self.u_z)
+        self._applied = np.clip(commands, lo, hi)
+        return commands
+
+    def _numpy_signals(self) -> dict[str, np.ndarray]:
+        """The internals a log records after a numpy step."""
+        signals = {
+            "zeta": self.zeta,
+            "u_p": self.u_p,
+            "u_tau": self.u_tau,
+            "euler_ref": self.euler_ref,
+            "u_hat_position": _per_channel(self.pos_comp, self.n),
+            "u_hat_attitude": _per_channel(self.att_comp, self.n),  # the û each law used at t
+        }
+        if self.estimator is not None:
+            signals["effectiveness_estimate"] = self.estimator.rho
+            signals["fault_detected"] = self.detector.flags
+            signals["allocation_level"] = self.allocation_level
+        return signals
+
+
+def _per_channel(comp, n: int) -> np.ndarray:
+    """Estimator state per input channel, (N, 3), or (N, 1) for the paper's single û, which
+    broadcasts to every channel; zeros (N, 1) without a compensator."""
+    if comp is None:
+        return np.zeros((n, 1))
+    return comp.applied if comp.applied.ndim == 2 else comp.applied[:, None]

@@ -1,0 +1,223 @@
+"""The named structures the compiled chains of the formation controller take (:mod:`.formation_kernels`).
+
+Each chain takes NamedTuples of constants (a ``…Law``) and of the buffers it updates in place
+(a ``…State``), plus the per-step scalars as arguments of their own.  Numba unpacks a NamedTuple
+field by field, as it unpacks separate arguments: a chain pays the same per-array reference
+counting whichever way its arrays arrive, so every structure holds only what its chain reads.
+
+* :class:`Compensation` and :class:`Estimate` — a compensator's constants and its estimate ``û``;
+* :class:`PositionLaw`, :class:`PositionState` — the position chain (10), (14)/(15), (17);
+* :class:`AttitudeLaw` — the attitude chain (18), (22)/(23), (4);
+* :class:`EffectivenessLaw`, :class:`EffectivenessState` — the ``realloc`` chain;
+* :class:`StepPlan` — a whole controller step: both laws and the controller's buffers;
+* :class:`ObserverPlan` — one exact period of observer (9), dense or factored.
+
+:func:`no_effectiveness` and :func:`no_observer_form` are stand-ins of the same numba types, never
+read, so that one compiled loop serves every controller.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+#: Compensation kinds of the chains: none, the bound law (14)/(22) with estimator (15)/(23), the signed variant.
+NO_COMPENSATION, BOUND, SIGNED = 0, 1, 2
+
+
+class Compensation(NamedTuple):
+    """Constants of one compensator in a chain (:func:`.kernels.bound_compensation`, :func:`.kernels.signed_compensation`).
+
+    ``kind`` is one of :data:`NO_COMPENSATION`, :data:`BOUND`, :data:`SIGNED`; ``r_diag`` (3,) the
+    diagonal of ``R``; ``clip_max`` the practical mode's cap on ``û`` (−1: none), ``u_hat_max``
+    the signed variant's.
+    """
+
+    kind: int
+    r_diag: np.ndarray
+    k_sigma: float
+    leak: float
+    dt: float
+    per_channel: bool
+    clip_max: float
+    u_hat_max: float
+
+
+class Estimate(NamedTuple):
+    """A compensator's estimate, (N, k) each (k = 3 per channel, 1 for the paper's single ``û``).
+
+    ``used`` is the ``û`` the law applies at the step (logged); ``next`` the one the estimator
+    writes.  A step first takes ``used ← next``, then writes ``next``.
+    """
+
+    used: np.ndarray
+    next: np.ndarray
+
+
+class PositionLaw(NamedTuple):
+    """Constants of :func:`.formation_kernels.position_chain`.
+
+    Attributes
+    ----------
+    lin, const : the affine position policy ``v* = X_pᵀ L + c`` (:func:`.kernels.affine_policy`)
+    hover, hover_ff : (N,) ``u_h``, (N, 3) the policy at zero plus ``u_h e3`` (E11)
+    feedforward : compensate ``u* − hover_ff`` (True) or the whole ``u*`` (False, as (14) writes it)
+    compensation : the position compensator (14)/(15)
+    limit, z_low, z_high, tan_tilt, u_max : the thrust-vector limit
+        (:func:`.attitude_reference.limit_thrust_vector`), ``z_low = u_min cos(max_tilt)``,
+        ``z_high = u_max``, ``tan_tilt = tan(max_tilt)``
+    exact : the exact inversion of (5) (E13), else (17) as printed
+    yaw_ref : ψ_r
+    slew, slew_step : limit the roll/pitch reference's change to ``slew_step`` per step (along a line)
+    period : the position period [s]
+    """
+
+    lin: np.ndarray
+    const: np.ndarray
+    hover: np.ndarray
+    hover_ff: np.ndarray
+    feedforward: bool
+    compensation: Compensation
+    limit: bool
+    z_low: float
+    z_high: float
+    tan_tilt: float
+    u_max: float
+    exact: bool
+    yaw_ref: float
+    slew: bool
+    slew_step: float
+    period: float
+
+
+class PositionState(NamedTuple):
+    """What the position chain writes: ``u_p`` (N, 3), ``u_z`` (N,), ``Θ_r`` and ``dΘ_r`` (N, 3),
+    and ``limited`` (N,) bool, where the thrust-vector limit was active.  ``euler_ref`` holds the
+    last step's ``Θ_r`` on entry."""
+
+    u_p: np.ndarray
+    u_z: np.ndarray
+    euler_ref: np.ndarray
+    euler_ref_rate: np.ndarray
+    limited: np.ndarray
+
+
+class AttitudeLaw(NamedTuple):
+    """Constants of :func:`.formation_kernels.attitude_chain`: the affine attitude policy, the
+    attitude compensator (22)/(23), whether the chain allocates by (4), and ``G_m⁻¹``."""
+
+    lin: np.ndarray
+    const: np.ndarray
+    compensation: Compensation
+    allocate: bool
+    g_inv: np.ndarray
+
+
+class EffectivenessLaw(NamedTuple):
+    """Constants of :func:`.formation_kernels.effectiveness_chain`.
+
+    Attributes
+    ----------
+    dt, gravity, rate_scale : of :func:`.kernels.measured_outputs_into`
+    Bw, cw, sigma, lam, rho_min, rho_max, p_min, p_max : of :func:`.kernels.rls_update`
+    confidence_sigmas : the detector sees ``ρ̂ + confidence_sigmas · standard error``
+    raise_level, clear_level, dwell : of :func:`.kernels.detector_update`
+    reallocate : invert ``G_m diag(ρ̂)`` (True) or allocate by (4)
+    g_inv : ``G_m⁻¹``
+    lo, hi : the rotor range
+    """
+
+    dt: float
+    gravity: float
+    rate_scale: float
+    Bw: np.ndarray
+    cw: np.ndarray
+    sigma: np.ndarray
+    lam: float
+    rho_min: float
+    rho_max: float
+    p_min: float
+    p_max: float
+    confidence_sigmas: float
+    raise_level: float
+    clear_level: float
+    dwell: float
+    reallocate: bool
+    g_inv: np.ndarray
+    lo: float
+    hi: float
+
+
+class EffectivenessState(NamedTuple):
+    """The buffers of the ``realloc`` chain: the commands applied since the last step (clipped),
+    the outputs and weights of an interval, the last measurement, the estimator (``rho``, ``P``,
+    ``resid_var``) and the detector (``flags``, ``below_since``, ``first``)."""
+
+    applied: np.ndarray
+    y: np.ndarray
+    weight: np.ndarray
+    v_prev: np.ndarray
+    euler_prev: np.ndarray
+    rate_prev: np.ndarray
+    rho: np.ndarray
+    P: np.ndarray
+    resid_var: np.ndarray
+    flags: np.ndarray
+    below_since: np.ndarray
+    first: np.ndarray
+
+
+class StepPlan(NamedTuple):
+    """A whole step of the controller (:func:`.formation_kernels.position_attitude_step`): both laws,
+    the position loop's rate, both estimates, and the buffers that hold the controller's state
+    (``u_tau`` (N, 3), ``commands`` (N, 4))."""
+
+    position: PositionLaw
+    attitude: AttitudeLaw
+    position_every: int
+    position_hat: Estimate
+    attitude_hat: Estimate
+    out: PositionState
+    u_tau: np.ndarray
+    commands: np.ndarray
+
+
+class ObserverPlan(NamedTuple):
+    """One exact period of observer (9) (:func:`.formation_kernels.advance_observer`): ``factored``
+    ``(indptr, indices, data, E_6, H)`` if ``is_factored``, else ``dense`` ``(T, stacked)``; the form
+    not used holds empty arrays of the same types."""
+
+    is_factored: bool
+    dense: tuple
+    factored: tuple
+
+
+def no_compensation(n: int, dt: float) -> tuple[Compensation, Estimate]:
+    """The constants and a (never written) estimate of a law without compensation."""
+    none_hat = np.zeros((n, 1))
+    return Compensation(NO_COMPENSATION, np.ones(3), 1.0, 0.0, dt, False, -1.0, 0.0), Estimate(none_hat, none_hat)
+
+
+def no_effectiveness() -> tuple[EffectivenessLaw, EffectivenessState]:
+    """Stand-ins of the ``realloc`` chain's types for a controller without it (never read)."""
+    empty, none = np.zeros((0, 4)), np.zeros((0, 3))
+    law = EffectivenessLaw(
+        0.0, 0.0, 0.0, np.zeros((0, 4, 4)), empty, empty, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False,
+        np.zeros((4, 4)), 0.0, 0.0,
+    )  # fmt: skip
+    state = EffectivenessState(
+        empty, empty, np.zeros(0), none, none, none, empty, np.zeros((0, 4, 4)), np.zeros(0),
+        np.zeros((0, 4), dtype=bool), empty, empty,
+    )  # fmt: skip
+    return law, state
+
+
+def observer_plan(transition, stacked) -> ObserverPlan:
+    """The :class:`ObserverPlan` of an exact observer: ``transition`` a :class:`.observer.FactoredTransition`
+    (``stacked`` unused) or the dense matrix with its stacked-input buffer."""
+    dense = (np.zeros((0, 0)), np.zeros(0))
+    factored = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros((0, 0)), np.zeros((0, 0)))
+    if isinstance(transition, np.ndarray):
+        return ObserverPlan(False, (transition, stacked), factored)
+    return ObserverPlan(True, dense, (*transition.rows, transition.leader, transition.constant))
