@@ -32,11 +32,9 @@ from .allocation import G_M_INV
 from .effectiveness import EffectivenessEstimator, FaultDetector
 from .fault_allocation import allocate_with_effectiveness
 from .formation_config import EffectivenessConfig, FormationConfig
-from .formation_kernels import formation_step, position_attitude_step
+from .formation_kernels import BOUND, SIGNED, formation_step, position_attitude_step
 from .formation_numpy import NumpyLoops
 from .formation_plan import (
-    BOUND,
-    SIGNED,
     AttitudeLaw,
     Compensation,
     EffectivenessLaw,
@@ -81,8 +79,8 @@ class FormationController(NumpyLoops):
         self._integrator = ObserverIntegrator(observer, config.attitude_period)
         self.fused = bool(
             fused
-            and getattr(config.position_policy, "_affine", False)
-            and getattr(config.attitude_policy, "_affine", False)
+            and getattr(config.position_policy, "affine", False)
+            and getattr(config.attitude_policy, "affine", False)
             and config.position_exploration is None
             and config.reference_override is None
         )
@@ -140,8 +138,9 @@ class FormationController(NumpyLoops):
         slew = c.max_tilt_rate is not None
         pos_comp, pos_hat = _compensation(self.pos_comp, self.position_period, n)
         att_comp, att_hat = _compensation(self.att_comp, c.attitude_period, n)
+        (pos_lin, pos_const), (att_lin, att_const) = c.position_policy.affine_terms(), c.attitude_policy.affine_terms()
         position = PositionLaw(
-            lin=_array(c.position_policy._lin), const=_array(c.position_policy._const), hover=_array(c.hover_command),
+            lin=_array(pos_lin), const=_array(pos_const), hover=_array(c.hover_command),
             hover_ff=_array(self._hover_ff), feedforward=c.gravity == "feedforward", compensation=pos_comp,
             # the limit's constants as limit_thrust_vector has them
             limit=c.max_tilt is not None or c.thrust_range is not None, z_low=float(low * np.cos(max_tilt)),
@@ -149,9 +148,7 @@ class FormationController(NumpyLoops):
             exact=c.attitude_reference == "exact", yaw_ref=float(c.yaw_reference),
             slew=slew, slew_step=float(c.max_tilt_rate * self.position_period) if slew else 0.0, period=float(self.position_period),
         )  # fmt: skip
-        attitude = AttitudeLaw(
-            _array(c.attitude_policy._lin), _array(c.attitude_policy._const), att_comp, c.effectiveness is None, _array(G_M_INV)
-        )
+        attitude = AttitudeLaw(_array(att_lin), _array(att_const), att_comp, c.effectiveness is None, _array(G_M_INV))
         out = PositionState(self.u_p, self.u_z, self.euler_ref, self.euler_ref_rate, self.limited)
         self._plan = StepPlan(position, attitude, int(c.position_every), pos_hat, att_hat, out, self.u_tau, np.zeros((n, 4)))
         self._signals = {
@@ -258,13 +255,11 @@ class FormationController(NumpyLoops):
         law, state = self._effectiveness if has_eff else no_effectiveness()
         # the log's realloc signals: NaN where the controller has none, as for an absent signal
         estimate = self.estimator.rho if has_eff else np.full((n, 4), np.nan)
-        sigma = [
-            np.ones(len(times)) if comp is None or comp.config.signed else comp.sigmas(times) for comp in (self.pos_comp, self.att_comp)
-        ]
+        sigma_position, sigma_attitude = (_sigmas(comp, times) for comp in (self.pos_comp, self.att_comp))
         transition = self._integrator._transition
         observer = observer_plan(transition, getattr(self._integrator, "_stacked", None))
         kernel = CompiledController(
-            self._plan, law, state, has_eff, sigma[0], sigma[1], int(self.estimator.samples if has_eff else 0), observer,
+            self._plan, law, state, has_eff, sigma_position, sigma_attitude, int(self.estimator.samples if has_eff else 0), observer,
             np.array(self.zeta, dtype=float), estimate, np.full((n, 4), np.nan), np.full(n, np.nan),
         )  # fmt: skip
         return CompiledPlan(self, kernel)
@@ -342,6 +337,11 @@ def _compensation(comp: Compensator | None, dt: float, n: int) -> tuple[Compensa
 def _sigma(comp: Compensator | None, t: float) -> float:
     """σ(t) of a compensator for a chain (1 where the law has none)."""
     return 1.0 if comp is None or comp.config.signed else comp.sigma(t)
+
+
+def _sigmas(comp: Compensator | None, times: np.ndarray) -> np.ndarray:
+    """σ(t) of a compensator at every time of ``times`` (ones where the law has none)."""
+    return np.ones(len(times)) if comp is None or comp.config.signed else comp.sigmas(times)
 
 
 def _array(x) -> np.ndarray:

@@ -33,7 +33,6 @@ import math
 
 import numpy as np
 
-from .formation_plan import BOUND, NO_COMPENSATION, SIGNED
 from .jit import compiled
 from .kernels import (
     affine_policy,
@@ -48,9 +47,13 @@ from .kernels import (
 )
 
 __all__ = [
-    "position_chain", "attitude_chain", "effectiveness_chain", "formation_step", "position_attitude_step",
-    "advance_observer",
+    "NO_COMPENSATION", "BOUND", "SIGNED", "position_chain", "attitude_chain", "effectiveness_chain", "formation_step",
+    "position_attitude_step", "advance_observer",
 ]  # fmt: skip
+
+#: Compensation kinds of the chains (:class:`.formation_plan.Compensation`): none, the bound law (14)/(22)
+#: with estimator (15)/(23), the signed variant.  Here, with the kernels that freeze them when compiled.
+NO_COMPENSATION, BOUND, SIGNED = 0, 1, 2
 
 _MIN_THRUST = 1e-6  # as in .attitude_reference
 
@@ -274,6 +277,6 @@ def advance_observer(zeta, observer, leader):
     holds it: :func:`.kernels.observer_factored_advance` or :func:`.kernels.observer_dense_step`."""
     if observer.is_factored:
         f = observer.factored
-        observer_factored_advance(f[0], f[1], f[2], f[3], f[4], zeta, leader)
+        observer_factored_advance(f.indptr, f.indices, f.data, f.leader, f.constant, zeta, leader)
     else:
-        zeta[:, :] = observer_dense_step(observer.dense[0], observer.dense[1], zeta, leader)
+        zeta[:, :] = observer_dense_step(observer.dense.transition, observer.dense.stacked, zeta, leader)

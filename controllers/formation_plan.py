@@ -10,7 +10,7 @@ counting whichever way its arrays arrive, so every structure holds only what its
 * :class:`AttitudeLaw` — the attitude chain (18), (22)/(23), (4);
 * :class:`EffectivenessLaw`, :class:`EffectivenessState` — the ``realloc`` chain;
 * :class:`StepPlan` — a whole controller step: both laws and the controller's buffers;
-* :class:`ObserverPlan` — one exact period of observer (9), dense or factored.
+* :class:`ObserverPlan` — one exact period of observer (9), :class:`DenseTransition` or :class:`FactoredTransition`.
 
 :func:`no_effectiveness` and :func:`no_observer_form` are stand-ins of the same numba types, never
 read, so that one compiled loop serves every controller.
@@ -22,14 +22,13 @@ from typing import NamedTuple
 
 import numpy as np
 
-#: Compensation kinds of the chains: none, the bound law (14)/(22) with estimator (15)/(23), the signed variant.
-NO_COMPENSATION, BOUND, SIGNED = 0, 1, 2
+from .formation_kernels import NO_COMPENSATION
 
 
 class Compensation(NamedTuple):
     """Constants of one compensator in a chain (:func:`.kernels.bound_compensation`, :func:`.kernels.signed_compensation`).
 
-    ``kind`` is one of :data:`NO_COMPENSATION`, :data:`BOUND`, :data:`SIGNED`; ``r_diag`` (3,) the
+    ``kind`` is one of :data:`.formation_kernels.NO_COMPENSATION`, ``BOUND``, ``SIGNED``; ``r_diag`` (3,) the
     diagonal of ``R``; ``clip_max`` the practical mode's cap on ``û`` (−1: none), ``u_hat_max``
     the signed variant's.
     """
@@ -183,14 +182,33 @@ class StepPlan(NamedTuple):
     commands: np.ndarray
 
 
+class DenseTransition(NamedTuple):
+    """Observer (9) over one period as one matrix: ``transition`` (6N, 6N + 7) on ``[ς; x_p0; 1]``,
+    ``stacked`` (6N + 7,) the buffer that vector is stacked in (:func:`.kernels.observer_dense_step`)."""
+
+    transition: np.ndarray
+    stacked: np.ndarray
+
+
+class FactoredTransition(NamedTuple):
+    """Observer (9) over one period in factors (:class:`.observer.FactoredTransition`):
+    ``E_N``'s compressed rows ``indptr, indices, data``, ``E_6`` and ``H``
+    (:func:`.kernels.observer_factored_advance`)."""
+
+    indptr: np.ndarray
+    indices: np.ndarray
+    data: np.ndarray
+    leader: np.ndarray
+    constant: np.ndarray
+
+
 class ObserverPlan(NamedTuple):
-    """One exact period of observer (9) (:func:`.formation_kernels.advance_observer`): ``factored``
-    ``(indptr, indices, data, E_6, H)`` if ``is_factored``, else ``dense`` ``(T, stacked)``; the form
-    not used holds empty arrays of the same types."""
+    """One exact period of observer (9) (:func:`.formation_kernels.advance_observer`): ``factored`` if
+    ``is_factored``, else ``dense``; the form not used holds empty arrays of the same types."""
 
     is_factored: bool
-    dense: tuple
-    factored: tuple
+    dense: DenseTransition
+    factored: FactoredTransition
 
 
 def no_compensation(n: int, dt: float) -> tuple[Compensation, Estimate]:
@@ -216,8 +234,8 @@ def no_effectiveness() -> tuple[EffectivenessLaw, EffectivenessState]:
 def observer_plan(transition, stacked) -> ObserverPlan:
     """The :class:`ObserverPlan` of an exact observer: ``transition`` a :class:`.observer.FactoredTransition`
     (``stacked`` unused) or the dense matrix with its stacked-input buffer."""
-    dense = (np.zeros((0, 0)), np.zeros(0))
-    factored = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros((0, 0)), np.zeros((0, 0)))
+    dense = DenseTransition(np.zeros((0, 0)), np.zeros(0))
+    factored = FactoredTransition(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros((0, 0)), np.zeros((0, 0)))
     if isinstance(transition, np.ndarray):
-        return ObserverPlan(False, (transition, stacked), factored)
-    return ObserverPlan(True, dense, (*transition.rows, transition.leader, transition.constant))
+        return ObserverPlan(False, DenseTransition(transition, stacked), factored)
+    return ObserverPlan(True, dense, FactoredTransition(*transition.rows, transition.leader, transition.constant))

@@ -54,6 +54,17 @@ class PolynomialPolicy:
         return cls(basis, weights)
 
     @property
+    def affine(self) -> bool:
+        """Whether the basis is affine (degrees ⊆ {0, 1}): then ``u_i = X_iᵀ L_i + c_i`` (:meth:`affine_terms`)."""
+        return self._affine
+
+    def affine_terms(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(L, c)`` of an affine policy, ``(N, n, m)`` on ``X`` and ``(N, m)``: the arrays it is evaluated with."""
+        if not self._affine:
+            raise ValueError(f"the policy's basis has degrees {self.basis.degrees}: not affine")
+        return self._lin, self._const
+
+    @property
     def n_quads(self) -> int:
         return self.weights.shape[0]
 

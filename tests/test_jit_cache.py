@@ -89,6 +89,6 @@ def test_the_loops_call_tree_is_seen():
         "controllers/formation_kernels.py",  # formation_step, advance_observer
         "controllers/kernels.py",  # the chains' building blocks, called from formation_kernels
         "quadsim/sim/kernels.py",  # screened_free_joints
-        "quadsim/sim/plants/rotor_forces.py",  # _body_wrench_into, _generalized_forces_into
+        "quadsim/sim/plants/rotor_forces.py",  # body_wrench_into, generalized_forces_into
         "quadsim/sim/recorder.py",  # record_row
     }
