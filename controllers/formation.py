@@ -30,6 +30,7 @@ import numpy as np
 
 from .allocation import G_M_INV
 from .effectiveness import EffectivenessEstimator, FaultDetector
+from .entry import c_float64, entry_point
 from .fault_allocation import allocate_with_effectiveness
 from .formation_config import EffectivenessConfig, FormationConfig
 from .formation_kernels import BOUND, SIGNED, formation_step, position_attitude_step
@@ -49,7 +50,6 @@ from .formation_plan import (
     observer_plan,
 )
 from .ftc import Compensator
-from .kernels import as_float64
 from .observer import DistributedObserver, ObserverIntegrator
 
 __all__ = ["EffectivenessConfig", "FormationConfig", "FormationController", "CompiledController", "CompiledPlan"]
@@ -151,6 +151,7 @@ class FormationController(NumpyLoops):
         attitude = AttitudeLaw(_array(att_lin), _array(att_const), att_comp, c.effectiveness is None, _array(G_M_INV))
         out = PositionState(self.u_p, self.u_z, self.euler_ref, self.euler_ref_rate, self.limited)
         self._plan = StepPlan(position, attitude, int(c.position_every), pos_hat, att_hat, out, self.u_tau, np.zeros((n, 4)))
+        self._entry = None  # the step kernel's overload for the plan's types, taken at the first step
         self._signals = {
             "zeta": self.zeta, "u_p": self.u_p, "u_tau": self.u_tau, "euler_ref": self.euler_ref,
             "u_hat_position": pos_hat.used, "u_hat_attitude": att_hat.used,  # the û each law used at t
@@ -180,19 +181,24 @@ class FormationController(NumpyLoops):
         if not self.fused:
             return self._step_numpy(t, meas, leader_state)
         plan, k = self._plan, self.k
-        p, v, euler, rate = as_float64(meas.p), as_float64(meas.v), as_float64(meas.euler), as_float64(meas.euler_rate)
+        p, v, euler, rate = c_float64(meas.p), c_float64(meas.v), c_float64(meas.euler), c_float64(meas.euler_rate)
+        zeta = self.zeta = c_float64(self.zeta)
         sigma_position = _sigma(self.pos_comp, t) if k % plan.position_every == 0 else 1.0
         sigma_attitude = _sigma(self.att_comp, t)
         if self._effectiveness is None:
-            position_attitude_step(plan, p, v, euler, rate, self.zeta, k, sigma_position, sigma_attitude)
+            args = (plan, p, v, euler, rate, zeta, k, sigma_position, sigma_attitude)
+            if self._entry is None:
+                self._entry = entry_point(position_attitude_step, *args)
+            self._entry(*args)
         else:
             est = self.estimator
             if k > 0:
                 est.samples += 1
             law, state = self._effectiveness
-            attained = formation_step(
-                plan, law, state, p, v, euler, rate, self.zeta, k, float(t), sigma_position, sigma_attitude, est.samples
-            )
+            args = (plan, law, state, p, v, euler, rate, zeta, k, float(t), sigma_position, sigma_attitude, est.samples)
+            if self._entry is None:
+                self._entry = entry_point(formation_step, *args)
+            attained = self._entry(*args)
             self.allocation_level = self._exact_level if attained else self.fallback_allocation()
         signals = self._signals
         signals["zeta"] = self.zeta
@@ -336,7 +342,7 @@ def _compensation(comp: Compensator | None, dt: float, n: int) -> tuple[Compensa
 
 def _sigma(comp: Compensator | None, t: float) -> float:
     """σ(t) of a compensator for a chain (1 where the law has none)."""
-    return 1.0 if comp is None or comp.config.signed else comp.sigma(t)
+    return 1.0 if comp is None or comp.config.signed else float(comp.sigma(t))
 
 
 def _sigmas(comp: Compensator | None, times: np.ndarray) -> np.ndarray:

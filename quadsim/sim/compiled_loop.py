@@ -41,6 +41,7 @@ from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
 
+from quadsim.controllers.entry import c_float64, entry_point
 from quadsim.controllers.formation import CompiledPlan, FormationController
 from quadsim.controllers.formation_kernels import advance_observer, formation_step, position_attitude_step
 from quadsim.controllers.jit import compiled
@@ -227,12 +228,15 @@ class CompiledLoop:
         physics: CompiledPhysics = plant.compiled_inputs()
         io[:] = (0, plant.steps, DONE, -1 if rotors is None or rotors.bad_ctrl is None else rotors.bad_ctrl)
         last = len(times) - 1
-        screen_next, resume, divergence = True, 0, None
+        screen_next, resume, divergence, fly = True, 0, None, None
         while True:
             stop = min(int(io[STEP]) + CHUNK, last + 1)
             before = int(io[STEP])
-            _fly(io, stop, screen_next, resume, times, leaders, recorder.buffer, plant.effectiveness, _MJ_STEP(), physics,
-                 int(per_step), plant.next_event_step(), self.meas, ctl)  # fmt: skip
+            args = (io, stop, screen_next, resume, times, leaders, recorder.buffer, c_float64(plant.effectiveness), _MJ_STEP(), physics,
+                    int(per_step), plant.next_event_step(), self.meas, ctl)  # fmt: skip
+            if fly is None:  # typed once per run: numba types a NamedTuple's fields in Python at every call
+                fly = entry_point(_fly, *args)
+            fly(*args)
             k, status = int(io[STEP]), int(io[STATUS])
             plant.stepped_to(int(io[PHYSICS_STEPS]))
             if rotors is not None and io[BAD_CTRL] >= 0 and rotors.bad_ctrl is None:
