@@ -30,7 +30,7 @@ import numpy as np
 
 from .allocation import G_M_INV
 from .effectiveness import EffectivenessEstimator, FaultDetector
-from .entry import c_float64, entry_point
+from .entry import c_float64, call_and_bind
 from .fault_allocation import allocate_with_effectiveness
 from .formation_config import EffectivenessConfig, FormationConfig
 from .formation_kernels import BOUND, SIGNED, formation_step, position_attitude_step
@@ -188,8 +188,9 @@ class FormationController(NumpyLoops):
         if self._effectiveness is None:
             args = (plan, p, v, euler, rate, zeta, k, sigma_position, sigma_attitude)
             if self._entry is None:
-                self._entry = entry_point(position_attitude_step, *args)
-            self._entry(*args)
+                _, self._entry = call_and_bind(position_attitude_step, *args)
+            else:
+                self._entry(*args)
         else:
             est = self.estimator
             if k > 0:
@@ -197,8 +198,9 @@ class FormationController(NumpyLoops):
             law, state = self._effectiveness
             args = (plan, law, state, p, v, euler, rate, zeta, k, float(t), sigma_position, sigma_attitude, est.samples)
             if self._entry is None:
-                self._entry = entry_point(formation_step, *args)
-            attained = self._entry(*args)
+                attained, self._entry = call_and_bind(formation_step, *args)
+            else:
+                attained = self._entry(*args)
             self.allocation_level = self._exact_level if attained else self.fallback_allocation()
         signals = self._signals
         signals["zeta"] = self.zeta

@@ -161,3 +161,24 @@ def test_one_compilation_serves_every_controller_and_rotor_path(load_paper):
     for overrides in (("controller.name=realloc",), ("controller.name=ftc", "physics.actuation=forces")):
         assert fly(load_paper(*overrides, "duration=0.1", "faults=[]"), True).loop == "compiled"
     assert len(_fly.signatures) == 1, _fly.signatures
+
+
+def test_the_controller_is_handed_back_as_the_python_loop_leaves_it(load_paper):
+    """After a run, the controller's step count, estimator count and signals are the Python loop's
+    (the compiled loop flies the controller's own plan; :meth:`CompiledPlan.finish` hands back the rest)."""
+    s = load_paper("controller.name=realloc", "duration=0.5", "faults=[]")
+    policies = resolve_policies(s)
+    after = []
+    for compiled in (False, True):
+        controller = build.build_controller(s, policies)
+        result = simulate(
+            build.build_plant(s), controller, build.build_leader(s), build.initial_state(s), s.offsets(), s.duration,
+            1.0 / s.rates.attitude, s.steps_per_attitude(), compiled=compiled,
+        )  # fmt: skip
+        signals = {key: np.array(value, dtype=float) for key, value in controller.signals.items()}
+        after.append((result.loop, controller.k, controller.estimator.samples, signals))
+    (python, k0, n0, s0), (fast, k1, n1, s1) = after
+    assert (python, fast) == ("python", "compiled") and (k0, n0) == (k1, n1)
+    assert s0.keys() == s1.keys()
+    for key in s0:
+        np.testing.assert_array_equal(s0[key], s1[key], err_msg=key)

@@ -41,7 +41,7 @@ from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
 
-from quadsim.controllers.entry import c_float64, entry_point
+from quadsim.controllers.entry import c_float64, call_and_bind
 from quadsim.controllers.formation import CompiledPlan, FormationController
 from quadsim.controllers.formation_kernels import advance_observer, formation_step, position_attitude_step
 from quadsim.controllers.jit import compiled
@@ -235,8 +235,9 @@ class CompiledLoop:
             args = (io, stop, screen_next, resume, times, leaders, recorder.buffer, c_float64(plant.effectiveness), _MJ_STEP(), physics,
                     int(per_step), plant.next_event_step(), self.meas, ctl)  # fmt: skip
             if fly is None:  # typed once per run: numba types a NamedTuple's fields in Python at every call
-                fly = entry_point(_fly, *args)
-            fly(*args)
+                _, fly = call_and_bind(_fly, *args)
+            else:
+                fly(*args)
             k, status = int(io[STEP]), int(io[STATUS])
             plant.stepped_to(int(io[PHYSICS_STEPS]))
             if rotors is not None and io[BAD_CTRL] >= 0 and rotors.bad_ctrl is None:
