@@ -264,8 +264,7 @@ class FormationController(NumpyLoops):
         # the log's realloc signals: NaN where the controller has none, as for an absent signal
         estimate = self.estimator.rho if has_eff else np.full((n, 4), np.nan)
         sigma_position, sigma_attitude = (_sigmas(comp, times) for comp in (self.pos_comp, self.att_comp))
-        transition = self._integrator._transition
-        observer = observer_plan(transition, getattr(self._integrator, "_stacked", None))
+        observer = observer_plan(self._integrator._transition, np.ones(6 * n + 7))  # [ς; x_p0; 1], filled each period
         kernel = CompiledController(
             self._plan, law, state, has_eff, sigma_position, sigma_attitude, int(self.estimator.samples if has_eff else 0), observer,
             np.array(self.zeta, dtype=float), estimate, np.full((n, 4), np.nan), np.full(n, np.nan),

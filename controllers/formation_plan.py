@@ -233,7 +233,7 @@ def no_effectiveness() -> tuple[EffectivenessLaw, EffectivenessState]:
 
 def observer_plan(transition, stacked) -> ObserverPlan:
     """The :class:`ObserverPlan` of an exact observer: ``transition`` a :class:`.observer.FactoredTransition`
-    (``stacked`` unused) or the dense matrix with its stacked-input buffer."""
+    (``stacked`` unused) or the dense matrix, with ``stacked`` (6N + 7,) ones, the buffer of its input."""
     dense = DenseTransition(np.zeros((0, 0)), np.zeros(0))
     factored = FactoredTransition(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros((0, 0)), np.zeros((0, 0)))
     if isinstance(transition, np.ndarray):
