@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kernels import allocate_into
+from .jit import compiled
 
 #: G_m of eq. (4), rotor layout of docs/decisions.md E1.
 G_M = np.array(
@@ -16,6 +16,14 @@ G_M = np.array(
     ]
 )
 G_M_INV = np.linalg.inv(G_M)
+
+
+@compiled
+def allocate_into(out, u_tau, u_z, g_inv):
+    """Rotor commands ``ω̄² = G⁻¹ [u_τ; u_z]`` for the team, eq. (4), in place."""
+    for i in range(u_tau.shape[0]):
+        for r in range(4):
+            out[i, r] = g_inv[r, 0] * u_tau[i, 0] + g_inv[r, 1] * u_tau[i, 1] + g_inv[r, 2] * u_tau[i, 2] + g_inv[r, 3] * u_z[i]
 
 
 def allocate(u_tau: np.ndarray, u_z: np.ndarray) -> np.ndarray:

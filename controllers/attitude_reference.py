@@ -3,33 +3,109 @@
 The position loop asks for ``u_p = R(Θ) e3 u_z`` (eq. (5)).  Given a yaw ψ, the exact
 inversion is ``u_z = ‖u_p‖``, ``φ_r = asin((u_px sψ − u_py cψ)/u_z)``,
 ``θ_r = atan2(u_px cψ + u_py sψ, u_pz)``.  The paper's (17) divides by the *current*
-angles instead; it is kept as an option.
+angles instead; it is kept as an option.  Before either, a flight stack limits the thrust
+vector's tilt and size (:func:`limit_thrust_vector`).
+
+Each law is one compiled kernel for one quadrotor (:func:`exact_reference_of`,
+:func:`paper_reference_of`, :func:`limit_thrust_of`), which the compiled chains call; the
+array functions are thin wrappers that run it over the team.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-_MIN_THRUST = 1e-6
+from .jit import compiled
+
+__all__ = [
+    "MIN_THRUST", "exact_reference_of", "paper_reference_of", "limit_thrust_of", "exact_attitude_reference",
+    "paper_attitude_reference", "limit_thrust_vector",
+]  # fmt: skip
+
+#: Smallest collective ``u_z`` an attitude reference divides by (input units).
+MIN_THRUST = 1e-6
+
+
+@compiled
+def exact_reference_of(ux, uy, uz, yaw):
+    """``(u_z, φ_r, θ_r)`` with ``R(φ_r, θ_r, ψ) e3 u_z = u_p`` exactly (E13), for one quadrotor."""
+    sy, cy = math.sin(yaw), math.cos(yaw)
+    u_z = max(math.sqrt(ux * ux + uy * uy + uz * uz), MIN_THRUST)
+    phi_r = math.asin(min(max((ux * sy - uy * cy) / u_z, -1.0), 1.0))
+    theta_r = math.atan2(ux * cy + uy * sy, uz)
+    return u_z, phi_r, theta_r
+
+
+@compiled
+def paper_reference_of(ux, uy, uz, phi, theta, psi):
+    """``(u_z, φ_r, θ_r)`` exactly as eq. (17) writes them, with the current ``Θ``, for one quadrotor."""
+    c = uz / math.cos(theta) / math.cos(phi)
+    u_z = MIN_THRUST if abs(c) < MIN_THRUST else c
+    phi_r = math.asin(min(max((math.cos(phi) * math.sin(theta) * math.sin(psi) - uy / u_z) / math.cos(psi), -1.0), 1.0))
+    theta_r = math.asin(min(max((ux / u_z - math.sin(phi) * math.sin(psi)) / math.cos(psi) / math.cos(phi), -1.0), 1.0))
+    return u_z, phi_r, theta_r
+
+
+@compiled
+def limit_thrust_of(ux, uy, uz, z_low, z_high, tan_tilt, u_max):
+    """``(ux, uy, uz, limited)``: one quadrotor's thrust vector within the tilt and thrust limits.
+
+    Vertical priority: ``z`` clipped to ``[z_low, z_high]``, then the horizontal part scaled down,
+    direction kept, to at most ``min(z tan_tilt, sqrt(u_max² − z²))``; ``limited`` where either acted
+    (the vector is then the limited one, else the input unchanged).  ``z_low = u_min cos(max_tilt)``,
+    ``z_high = u_max``, ``tan_tilt = tan(max_tilt)`` (:func:`limit_thrust_vector`).
+    """
+    z = min(max(uz, z_low), z_high)
+    h_norm = math.sqrt(ux * ux + uy * uy)
+    h_max = min(z * tan_tilt, math.sqrt(max(u_max * u_max - z * z, 0.0)))
+    scale = h_max / max(h_norm, 1e-300) if h_norm > h_max else 1.0
+    if scale < 1.0 or z != uz:
+        return ux * scale, uy * scale, z, True
+    return ux, uy, uz, False
+
+
+@compiled
+def _exact_into(out, u_p, yaw):
+    for i in range(u_p.shape[0]):
+        out[0, i], out[1, i], out[2, i] = exact_reference_of(u_p[i, 0], u_p[i, 1], u_p[i, 2], yaw[i])
+
+
+@compiled
+def _paper_into(out, u_p, euler):
+    for i in range(u_p.shape[0]):
+        out[0, i], out[1, i], out[2, i] = paper_reference_of(u_p[i, 0], u_p[i, 1], u_p[i, 2], euler[i, 0], euler[i, 1], euler[i, 2])
+
+
+@compiled
+def _limit_into(out, limited, u_p, z_low, z_high, tan_tilt, u_max):
+    """:func:`limit_thrust_of` for the team; True where any limit acted."""
+    any_limited = False
+    for i in range(u_p.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2], limited[i] = limit_thrust_of(u_p[i, 0], u_p[i, 1], u_p[i, 2], z_low, z_high, tan_tilt, u_max)
+        any_limited = any_limited or limited[i]
+    return any_limited
+
+
+def _team(u_p) -> np.ndarray:
+    return np.ascontiguousarray(u_p, dtype=float)
 
 
 def exact_attitude_reference(u_p: np.ndarray, yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(u_z, φ_r, θ_r)`` with ``R(φ_r, θ_r, ψ) e3 u_z = u_p`` exactly (E13), each ``(N,)``."""
-    sy, cy = np.sin(yaw), np.cos(yaw)
-    u_z = np.maximum(np.linalg.norm(u_p, axis=1), _MIN_THRUST)
-    phi = np.arcsin(np.clip((u_p[:, 0] * sy - u_p[:, 1] * cy) / u_z, -1.0, 1.0))
-    theta = np.arctan2(u_p[:, 0] * cy + u_p[:, 1] * sy, u_p[:, 2])
-    return u_z, phi, theta
+    u_p = _team(u_p)
+    out = np.empty((3, u_p.shape[0]))
+    _exact_into(out, u_p, np.ascontiguousarray(np.broadcast_to(yaw, u_p.shape[:1]), dtype=float))
+    return out[0], out[1], out[2]
 
 
 def paper_attitude_reference(u_p: np.ndarray, euler: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(u_z, φ_r, θ_r)`` exactly as eq. (17) writes them, with the current ``Θ``, each ``(N,)``."""
-    phi, theta, psi = euler[:, 0], euler[:, 1], euler[:, 2]
-    u_z = u_p[:, 2] / np.cos(theta) / np.cos(phi)
-    u_z = np.where(np.abs(u_z) < _MIN_THRUST, _MIN_THRUST, u_z)
-    phi_r = np.arcsin(np.clip((np.cos(phi) * np.sin(theta) * np.sin(psi) - u_p[:, 1] / u_z) / np.cos(psi), -1.0, 1.0))
-    theta_r = np.arcsin(np.clip((u_p[:, 0] / u_z - np.sin(phi) * np.sin(psi)) / np.cos(psi) / np.cos(phi), -1.0, 1.0))
-    return u_z, phi_r, theta_r
+    u_p = _team(u_p)
+    out = np.empty((3, u_p.shape[0]))
+    _paper_into(out, u_p, _team(euler))
+    return out[0], out[1], out[2]
 
 
 def limit_thrust_vector(u_p: np.ndarray, max_tilt: float, u_min: float, u_max: float) -> tuple[np.ndarray, np.ndarray]:
@@ -51,12 +127,9 @@ def limit_thrust_vector(u_p: np.ndarray, max_tilt: float, u_min: float, u_max: f
     -------
     (N, 3) the limited input, and (N,) bool: where a limit was active.
     """
-    z = np.clip(u_p[:, 2], u_min * np.cos(max_tilt), u_max)
-    h = u_p[:, :2]
-    h_norm = np.sqrt(np.einsum("ni,ni->n", h, h))
-    h_max = np.minimum(z * np.tan(max_tilt), np.sqrt(np.maximum(u_max * u_max - z * z, 0.0)))
-    scale = np.where(h_norm > h_max, h_max / np.maximum(h_norm, 1e-300), 1.0)
-    limited = (scale < 1.0) | (z != u_p[:, 2])
-    if not limited.any():
+    team = _team(u_p)
+    out, limited = np.empty_like(team), np.empty(team.shape[0], dtype=bool)
+    u_max = float(u_max)
+    if not _limit_into(out, limited, team, float(u_min * np.cos(max_tilt)), u_max, float(np.tan(max_tilt)), u_max):
         return u_p, limited
-    return np.concatenate([h * scale[:, None], z[:, None]], axis=1), limited
+    return out, limited

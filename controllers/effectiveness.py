@@ -24,11 +24,13 @@ actuator's clip) and held over that interval.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
+from .angles import wrap_angles
+from .identification import InputMapFit, identify_input_map
 from .kernels import detector_update, rls_update
+from .kinematics import euler_rate_matrix, thrust_axis
 
 __all__ = [
     "euler_rate_matrix",
@@ -41,58 +43,7 @@ __all__ = [
 ]
 
 
-# --------------------------------------------------------------------------- kinematics
-
-
-def euler_rate_matrix(euler: np.ndarray) -> np.ndarray:
-    """Kinematic matrix ``W(Θ)`` with ``ω_body = W(Θ) dΘ/dt`` for ZYX Euler angles.
-
-    Parameters
-    ----------
-    euler : (..., 3) array
-        ``Θ = [φ, θ, ψ]`` (roll, pitch, yaw) [rad], ``R = Rz(ψ) Ry(θ) Rx(φ)``.
-
-    Returns
-    -------
-    (..., 3, 3) array
-        ``W = [[1, 0, −sθ], [0, cφ, sφ cθ], [0, −sφ, cφ cθ]]`` (it does not depend on ψ).
-    """
-    euler = np.asarray(euler, dtype=float)
-    sphi, cphi = np.sin(euler[..., 0]), np.cos(euler[..., 0])
-    sth, cth = np.sin(euler[..., 1]), np.cos(euler[..., 1])
-    W = np.zeros(euler.shape[:-1] + (3, 3))
-    W[..., 0, 0] = 1.0
-    W[..., 0, 2] = -sth
-    W[..., 1, 1] = cphi
-    W[..., 1, 2] = sphi * cth
-    W[..., 2, 1] = -sphi
-    W[..., 2, 2] = cphi * cth
-    return W
-
-
-def thrust_axis(euler: np.ndarray) -> np.ndarray:
-    """Body thrust axis in the world frame, ``R(Θ) e3``, for ZYX Euler angles.
-
-    Parameters
-    ----------
-    euler : (..., 3) array
-        ``[φ, θ, ψ]`` [rad].
-
-    Returns
-    -------
-    (..., 3) array
-        ``[cφ sθ cψ + sφ sψ, cφ sθ sψ − sφ cψ, cφ cθ]``.
-    """
-    euler = np.asarray(euler, dtype=float)
-    sphi, cphi = np.sin(euler[..., 0]), np.cos(euler[..., 0])
-    sth, cth = np.sin(euler[..., 1]), np.cos(euler[..., 1])
-    spsi, cpsi = np.sin(euler[..., 2]), np.cos(euler[..., 2])
-    return np.stack([cphi * sth * cpsi + sphi * spsi, cphi * sth * spsi - sphi * cpsi, cphi * cth], axis=-1)
-
-
-def _wrap(angle: np.ndarray) -> np.ndarray:
-    """Angles wrapped to ``[−π, π)``."""
-    return np.mod(angle + np.pi, 2.0 * np.pi) - np.pi
+# --------------------------------------------------------------------------- outputs
 
 
 def measured_outputs(v_prev, v, euler_prev, euler, rate_prev, rate, dt: float, gravity: float) -> np.ndarray:
@@ -130,101 +81,11 @@ def measured_outputs(v_prev, v, euler_prev, euler, rate_prev, rate, dt: float, g
     rate_prev, rate = np.asarray(rate_prev, dtype=float), np.asarray(rate, dtype=float)
     accel = (v - v_prev) / dt
     accel[..., 2] += gravity
-    mid = euler_prev + 0.5 * _wrap(euler - euler_prev)
+    mid = euler_prev + 0.5 * wrap_angles(euler - euler_prev)
     f = np.einsum("...i,...i->...", accel, thrust_axis(mid))
     omega_prev = np.einsum("...ij,...j->...i", euler_rate_matrix(euler_prev), rate_prev)
     omega = np.einsum("...ij,...j->...i", euler_rate_matrix(euler), rate)
     return np.concatenate([f[..., None], (omega - omega_prev) / dt], axis=-1)
-
-
-# --------------------------------------------------------------------------- batch identification
-
-
-@dataclass(frozen=True)
-class InputMapFit:
-    """Least-squares fit of ``y = B ω² + c`` for every quadrotor.
-
-    Attributes
-    ----------
-    B : (N, 4, 4) array
-        Input map (rows: outputs ``[f, ω̇_x, ω̇_y, ω̇_z]``; columns: rotors).
-    offset : (N, 4) array
-        ``c`` (zeros when fitted without intercept).
-    residual_std : (N, 4) array
-        Residual standard deviation per output, ``sqrt(SSR / (T − p))``.
-    condition : (N,) array
-        2-norm condition number of the regressor ``[ω², 1]`` (``(T, p)``).
-    B_std : (N, 4, 4) array
-        Standard errors of ``B`` (white, homoscedastic residuals).
-    offset_std : (N, 4) array
-        Standard errors of ``offset`` (zeros without intercept).
-    """
-
-    B: np.ndarray
-    offset: np.ndarray
-    residual_std: np.ndarray
-    condition: np.ndarray
-    B_std: np.ndarray
-    offset_std: np.ndarray
-
-
-def identify_input_map(Y, U, intercept: bool = True) -> InputMapFit:
-    """Fit ``y_t = B u_t + c`` by least squares, separately for each quadrotor.
-
-    Solved through the SVD of each regressor ``X = [U, 1]`` (batched, no normal equations),
-    so the condition number comes for free.  Constant commands (pure hover) do *not* identify
-    ``B``: with an intercept the ones column is then a combination of the command columns.
-    Excite the rotors independently (e.g. small independent dithers about hover).
-
-    Parameters
-    ----------
-    Y : (N, T, 4) array
-        Measured outputs (see :func:`measured_outputs`).
-    U : (N, T, 4) array
-        Applied (clipped) rotor commands ω², held over each sample interval.
-    intercept : bool
-        Fit the offset ``c`` as well (default) or force it to zero.
-
-    Returns
-    -------
-    InputMapFit
-
-    Raises
-    ------
-    ValueError
-        On shape mismatch, too few samples (``T ≤ p``, no residual left), or a rank-deficient
-        regressor (smallest singular value ``≤ max(T, p)·eps·σ_max``, numpy's rank rule): the
-        data do not excite the map.
-    """
-    Y, U = np.asarray(Y, dtype=float), np.asarray(U, dtype=float)
-    if Y.ndim != 3 or U.ndim != 3 or Y.shape[-1] != 4 or U.shape[-1] != 4 or Y.shape[:2] != U.shape[:2]:
-        raise ValueError(f"Y and U must both be (N, T, 4), got {Y.shape} and {U.shape}")
-    n, T, _ = U.shape
-    X = np.concatenate([U, np.ones((n, T, 1))], axis=-1) if intercept else U
-    p = X.shape[-1]
-    if T <= p:
-        raise ValueError(f"need more samples than unknowns per output: T = {T}, unknowns = {p}")
-    Ux, S, Vt = np.linalg.svd(X, full_matrices=False)  # (N,T,p), (N,p), (N,p,p)
-    tol = S[:, :1] * max(T, p) * np.finfo(float).eps
-    deficient = np.flatnonzero(S[:, -1] <= tol[:, 0])
-    if deficient.size:
-        raise ValueError(
-            f"the regressor [commands{', 1' if intercept else ''}] is rank deficient for quadrotor(s) "
-            f"{deficient.tolist()}: the data do not excite the input map (vary the rotors independently)"
-        )
-    # Θ = V S⁻¹ Uxᵀ Y, (N, p, 4); y = Θᵀ x
-    theta = np.einsum("nkp,nk,ntk,nto->npo", Vt, 1.0 / S, Ux, Y)
-    resid = Y - X @ theta
-    residual_std = np.sqrt((resid**2).sum(axis=1) / (T - p))  # (N, 4)
-    xtx_inv_diag = np.einsum("nkp,nk->np", Vt**2, 1.0 / S**2)  # diag (XᵀX)⁻¹, (N, p)
-    theta_std = np.sqrt(xtx_inv_diag)[:, :, None] * residual_std[:, None, :]  # (N, p, 4)
-    B = np.transpose(theta[:, :4, :], (0, 2, 1)).copy()
-    B_std = np.transpose(theta_std[:, :4, :], (0, 2, 1)).copy()
-    if intercept:
-        offset, offset_std = theta[:, 4, :].copy(), theta_std[:, 4, :].copy()
-    else:
-        offset, offset_std = np.zeros((n, 4)), np.zeros((n, 4))
-    return InputMapFit(B, offset, residual_std, S[:, 0] / S[:, -1], B_std, offset_std)
 
 
 # --------------------------------------------------------------------------- recursive estimation

@@ -16,26 +16,108 @@ can hold a constant input loss with zero steady error (the bound law cannot with
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from .kernels import bound_compensation, signed_compensation
+from .jit import compiled
+
+__all__ = [
+    "bound_law", "bound_rate", "bound_compensation", "signed_compensation", "compensated_input", "estimator_rate",
+    "CompensatorConfig", "Compensator",
+]  # fmt: skip
 
 
-def _magnitude(Ru: np.ndarray, per_channel: bool) -> np.ndarray:
-    """``‖R u*‖`` per quadrotor ``(N, 1)``, or ``|R u*|`` per input channel ``(N, m)``."""
-    return np.abs(Ru) if per_channel else np.sqrt((Ru * Ru).sum(axis=1, keepdims=True))
+# --------------------------------------------------------------------------- the laws, one quadrotor and channel
 
 
-def compensated_input(
-    u_star: np.ndarray,
-    r_diag: np.ndarray,
-    u_hat: np.ndarray,
-    sigma: float,
-    per_channel: bool = False,
-    magnitude: np.ndarray | None = None,
-) -> np.ndarray:
+@compiled
+def bound_law(u_star, ru, mag, h, sigma):
+    """Law (14)/(22) for one input channel: ``½ u* + û² (R u*) / (‖R u*‖ û + σ)``.
+
+    ``ru`` is that channel's ``R u*``, ``mag`` the magnitude ``‖R u*‖`` (or ``|R u*|`` per channel).
+    """
+    return 0.5 * u_star + h * h / (mag * h + sigma) * ru
+
+
+@compiled
+def bound_rate(h, mag, sigma, k_sigma):
+    """Estimator (15)/(23): ``dû/dt = −k_σ σ û + 2 k_σ ‖R u*‖``."""
+    return -k_sigma * sigma * h + 2.0 * k_sigma * mag
+
+
+@compiled
+def _norm(u_star, r_diag, i):
+    """``‖R u*‖`` of quadrotor ``i``, the 2-norm over its channels."""
+    norm2 = 0.0
+    for c in range(u_star.shape[1]):
+        ru = u_star[i, c] * r_diag[c]
+        norm2 += ru * ru
+    return math.sqrt(norm2)
+
+
+# --------------------------------------------------------------------------- the team, in place
+
+
+@compiled
+def bound_compensation(out, u_hat_next, u_star, r_diag, u_hat, sigma, k_sigma, dt, per_channel, clip_max):
+    """Law (14)/(22) and one forward-Euler step of estimator (15)/(23), in place.
+
+    ``u = ½ u* + û² R u* / (‖R u*‖ û + σ)``, ``û_next = û + dt (−k_σ σ û + 2 k_σ ‖R u*‖)``,
+    with ``‖·‖`` the 2-norm over the channels, or each channel's magnitude when ``per_channel``
+    (``u_hat`` is then ``(N, m)``, else ``(N, 1)``).  ``û_next`` is projected onto ``[0, clip_max]``
+    when ``clip_max ≥ 0`` (practical mode); pass ``clip_max < 0`` for the paper's unprojected law.
+    """
+    n, m = u_star.shape
+    for i in range(n):
+        norm = _norm(u_star, r_diag, i)
+        for j in range(m):
+            mag = abs(u_star[i, j] * r_diag[j]) if per_channel else norm
+            k = j if per_channel else 0
+            h = u_hat[i, k]
+            out[i, j] = bound_law(u_star[i, j], u_star[i, j] * r_diag[j], mag, h, sigma)
+            if per_channel or j == 0:
+                nxt = h + dt * bound_rate(h, mag, sigma, k_sigma)
+                if clip_max >= 0.0:
+                    nxt = min(max(nxt, 0.0), clip_max)
+                u_hat_next[i, k] = nxt
+
+
+@compiled
+def signed_compensation(out, u_hat_next, u_star, r_diag, u_hat, k_sigma, leak, dt, u_hat_max):
+    """``u = u* + û``, ``û_next = clip(û + dt k_σ (R u* − λ û), ±û_max)``, in place (the practical signed variant)."""
+    n, m = u_star.shape
+    for i in range(n):
+        for j in range(m):
+            h = u_hat[i, j]
+            out[i, j] = u_star[i, j] + h
+            nxt = h + dt * (k_sigma * (u_star[i, j] * r_diag[j] - leak * h))
+            u_hat_next[i, j] = min(max(nxt, -u_hat_max), u_hat_max)
+
+
+@compiled
+def _bound_law_into(out, u_star, r_diag, u_hat, sigma, per_channel):
+    """:func:`bound_law` for the team, ``u_hat`` (N, m) per channel or (N, 1)."""
+    n, m = u_star.shape
+    for i in range(n):
+        norm = _norm(u_star, r_diag, i)
+        for j in range(m):
+            mag = abs(u_star[i, j] * r_diag[j]) if per_channel else norm
+            out[i, j] = bound_law(u_star[i, j], u_star[i, j] * r_diag[j], mag, u_hat[i, j if per_channel else 0], sigma)
+
+
+@compiled
+def _bound_rate_into(out, u_star, r_diag, u_hat, sigma, k_sigma, per_channel):
+    """:func:`bound_rate` for the team, into ``out`` shaped like ``u_hat`` ((N, m) per channel or (N, 1))."""
+    for i in range(u_hat.shape[0]):
+        norm = _norm(u_star, r_diag, i)
+        for k in range(u_hat.shape[1]):
+            mag = abs(u_star[i, k] * r_diag[k]) if per_channel else norm
+            out[i, k] = bound_rate(u_hat[i, k], mag, sigma, k_sigma)
+
+
+def compensated_input(u_star: np.ndarray, r_diag: np.ndarray, u_hat: np.ndarray, sigma: float, per_channel: bool = False) -> np.ndarray:
     """Fault-tolerant input of eq. (14) (position) or eq. (22) (attitude), ``(N, m)``.
 
     Parameters
@@ -45,26 +127,25 @@ def compensated_input(
     u_hat : (N,) bound estimate ``û`` (paper), or (N, m) one per input channel
     sigma : ``σ(t) > 0``
     per_channel : apply the law to each input channel as a scalar subsystem
-    magnitude : ``‖R u*‖`` if already computed (see :func:`_magnitude`)
     """
-    Ru = u_star * r_diag
-    mag = _magnitude(Ru, per_channel) if magnitude is None else magnitude
-    u_hat = u_hat if per_channel else u_hat[:, None]
-    return 0.5 * u_star + u_hat**2 / (mag * u_hat + sigma) * Ru
+    u_star = np.ascontiguousarray(u_star, dtype=float)
+    out = np.empty_like(u_star)
+    r_diag, u_hat = np.ascontiguousarray(r_diag, dtype=float), _columns(np.asarray(u_hat, dtype=float))
+    _bound_law_into(out, u_star, r_diag, u_hat, float(sigma), per_channel)
+    return out
 
 
 def estimator_rate(
-    u_star: np.ndarray,
-    r_diag: np.ndarray,
-    u_hat: np.ndarray,
-    sigma: float,
-    k_sigma: float,
-    per_channel: bool = False,
-    magnitude: np.ndarray | None = None,
+    u_star: np.ndarray, r_diag: np.ndarray, u_hat: np.ndarray, sigma: float, k_sigma: float, per_channel: bool = False
 ) -> np.ndarray:
     """``dû/dt`` of eq. (15) (position) or eq. (23) (attitude), shaped like ``u_hat``."""
-    mag = _magnitude(u_star * r_diag, per_channel) if magnitude is None else magnitude
-    return -k_sigma * sigma * u_hat + 2.0 * k_sigma * (mag if per_channel else mag[:, 0])
+    u_hat = np.asarray(u_hat, dtype=float)
+    out = np.empty(_columns(u_hat).shape)
+    _bound_rate_into(
+        out, np.ascontiguousarray(u_star, dtype=float), np.ascontiguousarray(r_diag, dtype=float), _columns(u_hat),
+        float(sigma), float(k_sigma), per_channel,
+    )  # fmt: skip
+    return out.reshape(u_hat.shape)
 
 
 @dataclass(frozen=True)
@@ -124,7 +205,6 @@ class Compensator:
         if self.config.signed:
             return self._signed_step(u_star, dt)
         c = self.config
-        # compensated_input and estimator_rate (the maths), in one compiled call for the team
         u_star = np.ascontiguousarray(u_star, dtype=float)
         u, u_hat = np.empty_like(u_star), np.empty_like(self.u_hat)
         clip_max = c.u_hat_max if c.mode == "practical" else -1.0  # projection onto [0, û_max] (practical) or none

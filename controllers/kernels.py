@@ -1,15 +1,20 @@
-"""Compiled per-step kernels of the rotor-effectiveness pipeline (numba, loops over the team).
+"""Compiled per-step kernels of the estimators (numba, loops over the team), and where every kernel lives.
 
 The controller runs these at every attitude step (200 Hz on the paper scenario).  Written as
 batched numpy they are a few dozen tiny array operations each, and on small teams numpy's
 per-call overhead (≈ 1 µs a call) is the whole cost: about 1 ms per step for the estimator
 alone.  Here each is one compiled call whose cost is the arithmetic.
 
-The maths is that of :mod:`.effectiveness` — :func:`measured_outputs`,
-:class:`EffectivenessEstimator` and :class:`FaultDetector` document it and call these
-kernels; the tests there check them against closed-form answers (weighted least squares,
-scipy's rotations).  Compiled on first use and cached on disk (:func:`.jit.compiled`): importing
-this module compiles nothing.  Model-free: data arrays in, data arrays out.
+Here: the measured outputs and the forgetting RLS of :mod:`.effectiveness`, the fault
+detector's flags (:class:`.effectiveness.FaultDetector`) and the exact observer periods of
+:mod:`.observer`.  Each law's kernel lives with the law and is named here too, for the compiled
+chains (:mod:`.formation_kernels`): compensation (14)/(15), (22)/(23) in :mod:`.ftc`, the affine
+policy in :mod:`.policy`, allocation (4) in :mod:`.allocation`, the attitude references and the
+thrust-vector limit in :mod:`.attitude_reference`, angle wrapping in :mod:`.angles`, ``R(Θ) e3``
+and ``W(Θ)`` in :mod:`.kinematics`.  The tests check the kernels against independent formulas
+(``tests/oracles/``) and closed-form answers (weighted least squares, scipy's rotations).
+Compiled on first use and cached on disk (:func:`.jit.compiled`): importing this module compiles
+nothing.  Model-free: data arrays in, data arrays out.
 """
 
 from __future__ import annotations
@@ -18,7 +23,13 @@ import math
 
 import numpy as np
 
+from .allocation import allocate_into
+from .angles import near, wrap
+from .attitude_reference import exact_reference_of, limit_thrust_of, paper_reference_of
+from .ftc import bound_compensation, bound_law, bound_rate, signed_compensation
 from .jit import compiled
+from .kinematics import body_rate_of, thrust_axis_of
+from .policy import affine_policy
 
 __all__ = [
     "as_float64",
@@ -28,43 +39,26 @@ __all__ = [
     "observer_dense_step",
     "observer_factored_step",
     "observer_factored_advance",
+    # the laws' kernels, defined with their laws
     "bound_compensation",
+    "bound_law",
+    "bound_rate",
     "signed_compensation",
     "affine_policy",
     "allocate_into",
+    "exact_reference_of",
+    "paper_reference_of",
+    "limit_thrust_of",
+    "near",
+    "wrap",
+    "body_rate_of",
+    "thrust_axis_of",
 ]
 
 
 def as_float64(a) -> np.ndarray:
     """``a`` as a float64 array for the kernels, without a copy when it is one (any strides: they index, they do not copy)."""
     return a if type(a) is np.ndarray and a.dtype == np.float64 else np.asarray(a, dtype=float)
-
-
-@compiled
-def _thrust_axis_z_dot(ax, ay, az, phi, theta, psi):
-    """``a · R(Θ) e3`` for ZYX Euler angles (:func:`.effectiveness.thrust_axis`)."""
-    sf, cf = math.sin(phi), math.cos(phi)
-    st, ct = math.sin(theta), math.cos(theta)
-    ss, cs = math.sin(psi), math.cos(psi)
-    return ax * (cf * st * cs + sf * ss) + ay * (cf * st * ss - sf * cs) + az * (cf * ct)
-
-
-@compiled
-def _body_rate(phi, theta, dphi, dtheta, dpsi):
-    """``ω = W(Θ) dΘ`` (:func:`.effectiveness.euler_rate_matrix`)."""
-    sf, cf = math.sin(phi), math.cos(phi)
-    st, ct = math.sin(theta), math.cos(theta)
-    return dphi - st * dpsi, cf * dtheta + sf * ct * dpsi, -sf * dtheta + cf * ct * dpsi
-
-
-@compiled
-def _wrap(a):
-    """Angle wrapped to ``[−π, π)``, as ``np.mod(a + π, 2π) − π``."""
-    two_pi = 2.0 * math.pi
-    r = a + math.pi
-    if r < 0.0 or r >= two_pi:  # within [0, 2π) the floor-mod returns it unchanged: skip it
-        r = r % two_pi  # Python's (and numba's) float % has the sign of the divisor, as np.mod
-    return r - math.pi
 
 
 @compiled
@@ -80,12 +74,13 @@ def measured_outputs_into(out, rate_weight, v_prev, v, euler_prev, euler, rate_p
         ax = (v[i, 0] - v_prev[i, 0]) / dt
         ay = (v[i, 1] - v_prev[i, 1]) / dt
         az = (v[i, 2] - v_prev[i, 2]) / dt + gravity
-        mid0 = euler_prev[i, 0] + 0.5 * _wrap(euler[i, 0] - euler_prev[i, 0])
-        mid1 = euler_prev[i, 1] + 0.5 * _wrap(euler[i, 1] - euler_prev[i, 1])
-        mid2 = euler_prev[i, 2] + 0.5 * _wrap(euler[i, 2] - euler_prev[i, 2])
-        out[i, 0] = _thrust_axis_z_dot(ax, ay, az, mid0, mid1, mid2)
-        px, py, pz = _body_rate(euler_prev[i, 0], euler_prev[i, 1], rate_prev[i, 0], rate_prev[i, 1], rate_prev[i, 2])
-        wx, wy, wz = _body_rate(euler[i, 0], euler[i, 1], rate[i, 0], rate[i, 1], rate[i, 2])
+        mid0 = euler_prev[i, 0] + 0.5 * wrap(euler[i, 0] - euler_prev[i, 0])
+        mid1 = euler_prev[i, 1] + 0.5 * wrap(euler[i, 1] - euler_prev[i, 1])
+        mid2 = euler_prev[i, 2] + 0.5 * wrap(euler[i, 2] - euler_prev[i, 2])
+        t0, t1, t2 = thrust_axis_of(mid0, mid1, mid2)
+        out[i, 0] = ax * t0 + ay * t1 + az * t2
+        px, py, pz = body_rate_of(euler_prev[i, 0], euler_prev[i, 1], rate_prev[i, 0], rate_prev[i, 1], rate_prev[i, 2])
+        wx, wy, wz = body_rate_of(euler[i, 0], euler[i, 1], rate[i, 0], rate[i, 1], rate[i, 2])
         out[i, 1] = (wx - px) / dt
         out[i, 2] = (wy - py) / dt
         out[i, 3] = (wz - pz) / dt
@@ -341,82 +336,3 @@ def observer_factored_step(indptr, indices, data, leader_map, constant, zeta, le
 def observer_factored_advance(indptr, indices, data, leader_map, constant, zeta, leader):
     """:func:`observer_factored_step` written into ``zeta`` itself (every row reads the shifted copy)."""
     _factored_rows(indptr, indices, data, leader_map, constant, _shifted(zeta, leader), leader, zeta)
-
-
-# --------------------------------------------------------------------------- compensation (14)/(15), (22)/(23)
-
-
-@compiled
-def bound_compensation(out, u_hat_next, u_star, r_diag, u_hat, sigma, k_sigma, dt, per_channel, clip_max):
-    """Law (14)/(22) and one forward-Euler step of estimator (15)/(23), in place.
-
-    ``u = ½ u* + û² R u* / (‖R u*‖ û + σ)``, ``û_next = û + dt (−k_σ σ û + 2 k_σ ‖R u*‖)``,
-    with ``‖·‖`` the 2-norm over the channels, or each channel's magnitude when ``per_channel``
-    (``u_hat`` is then ``(N, m)``, else ``(N, 1)``).  ``û_next`` is projected onto ``[0, clip_max]``
-    when ``clip_max ≥ 0`` (practical mode); pass ``clip_max < 0`` for the paper's unprojected law.
-    """
-    n, m = u_star.shape
-    for i in range(n):
-        norm2 = 0.0
-        for j in range(m):
-            ru = u_star[i, j] * r_diag[j]
-            norm2 += ru * ru
-        for j in range(m):
-            ru = u_star[i, j] * r_diag[j]
-            mag = abs(ru) if per_channel else math.sqrt(norm2)
-            k = j if per_channel else 0
-            h = u_hat[i, k]
-            out[i, j] = 0.5 * u_star[i, j] + h * h / (mag * h + sigma) * ru
-            if per_channel or j == 0:
-                nxt = h + dt * (-k_sigma * sigma * h + 2.0 * k_sigma * mag)
-                if clip_max >= 0.0:
-                    nxt = min(max(nxt, 0.0), clip_max)
-                u_hat_next[i, k] = nxt
-
-
-@compiled
-def signed_compensation(out, u_hat_next, u_star, r_diag, u_hat, k_sigma, leak, dt, u_hat_max):
-    """``u = u* + û``, ``û_next = clip(û + dt k_σ (R u* − λ û), ±û_max)``, in place (the practical signed variant)."""
-    n, m = u_star.shape
-    for i in range(n):
-        for j in range(m):
-            h = u_hat[i, j]
-            out[i, j] = u_star[i, j] + h
-            nxt = h + dt * (k_sigma * (u_star[i, j] * r_diag[j] - leak * h))
-            u_hat_next[i, j] = min(max(nxt, -u_hat_max), u_hat_max)
-
-
-# --------------------------------------------------------------------------- policies and allocation
-
-
-@compiled
-def affine_policy(out, X, lin, const):
-    """``u_i = X_iᵀ L_i + c_i`` for the team, in place: ``X`` (N, n), ``lin`` (N, n, m), ``const`` (N, m)."""
-    n_quads, n = X.shape
-    m = const.shape[1]
-    if m == 3:  # the position and attitude policies: three sums side by side, each in the same order as below
-        for i in range(n_quads):
-            a0 = a1 = a2 = 0.0
-            for k in range(n):
-                x = X[i, k]
-                a0 += x * lin[i, k, 0]
-                a1 += x * lin[i, k, 1]
-                a2 += x * lin[i, k, 2]
-            out[i, 0] = a0 + const[i, 0]
-            out[i, 1] = a1 + const[i, 1]
-            out[i, 2] = a2 + const[i, 2]
-        return
-    for i in range(n_quads):
-        for j in range(m):
-            acc = 0.0
-            for k in range(n):
-                acc += X[i, k] * lin[i, k, j]
-            out[i, j] = acc + const[i, j]
-
-
-@compiled
-def allocate_into(out, u_tau, u_z, g_inv):
-    """Rotor commands ``ω̄² = G⁻¹ [u_τ; u_z]`` for the team, eq. (4), in place."""
-    for i in range(u_tau.shape[0]):
-        for r in range(4):
-            out[i, r] = g_inv[r, 0] * u_tau[i, 0] + g_inv[r, 1] * u_tau[i, 1] + g_inv[r, 2] * u_tau[i, 2] + g_inv[r, 3] * u_z[i]

@@ -10,7 +10,32 @@ from __future__ import annotations
 import numpy as np
 
 from .bases import PolynomialBasis
-from .kernels import affine_policy
+from .jit import compiled
+
+
+@compiled
+def affine_policy(out, X, lin, const):
+    """``u_i = X_iᵀ L_i + c_i`` for the team, in place: ``X`` (N, n), ``lin`` (N, n, m), ``const`` (N, m)."""
+    n_quads, n = X.shape
+    m = const.shape[1]
+    if m == 3:  # the position and attitude policies: three sums side by side, each in the same order as below
+        for i in range(n_quads):
+            a0 = a1 = a2 = 0.0
+            for k in range(n):
+                x = X[i, k]
+                a0 += x * lin[i, k, 0]
+                a1 += x * lin[i, k, 1]
+                a2 += x * lin[i, k, 2]
+            out[i, 0] = a0 + const[i, 0]
+            out[i, 1] = a1 + const[i, 1]
+            out[i, 2] = a2 + const[i, 2]
+        return
+    for i in range(n_quads):
+        for j in range(m):
+            acc = 0.0
+            for k in range(n):
+                acc += X[i, k] * lin[i, k, j]
+            out[i, j] = acc + const[i, j]
 
 
 class PolynomialPolicy:

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .angles import angles_near  # noqa: F401  (the tracking error takes Θ within ±π of Θ_r)
+
 #: Names of the 12 augmented-state components, in order (for reports).
 POSITION_STATE = ("p_x", "p_y", "p_z", "v_x", "v_y", "v_z", "pr_x", "pr_y", "pr_z", "vr_x", "vr_y", "vr_z")
 ATTITUDE_STATE = ("phi", "theta", "psi", "dphi", "dtheta", "dpsi", "phi_r", "theta_r", "psi_r", "dphi_r", "dtheta_r", "dpsi_r")
@@ -21,14 +23,6 @@ def error_matrix() -> np.ndarray:
     C[:, 0:3] = np.eye(3)
     C[:, 6:9] = -np.eye(3)
     return C
-
-
-def angles_near(angles: np.ndarray, reference: np.ndarray) -> np.ndarray:
-    """``reference + wrap(angles − reference)``: the same attitude, within ±π of its reference.
-
-    A measured ψ in (−π, π] against ψ_r = 3.1 rad would otherwise look 2π away.
-    """
-    return reference + (angles - reference + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def error_coordinates() -> np.ndarray:

@@ -498,3 +498,26 @@ def test_yaw_error_is_wrapped():
     # far from the branch cut nothing changes
     angles = np.array([[0.1, -0.2, 0.3]])
     np.testing.assert_allclose(angles_near(angles, np.zeros((1, 3))), angles, atol=1e-15)
+
+
+def test_attitude_references_and_the_tilt_limit_are_their_oracles_bit_for_bit():
+    """The compiled references (17)/E13 and the thrust-vector limit against numpy's: the same
+    expressions in the same order, with the same libm, so the same bits."""
+    from oracles import laws
+    from quadsim.controllers.attitude_reference import limit_thrust_vector
+
+    rng = np.random.default_rng(5)
+    u_p = rng.normal(0, 3, (500, 3))
+    u_p[:, 2] = rng.uniform(-2, 15, 500)
+    yaw, euler = rng.uniform(-3, 3, 500), rng.uniform(-0.7, 0.7, (500, 3))
+    for got, want in ((exact_attitude_reference(u_p, yaw), laws.exact_attitude_reference(u_p, yaw)),
+                      (paper_attitude_reference(u_p, euler), laws.paper_attitude_reference(u_p, euler))):  # fmt: skip
+        np.testing.assert_array_equal(np.stack(got), np.stack(want))
+    got, limited = limit_thrust_vector(u_p, 0.6, 2.0, 14.0)
+    want, want_limited = laws.limit_thrust_vector(u_p, 0.6, 2.0, 14.0)
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(limited, want_limited)
+    assert 0 < limited.sum() < 500
+    inside = u_p[~limited]
+    same, none = limit_thrust_vector(inside, 0.6, 2.0, 14.0)
+    assert same is inside and not none.any()  # inside the limits the input itself comes back

@@ -1,15 +1,17 @@
-"""The compiled per-step kernels against the numpy formulas they replace (and scipy).
+"""The compiled per-step kernels against independent numpy formulas (``tests/oracles``) and scipy.
 
-quadsim.sim.kernels and quadsim.controllers.kernels are numba loops over the team; the
-numpy versions (general shapes) remain for offline use, so each kernel is checked against
-that path on random inputs.  Tolerance: both evaluate the same closed-form expressions in
-float64, in possibly different operation order, so they agree to a few ulps (1e-13 here).
+quadsim.sim.kernels and the controllers' kernels are numba loops over the team, and the public
+array functions are thin wrappers around them; each is checked against its oracle on random
+inputs.  Tolerance: where both evaluate the same closed-form expressions in float64, in possibly
+different operation order, they agree to a few ulps (1e-13 here); a linear solve instead of the
+closed form agrees to its backward error times the condition number.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from oracles import laws
 from quadsim.controllers.effectiveness import euler_rate_matrix, measured_outputs
 from quadsim.controllers.kernels import measured_outputs_into
 from scipy.spatial.transform import Rotation
@@ -24,19 +26,21 @@ RNG = np.random.default_rng(11)
 def test_quat_to_euler_kernel_matches_scipy_and_the_numpy_path():
     quat_xyzw = Rotation.random(64, random_state=3).as_quat()
     quat = quat_xyzw[:, [3, 0, 1, 2]]
-    fast = quat_to_euler(quat)  # (N, 4): the kernel
-    general = quat_to_euler(quat[None])[0]  # (1, N, 4): the numpy path
-    np.testing.assert_allclose(fast, general, atol=1e-13)
+    fast = quat_to_euler(quat)
+    np.testing.assert_allclose(fast, laws.quat_to_euler(quat), atol=1e-13)
+    np.testing.assert_array_equal(quat_to_euler(quat[None])[0], fast)  # any leading shape, the same kernel
     ref = Rotation.from_quat(quat_xyzw).as_euler("ZYX")[:, ::-1]
     np.testing.assert_allclose(fast, ref, atol=1e-12)
 
 
-def test_body_rates_kernel_matches_the_numpy_path_and_inverts_W():
+def test_body_rates_kernel_matches_the_linear_solve_and_inverts_W():
+    """The closed form against LU on ``W`` (backward stable: error ≲ 16 eps cond(W) |dΘ|, cond W ≲ 2/cos² θ)."""
     euler = RNG.uniform([-1.2, -1.2, -np.pi], [1.2, 1.2, np.pi], (40, 3))
     omega = RNG.normal(0, 2, (40, 3))
     fast = body_rates_to_euler_rates(euler, omega)
-    general = body_rates_to_euler_rates(euler[None], omega[None])[0]
-    np.testing.assert_allclose(fast, general, atol=1e-13)
+    tol = 16 * np.finfo(float).eps * 2 / np.cos(euler[:, 1:2]) ** 2 * np.abs(fast).max(axis=1, keepdims=True)
+    assert np.all(np.abs(fast - laws.body_rates_to_euler_rates(euler, omega)) <= tol)
+    np.testing.assert_array_equal(body_rates_to_euler_rates(euler[None], omega[None])[0], fast)
     np.testing.assert_allclose(np.einsum("nij,nj->ni", euler_rate_matrix(euler), fast), omega, atol=1e-12)
 
 
@@ -92,7 +96,7 @@ def test_measured_outputs_kernel_matches_the_numpy_function_and_the_rate_weight(
     ],
 )
 def test_compensator_step_is_laws_14_15_and_the_signed_variant(config):
-    """Compensator.step (one compiled call) against compensated_input and estimator_rate (numpy, eqs (14)/(15))."""
+    """Compensator.step (one compiled call) against eqs (14)/(15) in numpy (the oracles), and the public law functions too."""
     from quadsim.controllers.ftc import Compensator, CompensatorConfig, compensated_input, estimator_rate
 
     cfg = CompensatorConfig(**config)
@@ -108,8 +112,11 @@ def test_compensator_step_is_laws_14_15_and_the_signed_variant(config):
             expected_hat = np.clip(before + dt * cfg.k_sigma * (u_star * r - cfg.leak * before), -cfg.u_hat_max, cfg.u_hat_max)
         else:
             sigma = comp.sigma(t)
-            expected_u = compensated_input(u_star, r, before, sigma, cfg.per_channel)
-            expected_hat = before + dt * estimator_rate(u_star, r, before, sigma, cfg.k_sigma, cfg.per_channel)
+            expected_u = laws.compensated_input(u_star, r, before, sigma, cfg.per_channel)
+            rate = laws.estimator_rate(u_star, r, before, sigma, cfg.k_sigma, cfg.per_channel)
+            expected_hat = before + dt * rate
+            np.testing.assert_allclose(compensated_input(u_star, r, before, sigma, cfg.per_channel), expected_u, rtol=1e-13, atol=1e-15)
+            np.testing.assert_allclose(estimator_rate(u_star, r, before, sigma, cfg.k_sigma, cfg.per_channel), rate, rtol=1e-13, atol=1e-15)
             if cfg.mode == "practical":
                 expected_hat = np.clip(expected_hat, 0.0, cfg.u_hat_max)
         np.testing.assert_allclose(u, expected_u, rtol=1e-13, atol=1e-15)
@@ -147,11 +154,11 @@ def test_free_joint_state_kernel_reads_each_joint_and_converts_it():
     free_joints_to_state(*out, qpos, qvel, qpos_adr, qvel_adr)
     q = qpos[qpos_adr[:, None] + np.arange(7)]
     w = qvel[qvel_adr[:, None] + np.arange(6)]
-    euler = quat_to_euler(q[None, :, 3:])[0]  # the numpy path
+    euler = laws.quat_to_euler(q[:, 3:])
     np.testing.assert_array_equal(out[0], q[:, :3])
     np.testing.assert_array_equal(out[1], w[:, :3])
     np.testing.assert_allclose(out[2], euler, atol=1e-13)
-    np.testing.assert_allclose(out[3], body_rates_to_euler_rates(euler[None], w[None, :, 3:])[0], atol=1e-12)
+    np.testing.assert_allclose(out[3], laws.body_rates_to_euler_rates(euler, w[:, 3:]), atol=1e-12)
 
 
 def test_measured_rates_from_the_quaternion_invert_W_and_keep_the_angles():
@@ -238,11 +245,23 @@ def test_screened_free_joints_measures_as_before_and_screens_warnings_and_bounds
     assert screen(qpos, fast, warnings)[0] is False
 
 
-def test_angle_wrap_kernel_is_nps_floor_mod_bit_for_bit():
-    """``_wrap`` skips the floor-mod inside [−π, π): the result must still be np.mod's, to the last bit."""
-    from quadsim.controllers.kernels import _wrap
+def test_angle_wrap_kernels_are_nps_floor_mod_bit_for_bit():
+    """``wrap`` and ``near`` skip the floor-mod inside [0, 2π): the results must still be np.mod's, to the last bit."""
+    from quadsim.controllers.angles import angles_near, near, wrap, wrap_angles
 
-    a = np.concatenate([RNG.uniform(-20, 20, 2000), [-np.pi, np.pi, 3 * np.pi, -3 * np.pi, 0.0, np.nextafter(np.pi, 0), 1e-300]])
-    want = np.mod(a + np.pi, 2 * np.pi) - np.pi
-    got = np.array([_wrap(x) for x in a])
-    np.testing.assert_array_equal(got, want)
+    a = np.concatenate([RNG.uniform(-20, 20, 1995), [-np.pi, np.pi, 3 * np.pi, -3 * np.pi, 0.0, np.nextafter(np.pi, 0), 1e-300]])
+    np.testing.assert_array_equal(np.array([wrap(x) for x in a]), laws.wrap(a))
+    np.testing.assert_array_equal(wrap_angles(a.reshape(-1, 7)), laws.wrap(a).reshape(-1, 7))
+    ref = RNG.uniform(-4, 4, a.shape)
+    np.testing.assert_array_equal(np.array([near(x, r) for x, r in zip(a, ref)]), laws.angles_near(a, ref))
+    np.testing.assert_array_equal(angles_near(a.reshape(-1, 7), ref.reshape(-1, 7)), laws.angles_near(a, ref).reshape(-1, 7))
+    np.testing.assert_array_equal(angles_near(a[:3], 0.5), laws.angles_near(a[:3], 0.5))  # a reference that broadcasts
+
+
+def test_thrust_axis_and_W_are_the_oracles():
+    """The compiled ``R(Θ) e3`` and ``W(Θ)`` against numpy's: the same expressions, the same bits."""
+    from quadsim.controllers.kinematics import euler_rate_matrix, thrust_axis
+
+    euler = RNG.uniform(-np.pi, np.pi, (2, 30, 3))
+    np.testing.assert_array_equal(thrust_axis(euler), laws.thrust_axis(euler))
+    np.testing.assert_array_equal(euler_rate_matrix(euler), laws.euler_rate_matrix(euler))

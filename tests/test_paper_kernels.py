@@ -1,8 +1,8 @@
 """The numba paper plant against the numpy reference, the Coriolis matrix of §7, and the check's one definition.
 
-``PaperPlant(backend="numpy")`` (vectorised numpy, ``np.linalg.solve`` for the exact model)
-is the oracle for ``backend="numba"`` (:mod:`quadsim.sim.plants.paper_kernels`); the numpy
-backend itself is held to physics by ``tests/test_paper_plant.py``.
+``NumpyPaperPlant`` (``tests/oracles/paper_plant.py``: vectorised numpy, ``np.linalg.solve`` for
+the exact model) is the oracle for the plant's kernel (:mod:`quadsim.sim.plants.paper_kernels`);
+both are held to physics by ``tests/test_paper_plant.py``.
 
 Floating-point floor of the comparison.  Both backends evaluate eqs (6)-(8) with the same
 expressions in the same order and the same libm ``sin``/``cos``, and numba contracts no
@@ -29,6 +29,7 @@ import textwrap
 import numba
 import numpy as np
 import pytest
+from oracles.paper_plant import paper_plant
 
 from quadsim.sim.airframe import G_M, Airframe
 from quadsim.sim.faults import Fault, FaultSchedule
@@ -58,7 +59,7 @@ def random_state(rng, n):
 
 def pair(n, model, faults=None, airframe=AIRFRAME):
     """The same plant on both backends: (numpy reference, numba)."""
-    return tuple(PaperPlant(n, airframe, 1e-3, faults=faults, attitude_model=model, backend=b) for b in ("numpy", "numba"))
+    return tuple(paper_plant(n, airframe, 1e-3, faults=faults, attitude_model=model, backend=b) for b in ("numpy", "numba"))
 
 
 def stabilising_commands(meas, k):
@@ -214,14 +215,16 @@ def test_no_writable_cache_folder_still_flies():
         from quadsim.sim.airframe import Airframe
         from quadsim.sim.plants import paper_kernels
         from quadsim.sim.plants.base import TeamState
-        from quadsim.sim.plants.paper_plant import PaperPlant
+        import sys
+        sys.path.insert(0, "tests")
+        from oracles.paper_plant import paper_plant
         af = Airframe.from_mjcf("models/paper_quad/paper_quad.xml")
         rng = np.random.default_rng(1)
         start = TeamState(*(rng.uniform(-0.3, 0.3, (3, 3)) for _ in range(4)))
         commands = af.hover_command / 4 + rng.uniform(-0.1, 0.1, (3, 4))
         ends = []
         for backend in ("numpy", "numba"):
-            plant = PaperPlant(3, af, 1e-3, attitude_model="exact", backend=backend)
+            plant = paper_plant(3, af, 1e-3, attitude_model="exact", backend=backend)
             plant.reset(start)
             plant.step(commands, 100)
             ends.append(np.concatenate(list(vars(plant.measure()).values()), axis=1))
@@ -261,7 +264,7 @@ def check_cases():
 @pytest.mark.parametrize("backend", ["numba", "numpy"])
 def test_check_is_first_bad_quad(backend):
     """Whatever the fast test first does, check() says exactly what first_bad_quad (D9) says."""
-    plant = PaperPlant(3, AIRFRAME, 1e-3, backend=backend)
+    plant = paper_plant(3, AIRFRAME, 1e-3, backend=backend)
     verdicts = set()
     for x in check_cases():
         state = TeamState(x[:, 0:3], x[:, 3:6], x[:, 6:9], x[:, 9:12])

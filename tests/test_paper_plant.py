@@ -14,6 +14,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from oracles.paper_plant import BACKENDS, paper_plant
 from scipy.integrate import solve_ivp
 
 from quadsim.sim.airframe import G_M, Airframe
@@ -24,7 +25,6 @@ from quadsim.sim.rotations import body_rate_matrix, euler_to_matrix, thrust_dire
 
 AIRFRAME = Airframe.from_mjcf("models/paper_quad/paper_quad.xml")
 MODELS = ("constant", "exact")
-BACKENDS = ("numba", "numpy")
 E3 = np.array([0.0, 0.0, 1.0])
 
 
@@ -43,7 +43,7 @@ def at_rest(n, euler=None):
 
 def flown(model, timestep, state, commands, duration, faults=None, backend="numba"):
     """The state after holding ``commands`` for ``duration`` seconds from ``state``."""
-    plant = PaperPlant(state.n_quads, AIRFRAME, timestep, faults=faults, attitude_model=model, backend=backend)
+    plant = paper_plant(state.n_quads, AIRFRAME, timestep, faults=faults, attitude_model=model, backend=backend)
     plant.reset(state)
     plant.step(commands, int(round(duration / timestep)))
     return plant.measure()
@@ -75,7 +75,7 @@ def test_unknown_attitude_model_is_refused():
 
 def test_unknown_backend_is_refused():
     with pytest.raises(ValueError, match="numba.*numpy"):
-        PaperPlant(1, AIRFRAME, 1e-3, backend="jax")
+        paper_plant(1, AIRFRAME, 1e-3, backend="jax")
 
 
 @pytest.mark.parametrize("model", MODELS)
@@ -292,7 +292,7 @@ def test_measure_returns_copies():
 def test_check_flags_the_bad_quadrotor(backend):
     """A non-finite position propagates silently; check() names the quad and the time."""
     state = at_rest(4)
-    plant = PaperPlant(4, AIRFRAME, 1e-3, backend=backend)
+    plant = paper_plant(4, AIRFRAME, 1e-3, backend=backend)
     plant.reset(state)
     assert plant.check() is None
     state.p[2, 0] = np.nan

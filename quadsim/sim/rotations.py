@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from quadsim.controllers.effectiveness import euler_rate_matrix as body_rate_matrix
-from quadsim.controllers.effectiveness import thrust_axis as thrust_direction
+from quadsim.controllers.kinematics import euler_rate_matrix as body_rate_matrix
+from quadsim.controllers.kinematics import thrust_axis as thrust_direction
 from quadsim.sim.kernels import body_rates_to_euler_rates_into, quat_to_euler_into
 
 # W(Θ) (ω_body = W(Θ) dΘ) and R(Θ) e3 (the thrust direction of (5) and (17)) are the controllers'
@@ -49,20 +49,12 @@ def euler_to_matrix(euler: np.ndarray) -> np.ndarray:
 def quat_to_euler(quat: np.ndarray) -> np.ndarray:
     """ZYX Euler angles ``[φ, θ, ψ]`` of unit quaternions ``[w, x, y, z]``, shape ``(..., 3)``.
 
-    The pitch is clipped to ``[-π/2, π/2]``; at ``|θ| = π/2`` the ZYX chart is singular.
+    The pitch is clipped to ``[-π/2, π/2]``; at ``|θ| = π/2`` the ZYX chart is singular.  One
+    compiled call (:func:`quadsim.sim.kernels.quat_to_euler_into`) for any leading shape.
     """
-    q = np.asarray(quat, dtype=float)
-    if q.ndim == 2:  # the per-step case, (N, 4): one compiled call
-        out = np.empty((q.shape[0], 3))
-        quat_to_euler_into(out, np.ascontiguousarray(q))
-        return out
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    yy = y * y
+    q = np.ascontiguousarray(quat, dtype=float)
     out = np.empty(q.shape[:-1] + (3,))
-    out[..., 0] = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + yy))
-    s = 2.0 * (w * y - z * x)
-    out[..., 1] = np.arcsin(np.minimum(np.maximum(s, -1.0), 1.0))
-    out[..., 2] = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (yy + z * z))
+    quat_to_euler_into(out.reshape(-1, 3), q.reshape(-1, 4))
     return out
 
 
@@ -85,24 +77,17 @@ def euler_to_quat(euler: np.ndarray) -> np.ndarray:
 
 
 def body_rates_to_euler_rates(euler: np.ndarray, omega_body: np.ndarray) -> np.ndarray:
-    """Euler-angle rates ``dΘ = W(Θ)⁻¹ ω_body``, shape ``(..., 3)``.
+    """Euler-angle rates ``dΘ = W(Θ)⁻¹ ω_body``, shape ``(..., 3)`` (the two arguments broadcast).
 
-    Written out in closed form (no matrix inverse), singular at ``cos θ = 0``.
+    In closed form (no matrix inverse), singular at ``cos θ = 0``: one compiled call
+    (:func:`quadsim.sim.kernels.body_rates_to_euler_rates_into`) for any leading shape.
     """
     euler = np.asarray(euler, dtype=float)
     w = np.asarray(omega_body, dtype=float)
-    if euler.ndim == 2 and w.shape == euler.shape:  # the per-step case, (N, 3): one compiled call
-        out = np.empty(w.shape)
-        body_rates_to_euler_rates_into(out, np.ascontiguousarray(euler), np.ascontiguousarray(w))
-        return out
-    sf, cf = np.sin(euler[..., 0]), np.cos(euler[..., 0])
-    ct = np.cos(euler[..., 1])
-    q, r = w[..., 1], w[..., 2]
-    a = sf * q + cf * r  # ψ̇ cos θ
+    if euler.shape != w.shape:
+        euler, w = np.broadcast_arrays(euler, w)
     out = np.empty(w.shape)
-    out[..., 2] = a / ct
-    out[..., 0] = w[..., 0] + np.sin(euler[..., 1]) * out[..., 2]
-    out[..., 1] = cf * q - sf * r
+    body_rates_to_euler_rates_into(out.reshape(-1, 3), np.ascontiguousarray(euler).reshape(-1, 3), np.ascontiguousarray(w).reshape(-1, 3))
     return out
 
 

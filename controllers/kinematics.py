@@ -1,0 +1,97 @@
+"""ZYX Euler-angle kinematics, the one definition: ``R(Θ) e3`` and ``W(Θ)`` (docs/paper-notes.md §3).
+
+``Θ = [φ, θ, ψ]``, ``R = Rz(ψ) Ry(θ) Rx(φ)`` maps body to world; ``ω_body = W(Θ) dΘ``.  The
+compiled scalar kernels (:func:`thrust_axis_of`, :func:`body_rate_of`) are the formulas; the
+compiled chains call them, and :func:`thrust_axis` and :func:`euler_rate_matrix` are their array
+forms (any leading shape).  The simulator's rotations (:mod:`quadsim.sim.rotations`) use these
+too: one definition on both sides of the model-free boundary, which only forbids the
+controllers from importing the simulator.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .jit import compiled
+
+__all__ = ["thrust_axis_of", "body_rate_of", "thrust_axis", "euler_rate_matrix"]
+
+
+@compiled
+def thrust_axis_of(phi, theta, psi):
+    """``R(Θ) e3 = [cφ sθ cψ + sφ sψ, cφ sθ sψ − sφ cψ, cφ cθ]``, a 3-tuple."""
+    sf, cf = math.sin(phi), math.cos(phi)
+    st, ct = math.sin(theta), math.cos(theta)
+    ss, cs = math.sin(psi), math.cos(psi)
+    return cf * st * cs + sf * ss, cf * st * ss - sf * cs, cf * ct
+
+
+@compiled
+def body_rate_of(phi, theta, dphi, dtheta, dpsi):
+    """``ω = W(Θ) dΘ = [φ̇ − sθ ψ̇, cφ θ̇ + sφ cθ ψ̇, −sφ θ̇ + cφ cθ ψ̇]``, a 3-tuple."""
+    sf, cf = math.sin(phi), math.cos(phi)
+    st, ct = math.sin(theta), math.cos(theta)
+    return dphi - st * dpsi, cf * dtheta + sf * ct * dpsi, -sf * dtheta + cf * ct * dpsi
+
+
+@compiled
+def _thrust_axis_into(out, euler):
+    """:func:`thrust_axis_of` of each row of ``euler`` (M, 3), into ``out`` (M, 3)."""
+    for i in range(euler.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = thrust_axis_of(euler[i, 0], euler[i, 1], euler[i, 2])
+
+
+@compiled
+def _euler_rate_matrix_into(out, euler):
+    """``W(Θ)`` of each row of ``euler`` (M, 3), into ``out`` (M, 3, 3)."""
+    for i in range(euler.shape[0]):
+        sf, cf = math.sin(euler[i, 0]), math.cos(euler[i, 0])
+        st, ct = math.sin(euler[i, 1]), math.cos(euler[i, 1])
+        out[i, 0, 0], out[i, 0, 1], out[i, 0, 2] = 1.0, 0.0, -st
+        out[i, 1, 0], out[i, 1, 1], out[i, 1, 2] = 0.0, cf, sf * ct
+        out[i, 2, 0], out[i, 2, 1], out[i, 2, 2] = 0.0, -sf, cf * ct
+
+
+def _rows(euler) -> np.ndarray:
+    """``euler`` (..., 3) as a C-contiguous float64 (M, 3) array."""
+    return np.ascontiguousarray(euler, dtype=float).reshape(-1, 3)
+
+
+def thrust_axis(euler) -> np.ndarray:
+    """Body thrust axis in the world frame, ``R(Θ) e3``, for ZYX Euler angles.
+
+    Parameters
+    ----------
+    euler : (..., 3) array
+        ``[φ, θ, ψ]`` [rad].
+
+    Returns
+    -------
+    (..., 3) array
+        ``[cφ sθ cψ + sφ sψ, cφ sθ sψ − sφ cψ, cφ cθ]``.
+    """
+    shape = np.shape(euler)
+    out = np.empty(shape)
+    _thrust_axis_into(out.reshape(-1, 3), _rows(euler))
+    return out
+
+
+def euler_rate_matrix(euler) -> np.ndarray:
+    """Kinematic matrix ``W(Θ)`` with ``ω_body = W(Θ) dΘ/dt`` for ZYX Euler angles.
+
+    Parameters
+    ----------
+    euler : (..., 3) array
+        ``Θ = [φ, θ, ψ]`` (roll, pitch, yaw) [rad], ``R = Rz(ψ) Ry(θ) Rx(φ)``.
+
+    Returns
+    -------
+    (..., 3, 3) array
+        ``W = [[1, 0, −sθ], [0, cφ, sφ cθ], [0, −sφ, cφ cθ]]`` (it does not depend on ψ).
+    """
+    shape = np.shape(euler)
+    out = np.empty(shape[:-1] + (3, 3))
+    _euler_rate_matrix_into(out.reshape(-1, 3, 3), _rows(euler))
+    return out
