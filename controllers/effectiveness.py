@@ -33,6 +33,7 @@ from .kernels import detector_update, rls_update
 from .kinematics import euler_rate_matrix, thrust_axis
 
 __all__ = [
+    "STANDARD_GRAVITY",
     "euler_rate_matrix",
     "thrust_axis",
     "measured_outputs",
@@ -42,6 +43,9 @@ __all__ = [
     "FaultDetector",
 ]
 
+
+#: g [m/s²] a flight computer's accelerometer refers to (a physical constant, not a plant parameter)
+STANDARD_GRAVITY = 9.81
 
 # --------------------------------------------------------------------------- outputs
 

@@ -38,6 +38,7 @@ from quadsim.experiments.compare import controller_colour, controller_style
 from quadsim.experiments.sweep import fly_point
 from quadsim.output.atomic import write_json
 from quadsim.output.figures import save  # also selects the Agg backend
+from quadsim.output.metrics import RMS_DELAY_S
 from quadsim.scenario import Scenario, ScenarioError
 from quadsim.sim.airframe import Airframe
 from quadsim.sim.feasibility import lowest_attainable_effectiveness
@@ -46,8 +47,6 @@ if TYPE_CHECKING:
     from quadsim.learning.cache import CacheSettings
 
 DEFAULT_LEVELS = (1.0, 0.9, 0.8, 0.7, 0.6, 0.5, 0.4, 0.3, 0.2, 0.1, 0.05)
-#: the post-fault RMS window of quadsim.metrics starts this long after the fault [s]
-RMS_DELAY_S = 2.0
 #: fault time of a healthy scenario, when its duration leaves room for the RMS window [s]
 DEFAULT_FAULT_TIME_S = 4.0
 

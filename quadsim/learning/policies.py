@@ -11,14 +11,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from quadsim.controllers.allocation import G_M
+from quadsim.controllers.effectiveness import STANDARD_GRAVITY  # noqa: F401  (learn.py and build.py read it here)
 from quadsim.controllers.lqr import tracking_gain
 from quadsim.controllers.policy import PolynomialPolicy
 from quadsim.scenario import Scenario
 from quadsim.sim.airframe import Airframe
 from quadsim.sim.blas_threads import one_blas_thread
-
-#: g [m/s²] a flight computer's accelerometer refers to (a physical constant, not a plant parameter)
-STANDARD_GRAVITY = 9.81
 
 
 @dataclass

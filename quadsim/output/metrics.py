@@ -15,6 +15,9 @@ from quadsim.scenario import Scenario
 from quadsim.sim.feasibility import fault_feasibility
 from quadsim.sim.loop import RunResult
 
+#: The post-fault RMS window starts this long after the first fault and runs to the end [s].
+RMS_DELAY_S = 2.0
+
 
 def formation_error(log: dict[str, np.ndarray]) -> np.ndarray:
     """``‖p_i − p_0 − δ_i‖`` over time, ``(T, N)``."""
@@ -52,7 +55,7 @@ def compute_metrics(scenario: Scenario, result: RunResult) -> dict[str, Any]:
     if t_s is not None:
         k = _sample_before(t, t_s)
         at_fault = err[k] if k is not None else None
-        window = t >= t_s + 2.0 - 1e-9
+        window = t >= t_s + RMS_DELAY_S - 1e-9
         if window.any() and div is None:  # a diverged run has no post-fault RMS: it did not finish
             rms_post = np.sqrt(np.mean(err[window] ** 2, axis=0))
         window = t >= t_s - 1e-9
