@@ -20,7 +20,7 @@ import numpy as np
 from .jit import compiled
 
 __all__ = [
-    "MIN_THRUST", "exact_reference_of", "paper_reference_of", "limit_thrust_of", "exact_attitude_reference",
+    "MIN_THRUST", "exact_reference_of", "paper_reference_of", "limit_thrust_of", "limit_constants", "exact_attitude_reference",
     "paper_attitude_reference", "limit_thrust_vector",
 ]  # fmt: skip
 
@@ -88,6 +88,11 @@ def _limit_into(out, limited, u_p, z_low, z_high, tan_tilt, u_max):
     return any_limited
 
 
+def limit_constants(max_tilt: float, u_min: float, u_max: float) -> tuple[float, float, float, float]:
+    """``(z_low, z_high, tan_tilt, u_max)`` of :func:`limit_thrust_of` for a tilt limit and a collective range."""
+    return float(u_min * np.cos(max_tilt)), float(u_max), float(np.tan(max_tilt)), float(u_max)
+
+
 def _team(u_p) -> np.ndarray:
     return np.ascontiguousarray(u_p, dtype=float)
 
@@ -129,7 +134,6 @@ def limit_thrust_vector(u_p: np.ndarray, max_tilt: float, u_min: float, u_max: f
     """
     team = _team(u_p)
     out, limited = np.empty_like(team), np.empty(team.shape[0], dtype=bool)
-    u_max = float(u_max)
-    if not _limit_into(out, limited, team, float(u_min * np.cos(max_tilt)), u_max, float(np.tan(max_tilt)), u_max):
+    if not _limit_into(out, limited, team, *limit_constants(max_tilt, u_min, u_max)):
         return u_p, limited
     return out, limited

@@ -29,7 +29,7 @@ import numpy as np
 
 from .angles import wrap_angles
 from .identification import InputMapFit, identify_input_map
-from .kernels import detector_update, rls_update
+from .kernels import confidence_into, detector_update, rls_update
 from .kinematics import euler_rate_matrix, thrust_axis
 
 __all__ = [
@@ -77,6 +77,15 @@ def measured_outputs(v_prev, v, euler_prev, euler, rate_prev, rate, dt: float, g
     -------
     (N, 4) array
         ``[f, ω̇_x, ω̇_y, ω̇_z]`` for the interval ``(k−1, k]``.
+
+    Notes
+    -----
+    The batched form over whole recordings, any leading shape, that feeds the identification
+    (:func:`.identification.identify_input_map`); the controller's per-step form is the kernel
+    :func:`.kernels.measured_outputs_into`.  They are the same expressions but for the order of
+    the specific force's three products (``np.einsum`` here adds the first and the last first),
+    so they agree to an ulp (``tests/test_kernels.py``); as a wrapper of the kernel this function
+    would move the identified map, and with it every ``realloc`` flight, by round-off.
     """
     if not dt > 0:
         raise ValueError(f"dt must be positive, got {dt!r}")
@@ -265,8 +274,9 @@ class EffectivenessEstimator:
         shows ``≈ sqrt(p_max/(1 + λ))``.  Shortly after :meth:`reset` (fewer than ~T_f/dt
         samples) it underestimates by up to √2.
         """
-        scale = np.maximum(self.resid_var, 1.0)[:, None]
-        return np.sqrt(np.einsum("nii->ni", self.P) * scale / (1.0 + self.lam))
+        out = np.empty((self.n, 4))
+        confidence_into(out, self.P, self.resid_var, self.lam)
+        return out
 
 
 # --------------------------------------------------------------------------- detection

@@ -36,6 +36,8 @@ __all__ = [
     "measured_outputs_into",
     "rls_update",
     "detector_update",
+    "confidence_of",
+    "confidence_into",
     "observer_dense_step",
     "observer_factored_step",
     "observer_factored_advance",
@@ -217,6 +219,20 @@ def rls_update(rho, P, resid_var, Bw, cw, sigma, y, u, weight, samples, lam, rho
         resid_var[q] = (1.0 - ew) * resid_var[q] + ew * (nis / 4.0)
         for j in range(4):
             rho[q, j] = min(max(rho[q, j], rho_min), rho_max)
+
+
+@compiled
+def confidence_of(p_jj, resid_var, lam):
+    """Standard error of one ρ̂_j, ``sqrt(P_jj max(σ̂², 1) / (1 + λ))`` (:attr:`.EffectivenessEstimator.confidence`)."""
+    return math.sqrt(p_jj * max(resid_var, 1.0) / (1.0 + lam))
+
+
+@compiled
+def confidence_into(out, P, resid_var, lam):
+    """:func:`confidence_of` of every quadrotor and rotor, ``(N, 4)``, in place."""
+    for i in range(P.shape[0]):
+        for j in range(4):
+            out[i, j] = confidence_of(P[i, j, j], resid_var[i], lam)
 
 
 @compiled

@@ -16,7 +16,7 @@ import numpy as np
 
 from .jit import compiled
 
-__all__ = ["thrust_axis_of", "body_rate_of", "thrust_axis", "euler_rate_matrix"]
+__all__ = ["thrust_axis_of", "body_rate_of", "thrust_axis", "euler_rate_matrix", "body_rates"]
 
 
 @compiled
@@ -52,6 +52,13 @@ def _euler_rate_matrix_into(out, euler):
         out[i, 0, 0], out[i, 0, 1], out[i, 0, 2] = 1.0, 0.0, -st
         out[i, 1, 0], out[i, 1, 1], out[i, 1, 2] = 0.0, cf, sf * ct
         out[i, 2, 0], out[i, 2, 1], out[i, 2, 2] = 0.0, -sf, cf * ct
+
+
+@compiled
+def _body_rates_into(out, euler, euler_rate):
+    """:func:`body_rate_of` of each row of ``euler``, ``euler_rate`` (M, 3), into ``out`` (M, 3)."""
+    for i in range(euler.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = body_rate_of(euler[i, 0], euler[i, 1], euler_rate[i, 0], euler_rate[i, 1], euler_rate[i, 2])
 
 
 def _rows(euler) -> np.ndarray:
@@ -94,4 +101,14 @@ def euler_rate_matrix(euler) -> np.ndarray:
     shape = np.shape(euler)
     out = np.empty(shape[:-1] + (3, 3))
     _euler_rate_matrix_into(out.reshape(-1, 3, 3), _rows(euler))
+    return out
+
+
+def body_rates(euler, euler_rate) -> np.ndarray:
+    """Body rates ``ω_body = W(Θ) dΘ``, shape ``(..., 3)`` (the two arguments broadcast)."""
+    euler, euler_rate = np.asarray(euler, dtype=float), np.asarray(euler_rate, dtype=float)
+    if euler.shape != euler_rate.shape:
+        euler, euler_rate = np.broadcast_arrays(euler, euler_rate)
+    out = np.empty(euler.shape)
+    _body_rates_into(out.reshape(-1, 3), _rows(euler), _rows(euler_rate))
     return out

@@ -265,3 +265,12 @@ def test_thrust_axis_and_W_are_the_oracles():
     euler = RNG.uniform(-np.pi, np.pi, (2, 30, 3))
     np.testing.assert_array_equal(thrust_axis(euler), laws.thrust_axis(euler))
     np.testing.assert_array_equal(euler_rate_matrix(euler), laws.euler_rate_matrix(euler))
+
+
+def test_body_rates_kernel_is_W_times_the_rates():
+    """``W(Θ) dΘ`` compiled against the oracle's matrix product: one term of each row is zero, so the same bits."""
+    from quadsim.sim.rotations import euler_rates_to_body_rates
+
+    euler, rate = RNG.uniform(-np.pi, np.pi, (3, 20, 3)), RNG.normal(0, 3, (3, 20, 3))
+    want = np.einsum("...ij,...j->...i", laws.euler_rate_matrix(euler), rate)
+    np.testing.assert_array_equal(euler_rates_to_body_rates(euler, rate), want)

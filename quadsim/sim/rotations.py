@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from quadsim.controllers.kinematics import body_rates
 from quadsim.controllers.kinematics import euler_rate_matrix as body_rate_matrix
 from quadsim.controllers.kinematics import thrust_axis as thrust_direction
 from quadsim.sim.kernels import body_rates_to_euler_rates_into, quat_to_euler_into
 
-# W(Θ) (ω_body = W(Θ) dΘ) and R(Θ) e3 (the thrust direction of (5) and (17)) are the controllers'
-# own functions: one definition on both sides of the model-free boundary (which only forbids the
+# W(Θ) (ω_body = W(Θ) dΘ), W(Θ) dΘ and R(Θ) e3 (the thrust direction of (5) and (17)) are the
+# controllers' own functions: one definition on both sides of the model-free boundary (which only forbids the
 # controllers from importing the simulator)
 __all__ = [
     "body_rate_matrix",
@@ -92,5 +93,5 @@ def body_rates_to_euler_rates(euler: np.ndarray, omega_body: np.ndarray) -> np.n
 
 
 def euler_rates_to_body_rates(euler: np.ndarray, euler_rate: np.ndarray) -> np.ndarray:
-    """Body rates ``ω_body = W(Θ) dΘ``, shape ``(..., 3)``."""
-    return np.einsum("...ij,...j->...i", body_rate_matrix(euler), euler_rate)
+    """Body rates ``ω_body = W(Θ) dΘ``, shape ``(..., 3)`` (:func:`quadsim.controllers.kinematics.body_rates`)."""
+    return body_rates(euler, euler_rate)
