@@ -1,12 +1,13 @@
 """Numba kernels of the paper plant: eqs (6)-(8) integrated by RK4 for a whole team, and its sanity test.
 
-:class:`~quadsim.sim.plants.paper_plant.PaperPlant` (``backend="numba"``) calls
-:func:`rk4_advance` once per ``step(commands, n_steps)``: it clips the held rotor commands,
-forms the faulty inputs of eq. (8), and advances every quadrotor ``n_steps`` fixed RK4 steps
-without allocating.  The arithmetic is written in the same order as the numpy reference
-(``PaperPlant(backend="numpy")`` and :func:`quadsim.sim.plants.coriolis.coriolis_force_trig`),
-except the exact model's 3×3 solve (closed form here, LU there), so the two agree to
-round-off (``tests/test_paper_kernels.py`` states the floor).
+:class:`~quadsim.sim.plants.paper_plant.PaperPlant` calls :func:`rk4_advance` once per
+``step(commands, n_steps)``: it clips the held rotor commands, forms the faulty inputs of
+eq. (8), and advances every quadrotor ``n_steps`` fixed RK4 steps without allocating.  This is
+the plant's one implementation of its step; the tests hold it to a numpy oracle of the same
+equations (``tests/oracles/paper_plant.py``, with
+:func:`quadsim.sim.plants.coriolis.coriolis_force_trig`), which agrees to round-off except the
+exact model's 3×3 solve (closed form here, LU there; ``tests/test_paper_kernels.py`` states the
+floor).
 
 Nothing here is compiled at import: each kernel is compiled (or loaded from numba's on-disk
 cache) on its first call, once per process, for the one signature the plant passes
