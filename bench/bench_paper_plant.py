@@ -14,14 +14,17 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 os.environ.setdefault("QUADSIM_CACHE_DIR", str(REPO / ".cache" / "policies"))  # the learned policies the tests share
+sys.path.insert(0, str(REPO / "tests"))  # the numpy plant is the tests' oracle (tests/oracles/paper_plant.py)
 
 import numpy as np  # noqa: E402
 from common import machine  # noqa: E402
+from oracles.paper_plant import paper_plant  # noqa: E402
 
 from quadsim.scenario import load_scenario  # noqa: E402
 from quadsim.sim import build  # noqa: E402
@@ -38,7 +41,7 @@ CONTROLLERS = ("model_based", "ftc", "ftc_practical", "realloc")
 def flying_plant(n: int, model: str, backend: str) -> tuple[PaperPlant, TeamState, np.ndarray]:
     """A plant with N quadrotors, a start tilted and turning, and rotor commands a little off hover."""
     rng = np.random.default_rng(0)
-    plant = PaperPlant(n, AIRFRAME, 1e-3, attitude_model=model, backend=backend)
+    plant = paper_plant(n, AIRFRAME, 1e-3, attitude_model=model, backend=backend)
     start = TeamState(*(rng.uniform(-0.2, 0.2, (n, 3)) for _ in range(4)))
     commands = AIRFRAME.hover_command / 4 * (1.0 + rng.uniform(-1e-3, 1e-3, (n, 4)))
     return plant, start, commands
@@ -92,7 +95,7 @@ def numpy_plants(original):
     def build_plant(*args, **kwargs):
         plant = original(*args, **kwargs)
         if isinstance(plant, PaperPlant):
-            plant = PaperPlant(plant.n_quads, plant.airframe, plant.timestep, plant.faults, plant.attitude_model, backend="numpy")
+            plant = paper_plant(plant.n_quads, plant.airframe, plant.timestep, plant.faults, plant.attitude_model, backend="numpy")
         return plant
 
     return build_plant
