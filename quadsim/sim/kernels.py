@@ -1,9 +1,11 @@
 """Compiled per-step kernels of the simulator (numba): measurement conversion and the sanity test.
 
-Each replaces a dozen tiny numpy calls on ``(N, 3)``/``(N, 4)`` arrays, whose per-call overhead
-(≈ 1 µs) was the whole cost on small teams.  The maths is that of :mod:`quadsim.sim.rotations`
-and :func:`quadsim.sim.plants.base.surely_sane`, which call these for 2-D inputs; the tests
-check the two paths against each other and against scipy.  Compiled on first use and cached on
+Each is one compiled call where numpy would make a dozen tiny calls on ``(N, 3)``/``(N, 4)``
+arrays, whose per-call overhead (≈ 1 µs) is the whole cost on small teams.  They are the one
+implementation of these conversions: :func:`quadsim.sim.rotations.quat_to_euler`,
+:func:`quadsim.sim.rotations.body_rates_to_euler_rates` and
+:func:`quadsim.sim.plants.base.surely_sane` wrap them; the tests check them against numpy
+oracles (``tests/oracles``) and scipy.  Compiled on first use and cached on
 disk (:func:`quadsim.controllers.jit.compiled`): importing this module compiles nothing.
 """
 
