@@ -87,7 +87,12 @@ def test_the_loops_call_tree_is_seen():
     assert names == {
         "quadsim/sim/compiled_loop.py",  # _call_mj_step, the intrinsic
         "controllers/formation_kernels.py",  # formation_step, advance_observer
-        "controllers/kernels.py",  # the chains' building blocks, called from formation_kernels
+        "controllers/kernels.py",  # the estimators' kernels, called from formation_kernels
+        "controllers/ftc.py",  # compensation (14)/(15), (22)/(23)
+        "controllers/policy.py",  # affine_policy
+        "controllers/allocation.py",  # allocate_into, eq. (4)
+        "controllers/angles.py",  # wrap, in the measured outputs
+        "controllers/kinematics.py",  # R(Θ) e3 and W(Θ) dΘ, in the measured outputs
         "quadsim/sim/kernels.py",  # screened_free_joints
         "quadsim/sim/plants/rotor_forces.py",  # _body_wrench_into, _generalized_forces_into
         "quadsim/sim/recorder.py",  # record_row
