@@ -18,12 +18,13 @@ import math
 
 import numpy as np
 
+from .inlined import inlined
 from .jit import compiled
 
 __all__ = ["wrap_shift", "wrap", "near", "wrap_into", "near_into", "wrap_angles", "angles_near"]
 
 
-@compiled
+@inlined
 def wrap_shift(a):
     """``np.mod(a + π, 2π)``, in ``[0, 2π)``.
 
@@ -37,13 +38,13 @@ def wrap_shift(a):
     return r
 
 
-@compiled
+@inlined
 def wrap(a):
     """Angle ``a`` wrapped to ``[−π, π)``: ``np.mod(a + π, 2π) − π``."""
     return wrap_shift(a) - math.pi
 
 
-@compiled
+@inlined
 def near(a, reference):
     """``reference + wrap(a − reference)``, as ``reference + (a − reference + π) % 2π − π`` rounds it."""
     return reference + wrap_shift(a - reference) - math.pi

@@ -17,6 +17,7 @@ import math
 
 import numpy as np
 
+from .inlined import inlined
 from .jit import compiled
 
 __all__ = [
@@ -28,7 +29,7 @@ __all__ = [
 MIN_THRUST = 1e-6
 
 
-@compiled
+@inlined
 def exact_reference_of(ux, uy, uz, yaw):
     """``(u_z, φ_r, θ_r)`` with ``R(φ_r, θ_r, ψ) e3 u_z = u_p`` exactly (E13), for one quadrotor."""
     sy, cy = math.sin(yaw), math.cos(yaw)
@@ -38,7 +39,7 @@ def exact_reference_of(ux, uy, uz, yaw):
     return u_z, phi_r, theta_r
 
 
-@compiled
+@inlined
 def paper_reference_of(ux, uy, uz, phi, theta, psi):
     """``(u_z, φ_r, θ_r)`` exactly as eq. (17) writes them, with the current ``Θ``, for one quadrotor."""
     c = uz / math.cos(theta) / math.cos(phi)
@@ -48,7 +49,7 @@ def paper_reference_of(ux, uy, uz, phi, theta, psi):
     return u_z, phi_r, theta_r
 
 
-@compiled
+@inlined
 def limit_thrust_of(ux, uy, uz, z_low, z_high, tan_tilt, u_max):
     """``(ux, uy, uz, limited)``: one quadrotor's thrust vector within the tilt and thrust limits.
 

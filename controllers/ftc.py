@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .inlined import inlined
 from .jit import compiled
 
 __all__ = [
@@ -32,7 +33,7 @@ __all__ = [
 # --------------------------------------------------------------------------- the laws, one quadrotor and channel
 
 
-@compiled
+@inlined
 def bound_law(u_star, ru, mag, h, sigma):
     """Law (14)/(22) for one input channel: ``½ u* + û² (R u*) / (‖R u*‖ û + σ)``.
 
@@ -41,20 +42,10 @@ def bound_law(u_star, ru, mag, h, sigma):
     return 0.5 * u_star + h * h / (mag * h + sigma) * ru
 
 
-@compiled
+@inlined
 def bound_rate(h, mag, sigma, k_sigma):
     """Estimator (15)/(23): ``dû/dt = −k_σ σ û + 2 k_σ ‖R u*‖``."""
     return -k_sigma * sigma * h + 2.0 * k_sigma * mag
-
-
-@compiled
-def _norm(u_star, r_diag, i):
-    """``‖R u*‖`` of quadrotor ``i``, the 2-norm over its channels."""
-    norm2 = 0.0
-    for c in range(u_star.shape[1]):
-        ru = u_star[i, c] * r_diag[c]
-        norm2 += ru * ru
-    return math.sqrt(norm2)
 
 
 # --------------------------------------------------------------------------- the team, in place
@@ -71,7 +62,11 @@ def bound_compensation(out, u_hat_next, u_star, r_diag, u_hat, sigma, k_sigma, d
     """
     n, m = u_star.shape
     for i in range(n):
-        norm = _norm(u_star, r_diag, i)
+        norm2 = 0.0  # ‖R u*‖², over the channels
+        for j in range(m):
+            ru = u_star[i, j] * r_diag[j]
+            norm2 += ru * ru
+        norm = math.sqrt(norm2)
         for j in range(m):
             mag = abs(u_star[i, j] * r_diag[j]) if per_channel else norm
             k = j if per_channel else 0
@@ -101,7 +96,11 @@ def _bound_law_into(out, u_star, r_diag, u_hat, sigma, per_channel):
     """:func:`bound_law` for the team, ``u_hat`` (N, m) per channel or (N, 1)."""
     n, m = u_star.shape
     for i in range(n):
-        norm = _norm(u_star, r_diag, i)
+        norm2 = 0.0  # ‖R u*‖², over the channels
+        for j in range(m):
+            ru = u_star[i, j] * r_diag[j]
+            norm2 += ru * ru
+        norm = math.sqrt(norm2)
         for j in range(m):
             mag = abs(u_star[i, j] * r_diag[j]) if per_channel else norm
             out[i, j] = bound_law(u_star[i, j], u_star[i, j] * r_diag[j], mag, u_hat[i, j if per_channel else 0], sigma)
@@ -111,7 +110,11 @@ def _bound_law_into(out, u_star, r_diag, u_hat, sigma, per_channel):
 def _bound_rate_into(out, u_star, r_diag, u_hat, sigma, k_sigma, per_channel):
     """:func:`bound_rate` for the team, into ``out`` shaped like ``u_hat`` ((N, m) per channel or (N, 1))."""
     for i in range(u_hat.shape[0]):
-        norm = _norm(u_star, r_diag, i)
+        norm2 = 0.0
+        for j in range(u_star.shape[1]):
+            ru = u_star[i, j] * r_diag[j]
+            norm2 += ru * ru
+        norm = math.sqrt(norm2)
         for k in range(u_hat.shape[1]):
             mag = abs(u_star[i, k] * r_diag[k]) if per_channel else norm
             out[i, k] = bound_rate(u_hat[i, k], mag, sigma, k_sigma)

@@ -27,6 +27,7 @@ from .allocation import allocate_into
 from .angles import near, wrap
 from .attitude_reference import exact_reference_of, limit_thrust_of, paper_reference_of
 from .ftc import bound_compensation, bound_law, bound_rate, signed_compensation
+from .inlined import inlined
 from .jit import compiled
 from .kinematics import body_rate_of, thrust_axis_of
 from .policy import affine_policy
@@ -221,7 +222,7 @@ def rls_update(rho, P, resid_var, Bw, cw, sigma, y, u, weight, samples, lam, rho
             rho[q, j] = min(max(rho[q, j], rho_min), rho_max)
 
 
-@compiled
+@inlined
 def confidence_of(p_jj, resid_var, lam):
     """Standard error of one ρ̂_j, ``sqrt(P_jj max(σ̂², 1) / (1 + λ))`` (:attr:`.EffectivenessEstimator.confidence`)."""
     return math.sqrt(p_jj * max(resid_var, 1.0) / (1.0 + lam))

@@ -14,12 +14,13 @@ import math
 
 import numpy as np
 
+from .inlined import inlined
 from .jit import compiled
 
 __all__ = ["thrust_axis_of", "body_rate_of", "thrust_axis", "euler_rate_matrix", "body_rates"]
 
 
-@compiled
+@inlined
 def thrust_axis_of(phi, theta, psi):
     """``R(Θ) e3 = [cφ sθ cψ + sφ sψ, cφ sθ sψ − sφ cψ, cφ cθ]``, a 3-tuple."""
     sf, cf = math.sin(phi), math.cos(phi)
@@ -28,7 +29,7 @@ def thrust_axis_of(phi, theta, psi):
     return cf * st * cs + sf * ss, cf * st * ss - sf * cs, cf * ct
 
 
-@compiled
+@inlined
 def body_rate_of(phi, theta, dphi, dtheta, dpsi):
     """``ω = W(Θ) dΘ = [φ̇ − sθ ψ̇, cφ θ̇ + sφ cθ ψ̇, −sφ θ̇ + cφ cθ ψ̇]``, a 3-tuple."""
     sf, cf = math.sin(phi), math.cos(phi)
