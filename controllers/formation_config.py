@@ -12,6 +12,7 @@ from typing import Callable
 
 import numpy as np
 
+from .effectiveness import STANDARD_GRAVITY
 from .ftc import CompensatorConfig
 from .policy import PolynomialPolicy
 
@@ -40,7 +41,7 @@ class EffectivenessConfig:
     residual_std: np.ndarray
     rotor_range: tuple[float, float]
     forgetting_time: float = 0.1
-    gravity: float = 9.81
+    gravity: float = STANDARD_GRAVITY
     threshold: float = 0.15
     dwell: float = 0.05
     release_ratio: float = 0.5

@@ -87,8 +87,13 @@ def test_the_loops_call_tree_is_seen():
     assert names == {
         "quadsim/sim/compiled_loop.py",  # _call_mj_step, the intrinsic
         "controllers/formation_kernels.py",  # formation_step, advance_observer
-        "controllers/kernels.py",  # the chains' building blocks, called from formation_kernels
-        "quadsim/sim/kernels.py",  # screened_free_joints
+        "controllers/kernels.py",  # the estimators' kernels, called from formation_kernels
+        "controllers/ftc.py",  # compensation (14)/(15), (22)/(23)
+        "controllers/policy.py",  # affine_policy
+        "controllers/allocation.py",  # allocate_into, eq. (4)
+        "controllers/angles.py",  # wrap, in the measured outputs
+        "controllers/kinematics.py",  # R(Θ) e3 and W(Θ) dΘ, in the measured outputs
+        "quadsim/sim/measure_kernels.py",  # screened_free_joints
         "quadsim/sim/plants/rotor_forces.py",  # body_wrench_into, generalized_forces_into
         "quadsim/sim/recorder.py",  # record_row
     }

@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from quadsim.assembly.policy_set import STANDARD_GRAVITY, PolicySet
+from quadsim.assembly.policy_set import PolicySet
 from quadsim.assembly.spec import RunSpec
+from quadsim.controllers.effectiveness import STANDARD_GRAVITY
 from quadsim.controllers.formation import EffectivenessConfig, FormationConfig, FormationController
 from quadsim.controllers.ftc import CompensatorConfig
 from quadsim.controllers.observer import DistributedObserver

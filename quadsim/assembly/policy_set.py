@@ -14,9 +14,6 @@ import numpy as np
 
 from quadsim.controllers.policy import PolynomialPolicy
 
-#: g [m/s²] a flight computer's accelerometer refers to (a physical constant, not a plant parameter)
-STANDARD_GRAVITY = 9.81
-
 
 @dataclass
 class InputMap:

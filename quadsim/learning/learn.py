@@ -14,10 +14,10 @@ from typing import Any
 import numpy as np
 
 from quadsim.assembly.build import build_run_team
-from quadsim.assembly.policy_set import STANDARD_GRAVITY, InputMap, PolicySet
+from quadsim.assembly.policy_set import InputMap, PolicySet
 from quadsim.assembly.spec import run_spec
 from quadsim.controllers.bases import PolynomialBasis
-from quadsim.controllers.effectiveness import identify_input_map, measured_outputs
+from quadsim.controllers.effectiveness import STANDARD_GRAVITY, identify_input_map, measured_outputs
 from quadsim.controllers.irl import (
     ExcitationError,
     actor_gain,

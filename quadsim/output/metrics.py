@@ -16,7 +16,7 @@ from quadsim.scenario import Scenario
 from quadsim.sim.feasibility import feasibility
 from quadsim.sim.loop import RunResult
 
-#: the post-fault RMS error is taken over [t_s + this, end] [s]: the transient of the fault left out
+#: The post-fault RMS window starts this long after the first fault and runs to the end [s].
 RMS_DELAY_S = 2.0
 
 

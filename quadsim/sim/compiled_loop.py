@@ -98,7 +98,7 @@ def _fly(io, stop, screen, resume, times, leaders, log, truth, mj_step, physics,
     """Steps ``io[STEP]`` … of the closed loop until ``stop`` or something for Python; the reason in ``io[STATUS]``.
 
     Per step, as :func:`quadsim.sim.loop.simulate` and the plant take it: measure the free joints
-    (:func:`~quadsim.sim.kernels.screened_free_joints`; from the second step on, a failed screen
+    (:func:`~quadsim.sim.measure_kernels.screened_free_joints`; from the second step on, a failed screen
     or a bad rotor command stops with :data:`CHECK`, unless ``screen`` is False for this first
     step); the controller (:func:`~quadsim.controllers.formation_kernels.formation_step` with the
     estimator, :func:`~quadsim.controllers.formation_kernels.position_attitude_step` without); the

@@ -38,7 +38,7 @@ SINGLE_STAGE = (mujoco.mjtIntegrator.mjINT_EULER, mujoco.mjtIntegrator.mjINT_IMP
 
 
 class FreeJoints(NamedTuple):
-    """The free joints a compiled loop measures (:func:`~quadsim.sim.kernels.screened_free_joints`):
+    """The free joints a compiled loop measures (:func:`~quadsim.sim.measure_kernels.screened_free_joints`):
     MuJoCo's ``qpos`` and ``qvel``, each quadrotor's addresses in them (N,) int64, and the
     warning counts MuJoCo keeps (a view)."""
 
