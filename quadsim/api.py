@@ -60,7 +60,13 @@ class Run:
 
     @property
     def diverged(self) -> bool:
+        """Whether the run stopped early, for any reason (:attr:`stop_kind`)."""
         return self.result.diverged
+
+    @property
+    def stop_kind(self) -> str | None:
+        """How the run stopped early: "diverged", "crashed", "flipped", "lost" or "controller_error"; None if it flew to the end."""
+        return self.result.stop_kind
 
     def formation_error(self) -> np.ndarray:
         """``‖p_i − p_0 − δ_i‖`` over time, ``(T, N)``, against the true reference."""

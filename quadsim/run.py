@@ -81,6 +81,7 @@ def fly(
         desc=f"{spec.name} [{spec.plant}, {name}]",
         controller_name=name,
         compiled=compiled,
+        safety=spec.safety,
     )
     return FlownRun.of(result, spec, None if team is None else team.xml)
 
@@ -166,7 +167,8 @@ def summary_table(metrics: dict[str, Any]) -> str:
     ]
     if m["diverged"]:
         who = f"quadrotor {m['diverged_quad']}" if m["diverged_quad"] else "the team"
-        lines.append(f"DIVERGED at t = {m['diverged_at_s']:.3f} s ({who}): {m['divergence_reason']}")
+        kind = (m.get("stop_kind") or "diverged").replace("_", " ").upper()
+        lines.append(f"{kind} at t = {m['diverged_at_s']:.3f} s ({who}): {m['divergence_reason']}")
     cols = [
         ("error @4s [m]", "formation_error_at_4s_m"),
         ("@fault [m]", "formation_error_at_fault_m"),

@@ -2,13 +2,14 @@
 
 The example plug-in (``examples/pd_controller.py``) flies the paper scenario through ``run``,
 ``compare`` (beside a built-in, labelled by its name), ``envelope`` and ``validate``; a plug-in
-that returns the wrong shape or NaN is stopped with a message naming it; the notebook-style
+that returns the wrong shape or NaN stops the run (exit 3) with a reason naming it; the notebook-style
 example runs a scenario from a dict and plots an error with the API alone.
 """
 
 from __future__ import annotations
 
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -21,7 +22,6 @@ from quadsim.experiments.compare import compare
 from quadsim.experiments.envelope import envelope
 from quadsim.experiments.validate import validate
 from quadsim.scenario import ScenarioError
-from quadsim.sim.plugins import ControllerError
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))  # `examples` importable, as from the repository's root
@@ -72,13 +72,15 @@ class GoesNaN(WrongShape):
 
 
 def test_a_controller_that_returns_the_wrong_shape_is_stopped_by_name(load_paper):
-    with pytest.raises(ControllerError, match=r"WrongShape.*shape \(3, 3\), expected \(3, 4\)"):
-        qs.run(load_paper("duration=1", "faults=[]"), controller=WrongShape)
+    run = qs.run(load_paper("duration=1", "faults=[]"), controller=WrongShape)
+    assert run.result.stop_kind == "controller_error" and run.log["t"].size == 1
+    assert re.search(r"WrongShape.*shape \(3, 3\), expected \(3, 4\)", run.metrics["divergence_reason"])
 
 
 def test_a_controller_that_returns_nan_is_stopped_by_name(load_paper):
-    with pytest.raises(ControllerError, match=r"GoesNaN.*t = 0\.50\d s.*quadrotor 2"):
-        qs.run(load_paper("duration=1", "faults=[]"), controller=GoesNaN)
+    run = qs.run(load_paper("duration=1", "faults=[]"), controller=GoesNaN)
+    assert run.metrics["stop_kind"] == "controller_error" and run.metrics["diverged_quad"] == 2
+    assert re.search(r"GoesNaN.*t = 0\.50\d s.*quadrotor 2", run.metrics["divergence_reason"])
 
 
 def test_unknown_plugins_and_bad_params_are_bad_input(load_paper):

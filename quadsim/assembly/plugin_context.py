@@ -6,7 +6,7 @@ import numpy as np
 
 from quadsim.assembly.spec import RunSpec
 from quadsim.errors import ScenarioError
-from quadsim.sim.plugins import ControllerContext, load_class
+from quadsim.sim.plugins import ControllerContext, airframe_parameters, load_class
 
 
 def context_of(spec: RunSpec) -> ControllerContext:
@@ -23,6 +23,8 @@ def context_of(spec: RunSpec) -> ControllerContext:
         hover_command=float(spec.airframe.hover_command),
         rotor_range=spec.rotor_range,
         params=dict(spec.controller.params),
+        airframe=airframe_parameters(spec.airframe),
+        observer_initial_state="own_offset" if spec.observer_own_offset else "zero",
     )
 
 

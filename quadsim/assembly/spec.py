@@ -21,6 +21,7 @@ from quadsim.scenario.schema import Controller, Effects, is_plugin
 from quadsim.sim.airframe import Airframe
 from quadsim.sim.feasibility import feasibility
 from quadsim.sim.loop import RunResult
+from quadsim.sim.safety import SafetyLimits
 
 #: from this team size up, ``physics.actuation: auto`` applies the rotors as forces (docs/benchmarks.md, large teams)
 FORCES_FROM_N = 4
@@ -57,6 +58,7 @@ class RunSpec:
     leader_dynamics : A_p0 (6, 6); ``leader_initial`` x_p0(0) (6,)
     adjacency, pin_gains : the communication graph; ``observer_gain`` γ; ``observer_own_offset``: ς(0) = δ̄_i
     controller : the scenario's ``controller`` section (gains, compensation, limits, params)
+    safety : the bounds of the safety rule (``safety``; :mod:`quadsim.sim.safety`)
     """
 
     name: str
@@ -91,6 +93,7 @@ class RunSpec:
     observer_gain: float
     observer_own_offset: bool
     controller: Controller
+    safety: SafetyLimits
 
     @property
     def fault_times(self) -> list[float]:
@@ -157,6 +160,19 @@ def run_spec(scenario: Scenario) -> RunSpec:
         observer_gain=float(scenario.observer.gain),
         observer_own_offset=scenario.observer.initial_state == "own_offset",
         controller=scenario.controller,
+        safety=safety_limits(scenario),
+    )
+
+
+def safety_limits(scenario: Scenario) -> SafetyLimits:
+    """The scenario's ``safety`` section in the loop's units (radians, samples)."""
+    s = scenario.safety
+    return SafetyLimits(
+        floor_z=s.floor_z,
+        max_tilt=None if s.max_tilt_deg is None else float(np.deg2rad(s.max_tilt_deg)),
+        tilt_hold_steps=int(round(s.tilt_hold * scenario.rates.attitude)),
+        max_formation_error=s.max_formation_error_m,
+        max_speed=s.max_speed_m_s,
     )
 
 

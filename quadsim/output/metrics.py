@@ -86,6 +86,7 @@ def run_metrics(spec: RunSpec, result: RunResult) -> dict[str, Any]:
         "diverged_at_s": None if div is None else float(div.time),
         "diverged_quad": None if div is None or div.quad < 0 else int(div.quad) + 1,
         "divergence_reason": None if div is None else div.message,
+        "stop_kind": None if div is None else div.kind,
         "fault_time_s": t_s,
         "formation_error_at_fault_m": _per_quad(at_fault),
         "rms_error_post_fault_m": _per_quad(rms_post),
@@ -95,14 +96,20 @@ def run_metrics(spec: RunSpec, result: RunResult) -> dict[str, Any]:
         "observer_error_final": _per_quad(obs),
         "rotor_command_clipped_fraction": _per_quad(clipped_fraction(log, spec.clip_range)),
         "rotor_command_clipped_span_s": clipped_span(log, spec.clip_range),
-        "max_rotor_command": float(np.nanmax(log["rotor_cmd"])) if t.size else None,
-        "min_rotor_command": float(np.nanmin(log["rotor_cmd"])) if t.size else None,
+        "max_rotor_command": _finite_extreme(log["rotor_cmd"], np.max),
+        "min_rotor_command": _finite_extreme(log["rotor_cmd"], np.min),
         "fault_feasibility": feasibility(list(spec.faults), spec.rotor_range, spec.airframe.hover_command),
         "fault_detection": detection_metrics(log, spec.faults),
         "wall_time_s": float(result.wall_time),
         "real_time_factor": float(t_end / result.wall_time) if result.wall_time > 0 else None,
         "loop": getattr(result, "loop", "python"),
     }
+
+
+def _finite_extreme(values: np.ndarray, extreme) -> float | None:
+    """``extreme`` of the finite values (None if there are none: an empty log, or a controller that failed at once)."""
+    finite = values[np.isfinite(values)]
+    return float(extreme(finite)) if finite.size else None
 
 
 def _outside(log: dict[str, np.ndarray], clip_range: tuple[float, float]) -> np.ndarray:

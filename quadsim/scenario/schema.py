@@ -353,6 +353,23 @@ class Validation(_Strict):
     )
 
 
+class Safety(_Strict):
+    """When a flight is over though the simulation could go on: a crash, a flip, a lost vehicle (docs/decisions.md D9b)."""
+
+    floor_z: float | None = Field(
+        -0.5,
+        description="a quadrotor whose height is below this has crashed [m]: the ground (0 m) less a margin; counts with contacts off too; null: no test",
+    )
+    max_tilt_deg: float | None = Field(
+        90.0, gt=0, le=180, description="a quadrotor tilted beyond this (thrust axis from the vertical) for longer than `tilt_hold` has flipped [deg]; null: no test"
+    )
+    tilt_hold: float = Field(0.5, ge=0, description="how long the tilt may stay beyond `max_tilt_deg` [s]")
+    max_formation_error_m: float | None = Field(
+        10.0, gt=0, description="a quadrotor farther than this from its slot p_0 + δ_i is lost [m]; null: no test"
+    )
+    max_speed_m_s: float | None = Field(20.0, gt=0, description="a quadrotor faster than this is lost [m/s]; null: no test")
+
+
 class FaultSpec(_Strict):
     quad: int = Field(ge=1, description="quadrotor (1-based)")
     rotor: int = Field(ge=1, le=4, description="rotor 1..4 (layout of docs/decisions.md E1)")
@@ -395,6 +412,7 @@ class Scenario(_Strict):
     controller: Controller = Controller()
     learning: Learning = Learning()
     validation: Validation = Validation()
+    safety: Safety = Safety()
     faults: list[FaultSpec] = Field([], description="rotor loss-of-effectiveness events")
 
     # --- derived, validated quantities ------------------------------------------------

@@ -32,6 +32,7 @@ class Airframe:
     gravity : g [m/s²]
     rotor_limit : largest ω² a rotor accepts, or None for no saturation
     rotor_min : smallest ω² a rotor accepts (the lower end of ``ctrlrange``), or None
+    rotor_z : height of the rotors' sites above the body's origin [m]
     """
 
     name: str
@@ -44,6 +45,7 @@ class Airframe:
     gravity: float
     rotor_limit: float | None
     rotor_min: float | None = None
+    rotor_z: float = 0.0
 
     @property
     def rotor_range(self) -> tuple[float, float] | None:
@@ -123,4 +125,5 @@ class Airframe:
             gravity=float(-model.opt.gravity[2]),
             rotor_limit=float(model.actuator_ctrlrange[ids[0], 1]) if limited else None,
             rotor_min=float(model.actuator_ctrlrange[ids[0], 0]) if limited else None,
+            rotor_z=float(sites[0, 2]),
         )

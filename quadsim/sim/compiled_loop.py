@@ -20,7 +20,8 @@ code then decides:
   whether the run diverged, and how);
 * a fault-aware allocation that is not attainable (:meth:`~quadsim.controllers.formation.
   CompiledPlan.fallback_allocation`);
-* a command that is not finite (the loop's error, naming the quadrotor).
+* a command that is not finite (the run stops, its reason naming the quadrotor);
+* the safety rule (:mod:`quadsim.sim.safety`) reads the rows each stretch wrote, from Python.
 
 Everything else (the paper plant, the physics effects, a team with contacts, a plug-in or a
 learning-flight controller, an RK4 observer) flies the Python loop; :func:`compiled_loop` says
@@ -48,7 +49,8 @@ from quadsim.controllers.jit import compiled
 from quadsim.sim.measure_kernels import screened_free_joints
 from quadsim.sim.plants.mujoco_plant import CompiledPhysics, MujocoPlant
 from quadsim.sim.plants.rotor_forces import body_wrench_into, generalized_forces_into
-from quadsim.sim.plugins import checked_commands
+from quadsim.sim.plants.base import Divergence
+from quadsim.sim.plugins import ControllerError, checked_commands, failure_of
 from quadsim.sim.recorder import FINITE, LogRecorder, record_row
 
 #: Steps per compiled call between two looks from Python (progress bar, nothing else).
@@ -220,8 +222,13 @@ class CompiledLoop:
     meas: Measurement
     io: np.ndarray
 
-    def run(self, recorder: LogRecorder, times: np.ndarray, leaders: np.ndarray, per_step: int, bar, controller_name: str):
-        """Fly all steps (or until a divergence) into ``recorder``; returns ``(last step, divergence or None)``."""
+    def run(self, recorder: LogRecorder, times: np.ndarray, leaders: np.ndarray, per_step: int, bar, controller_name: str, rule=None):
+        """Fly all steps (or until the run stops) into ``recorder``; returns ``(last step, divergence or None)``.
+
+        ``rule`` (a :class:`~quadsim.sim.safety.SafetyRule`, or None) reads the rows each compiled
+        stretch wrote, before anything else happens: the run stops at the first sample that breaks
+        it, as the Python loop does (the stretch may have flown past it; its rows are dropped).
+        """
         plant, plan, io = self.plant, self.plan, self.io
         rotors = plant.rotors
         ctl = plan.kernel
@@ -229,6 +236,7 @@ class CompiledLoop:
         io[:] = (0, plant.steps, DONE, -1 if rotors is None or rotors.bad_ctrl is None else rotors.bad_ctrl)
         last = len(times) - 1
         screen_next, resume, divergence, fly = True, 0, None, None
+        checked = 0  # the first log row the safety rule has not read
         while True:
             stop = min(int(io[STEP]) + CHUNK, last + 1)
             before = int(io[STEP])
@@ -243,6 +251,13 @@ class CompiledLoop:
             if rotors is not None and io[BAD_CTRL] >= 0 and rotors.bad_ctrl is None:
                 rotors.bad_ctrl = int(io[BAD_CTRL])
             bar.update(k - before)
+            if rule is not None:
+                written = k if status in (DONE, PHYSICS, NOT_FINITE) else k - 1  # the last row this stretch wrote
+                unsafe = rule.check_rows(checked, written)
+                checked = max(checked, written + 1)
+                if unsafe is not None:
+                    k, divergence = unsafe
+                    break
             screen_next, resume = True, 0
             if status == DONE:
                 break
@@ -261,8 +276,13 @@ class CompiledLoop:
                 bar.update(1)
                 if rotors is not None and rotors.bad_ctrl is not None:
                     io[BAD_CTRL] = rotors.bad_ctrl
-            elif status == NOT_FINITE:
-                checked_commands(controller_name, ctl.step.commands, plant.n_quads, float(times[k]))  # raises, naming the quadrotor
+            elif status == NOT_FINITE:  # the controller's failure ends the run at this sample, as in the Python loop
+                t = float(times[k])
+                try:
+                    checked_commands(controller_name, ctl.step.commands, plant.n_quads, t)
+                except ControllerError as exc:
+                    divergence = Divergence(t, exc.quad, failure_of(controller_name, exc, t), kind="controller_error")
+                    break
                 raise AssertionError("record_row saw a command that is not finite; checked_commands did not")  # pragma: no cover
         plan.finish(k + 1)
         return k, divergence

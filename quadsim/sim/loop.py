@@ -1,9 +1,21 @@
 """The closed loop: measure → controller → rotor commands → plant, at explicit rates.
 
 The loop produces a log (a dict of arrays, documented in
-:data:`quadsim.output.log.LOG_FIELDS`) and nothing else: metrics, figures and videos read the log afterwards.  A run that
-diverges stops at the attitude step where the plant reports it; the log then ends
-there and the result says when and which quadrotor.
+:data:`quadsim.output.log.LOG_FIELDS`) and nothing else: metrics, figures and videos read the log afterwards.  A run stops early,
+and the result says when, which quadrotor and why (:class:`~quadsim.sim.plants.base.Divergence`,
+its ``kind`` the run's ``stop_kind``), where
+
+* the plant's state is no longer trustworthy (``diverged``, D9 of docs/decisions.md): the log
+  ends at the last sample before the failing step;
+* a sample breaks the safety rule (``crashed``, ``flipped``, ``lost``; :mod:`quadsim.sim.safety`):
+  the log ends at that sample;
+* the controller fails at a step (``controller_error``: it raises, returns a command that is not
+  finite or not (N, 4), or a signal that does not fit): the log ends at that sample, its
+  measurement logged and its commands as returned (NaN where there were none).
+
+A plug-in's signals beyond the known ones (:data:`~quadsim.sim.controller.LOGGED_SIGNALS`,
+:data:`~quadsim.sim.controller.OPTIONAL_SIGNALS`) go to the log as ``plugin.<name>``, shaped
+``(T, …)`` (:class:`~quadsim.sim.extra_signals.ExtraSignals`).
 """
 
 from __future__ import annotations
@@ -18,9 +30,11 @@ from quadsim.sim.compiled_loop import compiled_loop
 from quadsim.sim.controller import Controller
 from quadsim.sim.leader import Leader
 from quadsim.sim.log import derive_references
+from quadsim.sim.extra_signals import ExtraSignals
 from quadsim.sim.plants.base import Divergence, Plant, TeamState
-from quadsim.sim.plugins import checked_commands
+from quadsim.sim.plugins import ControllerError, checked_commands, failure_of
 from quadsim.sim.recorder import LogRecorder
+from quadsim.sim.safety import SafetyLimits, SafetyRule
 
 
 @dataclass
@@ -34,7 +48,13 @@ class RunResult:
 
     @property
     def diverged(self) -> bool:
+        """Whether the run stopped early, for any reason (its :attr:`stop_kind`)."""
         return self.divergence is not None
+
+    @property
+    def stop_kind(self) -> str | None:
+        """How the run stopped early (:data:`~quadsim.sim.plants.base.STOP_KINDS`), None for a run that flew to the end."""
+        return None if self.divergence is None else self.divergence.kind
 
 
 def simulate(
@@ -50,6 +70,7 @@ def simulate(
     desc: str = "simulating",
     controller_name: str = "controller",
     compiled: bool = True,
+    safety: SafetyLimits | None = None,
 ) -> RunResult:
     """Fly ``duration`` seconds; one controller step and one log sample per attitude period.
 
@@ -63,6 +84,7 @@ def simulate(
     compiled : fly the loop as compiled code where it can (:mod:`quadsim.sim.compiled_loop`: the
         MuJoCo plant without physics effects and the formation controller's compiled chains), the
         same steps with the same log to the bit; False: always the Python loop
+    safety : the bounds of the safety rule (:mod:`quadsim.sim.safety`), None for none
     """
     n_steps = int(round(duration / attitude_period))
     n = initial_state.n_quads
@@ -74,12 +96,16 @@ def simulate(
     controller.reset()
     bar = Progress(n_steps, desc, "step", enabled=progress)
     start = time.perf_counter()
+    rule = None if safety is None else SafetyRule(safety, offsets, recorder.log)
+    extra = ExtraSignals(n_steps + 1)
     fast = compiled_loop(plant, controller, times) if compiled else None
     if fast is not None:
         leaders = np.ascontiguousarray(leader_states, dtype=float)
-        k, divergence = fast.run(recorder, times, leaders, steps_per_attitude, bar, controller_name)
+        k, divergence = fast.run(recorder, times, leaders, steps_per_attitude, bar, controller_name, rule)
     else:
-        k, divergence = _python_loop(plant, controller, recorder, times.tolist(), leader_states, steps_per_attitude, bar, controller_name)
+        k, divergence = _python_loop(
+            plant, controller, recorder, times.tolist(), leader_states, steps_per_attitude, bar, controller_name, rule, extra
+        )
     bar.update(k - bar.n)
     bar.close()
     wall = time.perf_counter() - start
@@ -87,10 +113,11 @@ def simulate(
     samples = k + 1
     log = {key: np.ascontiguousarray(arr[:samples]) for key, arr in recorder.log.items()}  # each field its own array
     derive_references(log, delta_bar)
+    log.update(extra.arrays(samples))
     return RunResult(log=log, divergence=divergence, wall_time=wall, loop="python" if fast is None else "compiled")
 
 
-def _python_loop(plant, controller, recorder, times, leader_states, steps_per_attitude, bar, controller_name):
+def _python_loop(plant, controller, recorder, times, leader_states, steps_per_attitude, bar, controller_name, rule, extra):
     """The loop for any plant and controller; returns ``(last step logged, divergence or None)``."""
     n = plant.n_quads
     n_steps = len(times) - 1
@@ -101,10 +128,28 @@ def _python_loop(plant, controller, recorder, times, leader_states, steps_per_at
         # the last sample too gets its own commands (what the controller would apply next), so
         # no row of the log repeats another's controls
         t = times[k]
-        output = controller.step(t, plant.sense(), x0)
-        commands = checked_commands(controller_name, output, n, t, finite=False)
-        if not recorder.record(k, t, meas, commands, getattr(controller, "signals", {}), x0, plant.effectiveness):
-            checked_commands(controller_name, output, n, t)  # a NaN or infinite command: raises, naming the quadrotor
+        sensed = plant.sense()
+        recorded = False
+        try:
+            output = controller.step(t, sensed, x0)
+            commands = checked_commands(controller_name, output, n, t, finite=False)
+            signals = getattr(controller, "signals", None) or {}
+            finite = recorder.record(k, t, meas, commands, signals, x0, plant.effectiveness)
+            recorded = True
+            if not finite:
+                checked_commands(controller_name, output, n, t)  # a NaN or infinite command: raises, naming the quadrotor
+            extra.record(k, signals)
+        except Exception as exc:  # noqa: BLE001 - the controller's failure ends the run, its log kept
+            if not recorded:
+                recorder.record_measurement(k, t, meas, x0, plant.effectiveness)
+            quad = exc.quad if isinstance(exc, ControllerError) else -1
+            divergence = Divergence(t, quad, failure_of(controller_name, exc, t), kind="controller_error")
+            break
+        if rule is not None:
+            unsafe = rule.check_rows(k, k)
+            if unsafe is not None:
+                divergence = unsafe[1]
+                break
         if k == n_steps:
             break
         plant.step(commands, steps_per_attitude)

@@ -28,10 +28,88 @@ from typing import Any
 
 import numpy as np
 
+from quadsim.controllers.allocation import G_M
 from quadsim.errors import ScenarioError
+from quadsim.sim.airframe import Airframe
 
 ENTRY_POINT_GROUP = "quadsim.controllers"
 PLUGIN_PATTERN = re.compile(r"^[A-Za-z_][\w.]*:[A-Za-z_]\w*$")
+
+
+def _frozen(values) -> np.ndarray:
+    arr = np.array(values, dtype=float)
+    arr.flags.writeable = False
+    return arr
+
+
+@dataclass(frozen=True)
+class AirframeParameters:
+    """The nominal parameters a flight computer is configured with (PX4's airframe file), read from the MJCF.
+
+    Built-in controllers are model-free and never read these; a plug-in may.  The rotor layout is
+    the one of docs/decisions.md E1: rotor 1 on −x, 2 on +y, 3 on +x, 4 on −y (body frame: x
+    forward, y left, z up).
+
+    Attributes
+    ----------
+    name : the airframe's model name
+    mass : m [kg]
+    inertia : (3,) principal moments (I_xx, I_yy, I_zz) about the body axes [kg m²]
+    gravity : g [m/s²]
+    arm : distance from the centre to each rotor [m]
+    rotor_positions : (4, 3) rotor centres in the body frame [m]
+    spin_directions : (4,) each rotor's spin about the body z axis, +1 counter-clockwise seen from
+        above, −1 clockwise (its drag torque on the body is the opposite way)
+    mixer : (4, 4) the layout's allocation matrix G_M of eq. (4), dimensionless: rows
+        ``[u_φ, u_θ, u_ψ, u_z]`` = G_M · commands
+    allocation : (4, 4) commands → ``[τ_x, τ_y, τ_z] [N m], thrust [N]`` in the body frame:
+        ``diag(k l, k l, l_τ, k) · G_M`` with ``k`` = :attr:`thrust_coeff`, ``l`` = :attr:`arm`,
+        ``l_τ`` = :attr:`drag_torque_coeff`
+    thrust_coeff : a rotor's thrust per command unit [N / command unit]
+    drag_torque_coeff : a rotor's drag torque on the body per command unit [N m / command unit]
+    command_units : what one command unit is: ``"rad^2/s^2"`` (ω², the paper airframe) or ``"N"``
+        (the rotor's thrust c_T ω², an actuator gain of 1: the F450)
+    rotor_range : (low, high) of one rotor's command [command units]
+    hover_command_per_rotor : the command of each rotor in hover, m g / (4 k) [command units]
+    """
+
+    name: str
+    mass: float
+    inertia: np.ndarray
+    gravity: float
+    arm: float
+    rotor_positions: np.ndarray
+    spin_directions: np.ndarray
+    mixer: np.ndarray
+    allocation: np.ndarray
+    thrust_coeff: float
+    drag_torque_coeff: float
+    command_units: str
+    rotor_range: tuple[float, float]
+    hover_command_per_rotor: float
+
+
+def airframe_parameters(airframe: Airframe) -> AirframeParameters:
+    """The :class:`AirframeParameters` of an airframe read from its MJCF."""
+    k, arm = airframe.thrust_coeff, airframe.arm
+    directions = np.array([[-1.0, 0.0], [0.0, 1.0], [1.0, 0.0], [0.0, -1.0]])  # E1
+    positions = np.column_stack([arm * directions, np.full(4, airframe.rotor_z)])
+    return AirframeParameters(
+        name=airframe.name,
+        mass=float(airframe.mass),
+        inertia=_frozen(airframe.inertia),
+        gravity=float(airframe.gravity),
+        arm=float(arm),
+        rotor_positions=_frozen(positions),
+        spin_directions=_frozen([-1.0, 1.0, -1.0, 1.0]),  # the yaw gears +c, −c, +c, −c: drag torques +z, −z, +z, −z
+        mixer=_frozen(G_M),
+        allocation=_frozen(np.diag([k * arm, k * arm, airframe.yaw_coeff, k]) @ G_M),
+        thrust_coeff=float(k),
+        drag_torque_coeff=float(airframe.yaw_coeff),
+        command_units="N" if k == 1.0 else "rad^2/s^2",
+        rotor_range=airframe.command_range,
+        hover_command_per_rotor=float(airframe.hover_command) / 4.0,
+    )
 
 
 @dataclass(frozen=True)
@@ -47,9 +125,13 @@ class ControllerContext:
     offsets : (N, 3) formation offsets δ_i [m]
     leader_dynamics : A_p0 (6, 6) of the leader (the observer (9) needs it)
     observer_gain : γ of the scenario's observer
-    hover_command : collective Σω² of hover, from the airframe's datasheet numbers
-    rotor_range : (low, high) command range of each rotor
+    observer_initial_state : ``observer.initial_state`` of the scenario: ``"zero"`` (ς_i(0) = 0) or
+        ``"own_offset"`` (ς_i(0) = δ̄_i = [δ_i; 0])
+    hover_command : the sum over the four rotors of the hover command, m g / k [command units]
+        (each rotor's is ``airframe.hover_command_per_rotor``, a quarter of it)
+    rotor_range : (low, high) command range of each rotor [command units]
     params : ``controller.params`` of the scenario, as written
+    airframe : the airframe's nominal parameters (:class:`AirframeParameters`)
     """
 
     n_quads: int
@@ -63,6 +145,8 @@ class ControllerContext:
     hover_command: float
     rotor_range: tuple[float, float]
     params: dict[str, Any] = field(default_factory=dict)
+    airframe: AirframeParameters | None = None
+    observer_initial_state: str = "zero"
 
 
 def load_class(name: str, source: str = "controller.name") -> type:
@@ -94,8 +178,28 @@ def load_class(name: str, source: str = "controller.name") -> type:
     return cls
 
 
-class ControllerError(ScenarioError):
-    """A controller returned something that is not a command for every rotor."""
+class ControllerError(ValueError):
+    """A controller returned something that is not a command for every rotor (``quad``: the 0-based quadrotor, or -1).
+
+    The loop ends the run with it (``stop_kind`` "controller_error"), its log written up to that step.
+    """
+
+    def __init__(self, name: str, message: str, quad: int = -1):
+        self.name, self.message, self.quad = name, message, quad
+        super().__init__(f"{name}: step: {message}")
+
+
+def failure_of(name: str, exc: BaseException, t: float) -> str:
+    """The reason a run stops when its controller's step fails: what it returned, or the exception and where it rose."""
+    if isinstance(exc, ControllerError):
+        return f"controller {name} failed: {exc.message}"
+    where = ""
+    tb = exc.__traceback__
+    while tb is not None and tb.tb_next is not None:
+        tb = tb.tb_next
+    if tb is not None:
+        where = f" ({tb.tb_frame.f_code.co_filename}, line {tb.tb_lineno}, in {tb.tb_frame.f_code.co_name})"
+    return f"controller {name} failed: at t = {t:.3f} s its step raised {type(exc).__name__}: {exc}{where}"
 
 
 def checked_commands(name: str, commands: Any, n: int, t: float, finite: bool = True) -> np.ndarray:
@@ -110,10 +214,10 @@ def checked_commands(name: str, commands: Any, n: int, t: float, finite: bool = 
     try:
         arr = np.asarray(commands, dtype=float)
     except (TypeError, ValueError):
-        raise ControllerError(name, "step", f"at t = {t:.3f} s returned {type(commands).__name__}, not rotor commands") from None
+        raise ControllerError(name, f"at t = {t:.3f} s returned {type(commands).__name__}, not rotor commands") from None
     if arr.shape != (n, 4):
-        raise ControllerError(name, "step", f"at t = {t:.3f} s returned shape {arr.shape}, expected ({n}, 4): one ω² per rotor")
+        raise ControllerError(name, f"at t = {t:.3f} s returned shape {arr.shape}, expected ({n}, 4): one ω² per rotor")
     if finite and not np.isfinite(arr).all():
         i = int(np.argmax(~np.isfinite(arr).all(axis=1)))
-        raise ControllerError(name, "step", f"at t = {t:.3f} s returned a non-finite command for quadrotor {i + 1}")
+        raise ControllerError(name, f"at t = {t:.3f} s returned a non-finite command for quadrotor {i + 1}", quad=i)
     return arr

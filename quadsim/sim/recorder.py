@@ -74,6 +74,16 @@ class LogRecorder:
         self.record_slow(k, t, meas, commands, signals, leader, effectiveness)
         return bool(np.isfinite(commands).all())
 
+    def record_measurement(self, k: int, t: float, meas, leader: np.ndarray, effectiveness: np.ndarray) -> None:
+        """Sample ``k`` without the controller's part (a step that failed): time, measurement, leader, effectiveness; commands NaN."""
+        log = self.log
+        self.buffer[k] = np.nan
+        log["t"][k] = t
+        log["p"][k], log["v"][k] = meas.p, meas.v
+        log["euler"][k], log["euler_rate"][k] = meas.euler, meas.euler_rate
+        log["leader"][k] = leader
+        log["effectiveness"][k] = effectiveness
+
     def record_slow(self, k, t, meas, commands, signals, leader, effectiveness) -> None:
         """:meth:`record` with numpy's assignment (broadcasting, and its errors for a signal of the wrong shape)."""
         log = self.log

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from quadsim.controllers.kinematics import body_rates
 from quadsim.sim.faults import FaultSchedule
 from quadsim.sim.measure_kernels import all_within
 
@@ -28,6 +29,7 @@ class TeamState:
     v : world velocity ṗ [m/s]
     euler : ZYX Euler angles Θ = [φ, θ, ψ] [rad]
     euler_rate : Euler-angle rates dΘ [rad/s]
+    body_rate : (a property) body rates ω = W(Θ) dΘ, what a gyro measures: body frame [rad/s]
     """
 
     p: np.ndarray
@@ -39,17 +41,34 @@ class TeamState:
     def n_quads(self) -> int:
         return self.p.shape[0]
 
+    @property
+    def body_rate(self) -> np.ndarray:
+        """Body rates ω = W(Θ) dΘ (:func:`quadsim.controllers.kinematics.body_rates`), body frame [rad/s], ``(N, 3)``.
+
+        Worked out when read: the built-in controllers do not read it, a plug-in may.
+        """
+        return body_rates(self.euler, self.euler_rate)
+
     def copy(self) -> "TeamState":
         return TeamState(self.p.copy(), self.v.copy(), self.euler.copy(), self.euler_rate.copy())
 
 
+#: How a run can stop early (a run's ``stop_kind``): the state is no longer trustworthy (D9 of
+#: docs/decisions.md), the safety rule (:mod:`quadsim.sim.safety`), the controller failed.
+STOP_KINDS = ("diverged", "crashed", "flipped", "lost", "controller_error")
+
+
 @dataclass
 class Divergence:
-    """Why and where a run stopped: simulation time, quadrotor index (or -1), message."""
+    """Why and where a run stopped: simulation time, quadrotor index (or -1), message, and its kind.
+
+    ``kind`` is one of :data:`STOP_KINDS`: "diverged" for the plant's own test (:meth:`Plant.check`).
+    """
 
     time: float
     quad: int
     message: str
+    kind: str = "diverged"
 
 
 class Plant(ABC):
