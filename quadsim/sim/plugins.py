@@ -36,6 +36,10 @@ ENTRY_POINT_GROUP = "quadsim.controllers"
 PLUGIN_PATTERN = re.compile(r"^[A-Za-z_][\w.]*:[A-Za-z_]\w*$")
 
 
+#: The command units of the shipped airframes (their MJCF ``model`` names; models/*/README.md).
+COMMAND_UNITS = {"paper_quad": "omega^2", "f450": "N"}
+
+
 def _frozen(values) -> np.ndarray:
     arr = np.array(values, dtype=float)
     arr.flags.writeable = False
@@ -67,8 +71,10 @@ class AirframeParameters:
         ``l_τ`` = :attr:`drag_torque_coeff`
     thrust_coeff : a rotor's thrust per command unit [N / command unit]
     drag_torque_coeff : a rotor's drag torque on the body per command unit [N m / command unit]
-    command_units : what one command unit is: ``"rad^2/s^2"`` (ω², the paper airframe) or ``"N"``
-        (the rotor's thrust c_T ω², an actuator gain of 1: the F450)
+    command_units : what one command unit is (:data:`COMMAND_UNITS`): ``"omega^2"`` (the squared rotor
+        speed in the paper's units, k_w = 1 N per unit: the paper airframe), ``"N"`` (the rotor's thrust
+        c_T ω²: the F450), ``"ctrl"`` for an airframe of your own (its actuator's ``ctrl``, thrust =
+        :attr:`thrust_coeff` · ctrl)
     rotor_range : (low, high) of one rotor's command [command units]
     hover_command_per_rotor : the command of each rotor in hover, m g / (4 k) [command units]
     """
@@ -106,7 +112,7 @@ def airframe_parameters(airframe: Airframe) -> AirframeParameters:
         allocation=_frozen(np.diag([k * arm, k * arm, airframe.yaw_coeff, k]) @ G_M),
         thrust_coeff=float(k),
         drag_torque_coeff=float(airframe.yaw_coeff),
-        command_units="N" if k == 1.0 else "rad^2/s^2",
+        command_units=COMMAND_UNITS.get(airframe.name, "ctrl"),
         rotor_range=airframe.command_range,
         hover_command_per_rotor=float(airframe.hover_command) / 4.0,
     )
