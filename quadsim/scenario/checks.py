@@ -17,6 +17,17 @@ from quadsim.sim.plants.base import PITCH_LIMIT
 from quadsim.sim.plugins import load_class
 
 
+class CrossFieldError(ScenarioError):
+    """A check that reads several fields: ``field`` is where the problem shows, ``related`` the others it read.
+
+    An override of a related field is named as the cause (:func:`quadsim.scenario.load.load_scenario`).
+    """
+
+    def __init__(self, source: str, field: str, message: str, related: tuple[str, ...]):
+        super().__init__(source, field, message)
+        self.related = related
+
+
 def _matrix(value: Any, shape: tuple[int, ...], source: str, field: str) -> np.ndarray:
     try:
         arr = np.asarray(value, dtype=float)
@@ -61,7 +72,7 @@ def check_scenario(s: Scenario, source: str) -> None:
     except (ValueError, KeyError) as exc:
         raise ScenarioError(source, "airframe", f"not a quadsim airframe ({exc})") from None
     if abs(s.duration * s.rates.attitude - round(s.duration * s.rates.attitude)) > 1e-9:
-        raise ScenarioError(source, "duration", "must be a whole number of attitude periods (rates.attitude)")
+        raise CrossFieldError(source, "duration", "must be a whole number of attitude periods (rates.attitude)", ("rates.attitude",))
     try:
         s.steps_per_attitude()
     except ValueError as exc:
@@ -77,9 +88,10 @@ def check_scenario(s: Scenario, source: str) -> None:
         raise ScenarioError(source, "physics.effects", "fidelity effects exist on the MuJoCo plant only (set plant: mujoco)")
     for k, f in enumerate(s.faults):
         if f.quad > n:
-            raise ScenarioError(source, f"faults.{k + 1}.quad", f"quadrotor {f.quad} does not exist (N = {n})")
+            raise CrossFieldError(source, f"faults.{k + 1}.quad", f"quadrotor {f.quad} does not exist (N = {n})", ("team",))
         if f.time >= s.duration:
-            raise ScenarioError(source, f"faults.{k + 1}.time", f"fault at {f.time} s is not before the end ({s.duration} s)")
+            message = f"fault at {f.time} s is not before the end ({s.duration} s)"
+            raise CrossFieldError(source, f"faults.{k + 1}.time", message, ("duration",))
         steps = f.time / s.physics.timestep
         if not math.isclose(steps, round(steps), abs_tol=1e-6):
             raise ScenarioError(source, f"faults.{k + 1}.time", "must be a whole number of physics steps")

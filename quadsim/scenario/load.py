@@ -71,8 +71,10 @@ def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scena
     Each ``key.path=value`` override keeps the sibling defaults.  An error caused by an
     override names the option, not the file.
     """
+    given = str(path)
     path = find_scenario(path)
-    source = str(path)
+    # a shipped scenario is named as the user named it, not by where the package put it
+    source = given if not Path(given).is_file() and path == resources.shipped_scenario(given) else str(path)
     try:
         text = path.read_text()
     except OSError as exc:
@@ -87,7 +89,8 @@ def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scena
     try:
         return parse_scenario(data, source, base_dir=path.parent)
     except ScenarioError as exc:
-        culprit = _override_for(exc.field, overrides or [])
+        fields = (exc.field, *getattr(exc, "related", ()))
+        culprit = next((c for c in (_override_for(f, overrides or []) for f in fields) if c is not None), None)
         if culprit is None:
             raise
         raise ScenarioError(f"{source} with --set {culprit}", exc.field, exc.message) from None

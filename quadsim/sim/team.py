@@ -15,13 +15,19 @@ attaching N times gives, element for element (``tests/test_team_build.py``).
 from __future__ import annotations
 
 import re
+import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
-from dm_control import mjcf  # noqa: E402
+
+with warnings.catch_warnings():
+    # dm_control picks its GL backend when it is imported: with MUJOCO_GL unset it tries GLFW
+    # first, which warns where there is no display before dm_control moves on to EGL or OSMesa
+    warnings.filterwarnings("ignore", message=r".*(DISPLAY|WAYLAND_DISPLAY) environment variable is missing")
+    from dm_control import mjcf  # noqa: E402
 
 from quadsim import resources  # noqa: E402
 from quadsim.sim import names  # noqa: E402
