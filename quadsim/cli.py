@@ -1,7 +1,8 @@
 """Command line: ``quadsim run | learn | compare | envelope | validate | sweep | render | scenarios``.
 
 Exit codes: 0 success, 1 unexpected error, 2 bad input (nothing written),
-3 the run diverged (log and metrics written, marked as diverged), 4 no usable
+3 the run stopped early: diverged, crashed, flipped, lost or its controller failed (log and
+metrics written up to the stop, marked with its kind), 4 no usable
 off-screen GL backend for rendering (no partial video written).
 """
 
@@ -213,7 +214,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="quadsim",
         description="Fault-tolerant formation flight of quadrotor teams: fly, learn, compare, sweep, render.",
-        epilog="Exit codes: 0 ok, 1 unexpected error, 2 bad input (nothing written), 3 a run diverged, 4 no off-screen GL.",
+        epilog="Exit codes: 0 ok, 1 unexpected error, 2 bad input (nothing written), "
+        "3 a run stopped early (diverged, crashed, flipped, lost, controller error), 4 no off-screen GL.",
         formatter_class=_Formatter,
     )
     p.add_argument("--version", action="version", version=f"quadsim {quadsim.__version__}")

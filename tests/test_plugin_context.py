@@ -37,7 +37,11 @@ def test_the_airframe_parameters_are_mujocos(airframe, units):
     assert np.allclose(a.allocation, expected, rtol=1e-12, atol=1e-12)
     assert np.array_equal(np.sign(gear[:, 5]), -a.spin_directions)
     assert 4 * a.hover_command_per_rotor * a.thrust_coeff == pytest.approx(a.mass * a.gravity, rel=1e-12)
-    assert a.rotor_range == tuple(model.actuator_ctrlrange[ids[0]]) and a.thrust_coeff == gain[0] and a.drag_torque_coeff == gear[0, 5] * gain[0]
+    assert (
+        a.rotor_range == tuple(model.actuator_ctrlrange[ids[0]])
+        and a.thrust_coeff == gain[0]
+        and a.drag_torque_coeff == gear[0, 5] * gain[0]
+    )
     assert context_of(spec).hover_command == pytest.approx(4 * a.hover_command_per_rotor, rel=1e-15)
     assert context_of(spec).observer_initial_state == "zero"
     with pytest.raises(ValueError):

@@ -358,10 +358,15 @@ class Safety(_Strict):
 
     floor_z: float | None = Field(
         -0.5,
-        description="a quadrotor whose height is below this has crashed [m]: the ground (0 m) less a margin; counts with contacts off too; null: no test",
+        description="a quadrotor whose height is below this has crashed [m]: the ground (0 m) less a margin; "
+        "it counts with contacts off too; null: no test",
     )
     max_tilt_deg: float | None = Field(
-        90.0, gt=0, le=180, description="a quadrotor tilted beyond this (thrust axis from the vertical) for longer than `tilt_hold` has flipped [deg]; null: no test"
+        90.0,
+        gt=0,
+        le=180,
+        description="a quadrotor tilted beyond this (its thrust axis from the vertical) for longer than `tilt_hold` "
+        "has flipped [deg]; null: no test",
     )
     tilt_hold: float = Field(0.5, ge=0, description="how long the tilt may stay beyond `max_tilt_deg` [s]")
     max_formation_error_m: float | None = Field(

@@ -28,9 +28,9 @@ import numpy as np
 from quadsim.progress import Progress
 from quadsim.sim.compiled_loop import compiled_loop
 from quadsim.sim.controller import Controller
+from quadsim.sim.extra_signals import ExtraSignals
 from quadsim.sim.leader import Leader
 from quadsim.sim.log import derive_references
-from quadsim.sim.extra_signals import ExtraSignals
 from quadsim.sim.plants.base import Divergence, Plant, TeamState
 from quadsim.sim.plugins import ControllerError, checked_commands, failure_of
 from quadsim.sim.recorder import LogRecorder

@@ -129,7 +129,9 @@ class SafetyRule:
         if last < first:
             return None
         log, rows = self._log, slice(first, last + 1)
-        first_unsafe(log["p"][rows], log["v"][rows], log["euler"][rows], log["leader"][rows], self._offsets, self._packed, self._held, self._found)
+        first_unsafe(
+            log["p"][rows], log["v"][rows], log["euler"][rows], log["leader"][rows], self._offsets, self._packed, self._held, self._found
+        )
         row, quad, code = (int(x) for x in self._found)
         if code == SAFE:
             return None
