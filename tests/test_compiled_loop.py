@@ -130,16 +130,14 @@ def test_a_wild_command_stops_both_at_the_same_step(load_paper, actuation):
 
 
 def test_a_nan_command_is_named_by_both(load_paper):
+    """A NaN command stops both loops at the first step, the same log and the same reason naming the quadrotor."""
+
     def nan(plant, controller):
         controller.config.attitude_policy._const[2, 1] = np.nan
 
-    s = load_paper("controller.name=model_based", "duration=1", "faults=[]")
-    messages = []
-    for compiled in (False, True):
-        with pytest.raises(ValueError) as err:
-            fly(s, compiled, nan)
-        messages.append(str(err.value))
-    assert messages[0] == messages[1] and "quadrotor 3" in messages[0]
+    result = assert_same_run(load_paper("controller.name=model_based", "duration=1", "faults=[]"), nan)
+    stop = result.divergence
+    assert stop.kind == "controller_error" and stop.quad == 2 and "quadrotor 3" in stop.message and result.log["t"].size == 1
 
 
 def test_what_the_compiled_loop_leaves_to_python(load_paper):
