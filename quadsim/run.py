@@ -167,8 +167,9 @@ def summary_table(metrics: dict[str, Any]) -> str:
     ]
     if m["diverged"]:
         who = f"quadrotor {m['diverged_quad']}" if m["diverged_quad"] else "the team"
-        kind = (m.get("stop_kind") or "diverged").replace("_", " ").upper()
-        lines.append(f"{kind} at t = {m['diverged_at_s']:.3f} s ({who}): {m['divergence_reason']}")
+        kind = m.get("stop_kind") or "diverged"
+        reason = m["divergence_reason"].removeprefix(f"{kind}: ")
+        lines.append(f"{kind.replace('_', ' ').upper()} at t = {m['diverged_at_s']:.3f} s ({who}): {reason}")
     cols = [
         ("error @4s [m]", "formation_error_at_4s_m"),
         ("@fault [m]", "formation_error_at_fault_m"),

@@ -18,6 +18,7 @@ import quadsim.api as qs
 from quadsim.assembly.spec import run_spec
 from quadsim.cli import main
 from quadsim.run import fly
+from quadsim.sim.recorder import LogRecorder
 from quadsim.sim.safety import SafetyLimits, SafetyRule
 
 PLUGINS = '''
@@ -180,21 +181,22 @@ def test_the_default_rule_leaves_the_diverging_runs_alone():
 def test_the_tilt_must_hold():
     """A tilt beyond the limit for hold samples is not a flip; one sample more is."""
     n, rows = 2, 8
-    log = {
-        "t": np.arange(rows) * 0.005,
-        "p": np.ones((rows, n, 3)),
-        "v": np.zeros((rows, n, 3)),
-        "euler": np.zeros((rows, n, 3)),
-        "leader": np.zeros((rows, 6)),
-    }
+    recorder = LogRecorder(rows, n)
+    log = recorder.log
+    log["t"][:] = np.arange(rows) * 0.005
+    log["p"][:], log["v"][:], log["euler"][:], log["leader"][:] = 1.0, 0.0, 0.0, 0.0
     log["euler"][2:5, 1, 0] = 2.0  # quadrotor 2 upside down for 3 samples
     offsets = np.ones((n, 3))
-    assert SafetyRule(SafetyLimits(tilt_hold_steps=3), offsets, log).check_rows(0, rows - 1) is None
-    k, stop = SafetyRule(SafetyLimits(tilt_hold_steps=2), offsets, log).check_rows(0, rows - 1)
+    assert SafetyRule(SafetyLimits(tilt_hold_steps=3), offsets, recorder).check_rows(0, rows - 1) is None
+    k, stop = SafetyRule(SafetyLimits(tilt_hold_steps=2), offsets, recorder).check_rows(0, rows - 1)
     assert (k, stop.quad, stop.kind) == (4, 1, "flipped")
-    rule = SafetyRule(SafetyLimits(tilt_hold_steps=2), offsets, log)  # row by row, as the Python loop reads it
+    rule = SafetyRule(SafetyLimits(tilt_hold_steps=2), offsets, recorder)  # row by row, as the Python loop reads it
     found = [rule.check_rows(r, r) for r in range(rows)]
     assert [f is not None for f in found] == [False] * 4 + [True] + [False] * 3 and found[4][1] == stop
+    log["p"][6, 0, 2] = -0.6
+    assert SafetyRule(SafetyLimits(), offsets, recorder).check_rows(5, 7)[1].kind == "crashed"
+    log["v"][7, 1] = [0.0, 0.0, 25.0]
+    assert SafetyRule(SafetyLimits(), offsets, recorder).check_rows(7, 7)[1].message == "lost: speed 25 m/s beyond 20 m/s"
 
 
 def test_the_spec_reads_the_safety_section():

@@ -96,7 +96,7 @@ def simulate(
     controller.reset()
     bar = Progress(n_steps, desc, "step", enabled=progress)
     start = time.perf_counter()
-    rule = None if safety is None else SafetyRule(safety, offsets, recorder.log)
+    rule = None if safety is None else SafetyRule(safety, offsets, recorder)
     extra = ExtraSignals(n_steps + 1)
     fast = compiled_loop(plant, controller, times) if compiled else None
     if fast is not None:

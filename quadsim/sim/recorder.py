@@ -39,9 +39,11 @@ class LogRecorder:
         widths = [math.prod(shapes[f]) for f in ROW_FIELDS]
         self.buffer = np.full((n_samples, sum(widths)), np.nan)
         self.log: dict[str, np.ndarray] = {}
+        self._columns: dict[str, int] = {}
         start = 0
         for field, width in zip(ROW_FIELDS, widths):
             self.log[field] = self.buffer[:, start : start + width].reshape(n_samples, *shapes[field])
+            self._columns[field] = start
             start += width
         for field, shape in shapes.items():
             self.log.setdefault(field, np.full((n_samples, *shape), np.nan))
@@ -49,6 +51,10 @@ class LogRecorder:
         self._absent = {key: np.full(shapes[key], np.nan) for key in SIGNAL_FIELDS}
         self._absent["zeta"] = np.full((n, 6), np.nan)
         self._compiled = True  # False once a signal is of a kind record_row cannot take
+
+    def column(self, field: str) -> int:
+        """The first column of ``field`` (one of :data:`ROW_FIELDS`) in a row of :attr:`buffer`."""
+        return self._columns[field]
 
     def record(self, k: int, t: float, meas, commands: np.ndarray, signals: dict, leader: np.ndarray, effectiveness: np.ndarray) -> bool:
         """Sample ``k``: time, measurement, commands (N, 4), the leader's state, the true effectiveness and the signals.

@@ -31,6 +31,7 @@ import numpy as np
 
 from quadsim.controllers.jit import compiled
 from quadsim.sim.plants.base import Divergence
+from quadsim.sim.recorder import LogRecorder
 
 #: What :func:`first_unsafe` found, by code: nothing, below the floor, tilted too long, too far, too fast.
 SAFE, BELOW_FLOOR, TILTED, TOO_FAR, TOO_FAST = range(5)
@@ -72,33 +73,38 @@ class SafetyLimits:
 
 
 @compiled
-def first_unsafe(p, v, euler, leader, offsets, limits, held, found):
-    """The first row of ``p, v, euler`` (R, N, 3) that breaks the rule; ``found`` = ``[row, quad, code]``.
+def first_unsafe(rows, first, last, columns, offsets, limits, held, found):
+    """The first of the log rows ``first … last`` that breaks the rule; ``found`` = ``[row, quad, code]``.
 
-    ``leader`` (R, 6) the leader's state per row, ``offsets`` (N, 3) δ_i, ``limits`` from
-    :meth:`SafetyLimits.packed`; ``held`` (N,) counts each quadrotor's samples in a row beyond the
-    tilt limit and carries over between calls.  ``found[2]`` is :data:`SAFE` when no row breaks it.
+    ``rows`` is the log buffer (T, width) (:class:`~quadsim.sim.recorder.LogRecorder`),
+    ``columns`` the first columns of ``p``, ``v``, ``euler`` (each (N, 3), row-major) and
+    ``leader`` (6,) in a row; ``offsets`` (N, 3) δ_i, ``limits`` from :meth:`SafetyLimits.packed`;
+    ``held`` (N,) counts each quadrotor's samples in a row beyond the tilt limit and carries over
+    between calls.  ``found[2]`` is :data:`SAFE` when no row breaks the rule.
     """
     floor, cos_tilt, hold, err2, speed2 = limits[0], limits[1], limits[2], limits[3], limits[4]
+    cp, cv, ce, cl = columns[0], columns[1], columns[2], columns[3]
     found[0], found[1], found[2] = -1, -1, SAFE
-    for r in range(p.shape[0]):
-        for i in range(p.shape[1]):
+    for r in range(first, last + 1):
+        row = rows[r]
+        for i in range(offsets.shape[0]):
+            p, v, e = cp + 3 * i, cv + 3 * i, ce + 3 * i
             code = SAFE
-            if p[r, i, 2] < floor:
+            if row[p + 2] < floor:
                 code = BELOW_FLOOR
-            if math.cos(euler[r, i, 0]) * math.cos(euler[r, i, 1]) < cos_tilt:
+            if math.cos(row[e]) * math.cos(row[e + 1]) < cos_tilt:
                 held[i] += 1
                 if held[i] > hold and code == SAFE:
                     code = TILTED
             else:
                 held[i] = 0
             if code == SAFE:
-                dx = p[r, i, 0] - leader[r, 0] - offsets[i, 0]
-                dy = p[r, i, 1] - leader[r, 1] - offsets[i, 1]
-                dz = p[r, i, 2] - leader[r, 2] - offsets[i, 2]
+                dx = row[p] - row[cl] - offsets[i, 0]
+                dy = row[p + 1] - row[cl + 1] - offsets[i, 1]
+                dz = row[p + 2] - row[cl + 2] - offsets[i, 2]
                 if dx * dx + dy * dy + dz * dz > err2:
                     code = TOO_FAR
-                elif v[r, i, 0] ** 2 + v[r, i, 1] ** 2 + v[r, i, 2] ** 2 > speed2:
+                elif row[v] ** 2 + row[v + 1] ** 2 + row[v + 2] ** 2 > speed2:
                     code = TOO_FAST
             if code != SAFE and found[2] == SAFE:
                 found[0], found[1], found[2] = r, i, code
@@ -113,14 +119,15 @@ class SafetyRule:
     ----------
     limits : the run's :class:`SafetyLimits`
     offsets : (N, 3) δ_i [m]
-    log : the run's log (``t``, ``p``, ``v``, ``euler``, ``leader``: the recorder's arrays)
+    recorder : the run's :class:`~quadsim.sim.recorder.LogRecorder` (its rows ``p``, ``v``, ``euler``, ``leader``)
     """
 
-    def __init__(self, limits: SafetyLimits, offsets: np.ndarray, log: dict[str, np.ndarray]):
+    def __init__(self, limits: SafetyLimits, offsets: np.ndarray, recorder: LogRecorder):
         self.limits = limits
         self._packed = limits.packed()
         self._offsets = np.ascontiguousarray(offsets, dtype=float)
-        self._log = log
+        self._rows, self._log = recorder.buffer, recorder.log
+        self._columns = np.array([recorder.column(f) for f in ("p", "v", "euler", "leader")], dtype=np.int64)
         self._held = np.zeros(self._offsets.shape[0], dtype=np.int64)
         self._found = np.zeros(3, dtype=np.int64)
 
@@ -128,15 +135,12 @@ class SafetyRule:
         """The first of the log rows ``first … last`` that breaks the rule, and why; None if none does."""
         if last < first:
             return None
-        log, rows = self._log, slice(first, last + 1)
-        first_unsafe(
-            log["p"][rows], log["v"][rows], log["euler"][rows], log["leader"][rows], self._offsets, self._packed, self._held, self._found
-        )
-        row, quad, code = (int(x) for x in self._found)
-        if code == SAFE:
+        found = self._found
+        first_unsafe(self._rows, first, last, self._columns, self._offsets, self._packed, self._held, found)
+        if found[2] == SAFE:
             return None
-        k = first + row
-        return k, Divergence(float(log["t"][k]), quad, self._reason(code, k, quad), kind=KIND[code])
+        k, quad, code = int(found[0]), int(found[1]), int(found[2])
+        return k, Divergence(float(self._log["t"][k]), quad, self._reason(code, k, quad), kind=KIND[code])
 
     def _reason(self, code: int, k: int, i: int) -> str:
         log, lim = self._log, self.limits
