@@ -44,6 +44,10 @@ def test_the_airframe_parameters_are_mujocos(airframe, units):
     )
     assert context_of(spec).hover_command == pytest.approx(4 * a.hover_command_per_rotor, rel=1e-15)
     assert context_of(spec).observer_initial_state == "zero"
+    own = run_spec(
+        qs.load("paper_triangle", set=["observer.initial_state=own_offset", "controller.name=examples.pd_controller:PDFormation"])
+    )
+    assert context_of(own).observer_initial_state == "own_offset"
     with pytest.raises(ValueError):
         a.inertia[0] = 1.0  # frozen
 
