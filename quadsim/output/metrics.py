@@ -64,7 +64,7 @@ def run_metrics(spec: RunSpec, result: RunResult) -> dict[str, Any]:
 
     at_fault = rms_post = max_post = None
     if t_s is not None:
-        k = _sample_before(t, t_s)
+        k = _sample_before(t, t_s) if t.size and t[-1] >= t_s - 1e-9 else None  # a run that stopped before the fault has none
         at_fault = err[k] if k is not None else None
         window = t >= t_s + RMS_DELAY_S - 1e-9
         if window.any() and div is None:  # a diverged run has no post-fault RMS: it did not finish
