@@ -18,6 +18,7 @@ import quadsim.api as qs
 from quadsim.assembly.spec import run_spec
 from quadsim.cli import main
 from quadsim.run import fly
+from quadsim.sim.log import read_log
 from quadsim.sim.recorder import LogRecorder
 from quadsim.sim.safety import SafetyLimits, SafetyRule
 
@@ -144,6 +145,7 @@ def test_a_plugins_extra_signals_reach_the_log(plugins):
     t = log["t"]
     assert log["plugin.rate_integrator"].shape == (t.size, 3, 3) and log["plugin.gain"].shape == (t.size,)
     assert np.allclose(log["plugin.gain"], 2.0) and "plugin.u_p" not in log.files
+    assert np.array_equal(read_log(out / "log.npz")["plugin.rate_integrator"], log["plugin.rate_integrator"])
 
 
 def _paper(*sets):
