@@ -17,7 +17,8 @@ OPTIONAL_SIGNALS = ("effectiveness_estimate", "fault_detected", "allocation_leve
 
 
 class Measurement(Protocol):
-    """What a flight computer measures, each ``(N, 3)``: ``p``, ``v`` (world frame), ``euler`` (ZYX Θ), ``euler_rate``."""
+    """What a flight computer measures, each ``(N, 3)``: ``p`` [m], ``v`` [m/s] (world frame), ``euler`` (ZYX Θ) [rad],
+    ``euler_rate`` [rad/s], and ``body_rate`` (the gyro's ω, body frame [rad/s]; docs/controllers.md)."""
 
     p: np.ndarray
     v: np.ndarray
@@ -36,8 +37,10 @@ class Controller(Protocol):
     returns rotor commands ``ω²`` shaped ``(N, 4)``.  After each step ``signals`` maps
     the names of :data:`LOGGED_SIGNALS` to arrays (``zeta`` (N, 6) the observer state
     used at that step; the others (N, 3) or broadcastable to it), and optionally those of
-    :data:`OPTIONAL_SIGNALS`.  The loop also calls ``step`` at the final sample, whose
-    commands are logged but not applied.
+    :data:`OPTIONAL_SIGNALS`; any other name is logged as ``plugin.<name>``
+    (:mod:`quadsim.sim.extra_signals`).  The loop also calls ``step`` at the final sample, whose
+    commands are logged but not applied.  A ``step`` that raises, or returns commands that are not
+    finite or not ``(N, 4)``, ends the run there (``stop_kind`` "controller_error").
     """
 
     signals: dict[str, np.ndarray]
