@@ -75,13 +75,15 @@ def _csv(text: str) -> list[str]:
 
 
 def cmd_compare(args) -> int:
+    from quadsim.experiments.common import parse_params
     from quadsim.experiments.compare import compare, comparison_table
 
     scenario = _load(args)
     out = _out_dir(args, scenario, "compare")
+    controllers = _csv(args.controllers)
     report = compare(
         scenario,
-        _csv(args.controllers),
+        controllers,
         _csv(args.plants),
         out,
         progress=not args.quiet,
@@ -89,10 +91,11 @@ def cmd_compare(args) -> int:
         threshold=args.threshold,
         workers=args.workers,
         scheduler=args.scheduler,
+        params=parse_params(args.params, controllers, scenario.name),
     )
     print(comparison_table(report))
     print(f"outputs in {out}/")
-    return EXIT_OK
+    return EXIT_ERROR if any(r.get("error") for r in report["runs"]) else EXIT_OK
 
 
 def _levels(text: str, source: str) -> list[float]:
@@ -133,7 +136,9 @@ def cmd_sweep(args) -> int:
     from quadsim.experiments.sweep_file import find_sweep
 
     out = Path(args.out) if args.out else Path("runs") / f"{find_sweep(args.sweep).stem}_sweep"
-    summary = run_sweep(args.sweep, out, workers=args.workers, scheduler=args.scheduler, progress=not args.quiet, cache=_cache(args))
+    summary = run_sweep(
+        args.sweep, out, workers=args.workers, scheduler=args.scheduler, progress=not args.quiet, cache=_cache(args), force=args.force
+    )
     print(summary["summary"])
     print(f"outputs in {out}/ (sweep.md, results.parquet, results.csv, figures/; one row per point in points/)")
     return EXIT_ERROR if summary["interrupted"] or summary["failed"] else EXIT_OK
@@ -157,7 +162,8 @@ def cmd_validate(args) -> int:
 
     scenario = _load(args)
     out = _out_dir(args, scenario, "validation")
-    report = validate(scenario, out, progress=not args.quiet, cache=_cache(args))
+    rungs = _csv(args.rungs) if args.rungs is not None else None
+    report = validate(scenario, out, progress=not args.quiet, cache=_cache(args), threshold=args.threshold, rungs=rungs)
     for e in report["rungs"]:
         print(f"{e['name']:<20} {e['policy_learned_on']:>22}: {e['verdict']}")
     print(f"outputs in {out}/ (validation.md, validation.json, validation.png, rungs/)")
@@ -239,6 +245,16 @@ def build_parser() -> argparse.ArgumentParser:
             help=f"address of a running `dask scheduler` (tcp://host:8786) to use instead of an embedded cluster (--workers ignored){note}",
         )
 
+    def threshold_arg(sp, what: str):
+        # one option, one default for compare, envelope and validate (quadsim.experiments.common.threshold_of)
+        sp.add_argument(
+            "--threshold",
+            type=float,
+            default=None,
+            metavar="METRES",
+            help=f"{what} at or below this worst post-fault RMS error [m] (default: the scenario's validation.max_rms_m, else 0.2 m)",
+        )
+
     def scenario_args(sp, learns: bool = True):
         sp.add_argument("scenario", help="scenario YAML file, or the name of a shipped scenario (see `quadsim scenarios`)")
         sp.add_argument("--out", help="output folder (default: runs/<scenario name>[_<command>] in the working folder)")
@@ -265,15 +281,25 @@ def build_parser() -> argparse.ArgumentParser:
     sp = add("learn", "learn the position and attitude policies from flight data (off-policy IRL)", cmd_learn)
     scenario_args(sp)
 
-    sp = add("compare", "fly several controllers on several plants under the scenario's faults (in parallel on Dask)", cmd_compare)
+    sp = add(
+        "compare",
+        "fly several controllers on several plants under the scenario's faults (in parallel on Dask). "
+        "A run whose learning or flight fails is a row marked with the reason; exit 1 if any did not fly",
+        cmd_compare,
+    )
     scenario_args(sp)
     sp.add_argument(
         "--controllers", default="ftc,ftc_practical,nominal,model_based,realloc,ftc_realloc", help="comma-separated controller names"
     )
     sp.add_argument("--plants", default="mujoco,paper", help="comma-separated plant names")
     sp.add_argument(
-        "--threshold", type=float, default=0.2, help="a controller holds the formation at or below this worst post-fault RMS [m]"
+        "--params",
+        action="append",
+        default=[],
+        metavar="NAME.KEY=VALUE",
+        help="a param of the plug-in controller NAME (as given in --controllers; the value is YAML, as for --set); repeatable",
     )
+    threshold_arg(sp, "a controller holds the formation")
     parallel_args(sp, "runs", note="; each run's directory is written by its worker, so the workers must see --out")
 
     sp = add(
@@ -287,7 +313,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--quad", type=int, default=1, help="faulty quadrotor (1-based)")
     sp.add_argument("--rotor", type=int, default=1, help="faulty rotor (1-4)")
     sp.add_argument("--levels", default=None, help="comma-separated effectiveness values (default: 1.0, 0.9, ..., 0.1, 0.05)")
-    sp.add_argument("--threshold", type=float, default=0.2, help="a level passes at or below this worst post-fault RMS error [m]")
+    threshold_arg(sp, "a level passes")
     parallel_args(sp, "runs")
 
     sp = add(
@@ -300,16 +326,20 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", help="output folder (default: runs/<sweep file stem>_sweep in the working folder)")
     parallel_args(sp, "points")
     sp.add_argument("--quiet", action="store_true", help="no progress bars")
+    sp.add_argument("--force", action="store_true", help="fly every point again, even those whose row is on disk")
     sp.add_argument("--no-cache", action="store_true", help="learn afresh: neither read nor write the policy cache")
     sp.add_argument("--cache-dir", default=None, help="policy cache folder (default: $QUADSIM_CACHE_DIR, else ~/.cache/quadsim/policies)")
 
     sp = add(
         "validate",
         "fly the scenario's controller up a ladder: paper plant, MuJoCo, MuJoCo with each effect alone, with all; "
-        "policies learned on the paper plant (transfer) and relearned on each rung",
+        "policies learned on the paper plant (transfer) and relearned on each rung (one flight per rung for a controller "
+        "that learns nothing: a plug-in, model_based, controller.policy=model)",
         cmd_validate,
     )
     scenario_args(sp)
+    threshold_arg(sp, "a rung holds")
+    sp.add_argument("--rungs", default=None, metavar="NAMES", help="comma-separated rungs to fly (default: every rung of the ladder)")
 
     sp = add("render", "render a finished run directory to MP4 (off-screen, either plant)", cmd_render)
     sp.add_argument("run_dir", help="a run directory (holds log.npz and team.xml)")

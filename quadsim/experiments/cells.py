@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+from quadsim.experiments.common import STOP_WORDS
 from quadsim.experiments.points import AxisInfo, Point
 
 #: the metric the tables and figures rank points by
@@ -24,13 +25,20 @@ def group_cells(rows_by_index: dict[int, dict], points: list[Point], a: int | No
 
 
 def cell_verdict(rows: list[dict]) -> tuple[str, float | None]:
-    """A cell's verdict: ``div`` (any diverged), ``failed`` (any failed), ``value`` (the worst RMS), ``none``."""
+    """A cell's verdict: ``div`` (any stopped early: :func:`stop_words` says how), ``failed`` (any
+    failed), ``value`` (the worst RMS), ``none``."""
     if any(r["status"] == "diverged" for r in rows):
         return "div", None
     values = [r.get(RANK_METRIC) for r in rows if r["status"] == "ok" and r.get(RANK_METRIC) is not None]
     if values:
         return "value", float(max(values))
     return ("failed" if any(r["status"] == "failed" for r in rows) else "none"), None
+
+
+def stop_words(rows: list[dict]) -> str:
+    """How the stopped points among ``rows`` stopped: their words, ``/``-joined, each once (``crashed/diverged``)."""
+    kinds = dict.fromkeys((r.get("stop_kind") or "diverged") for r in rows if r["status"] == "diverged")
+    return "/".join(STOP_WORDS.get(k, k) for k in kinds)
 
 
 def grid_of(axes: list[AxisInfo]) -> tuple[int | None, int | None, list[str], list[str], str, str]:

@@ -4,7 +4,10 @@ For every plant, controller and effectiveness level the scenario is flown with t
 single fault (every other fault removed) from the scenario's first fault time.  A
 level *passes* when the run stays bounded with worst post-fault RMS error below the
 threshold; the *envelope* of a (plant, controller) is the smallest level L such that
-every level ≥ L passes (None when even the healthiest level fails).  Outputs:
+every level ≥ L passes (None when even the healthiest level fails).  A run that stopped
+early is named by how (``crashed``, ``flipped``, ``lost``, ``controller error``,
+``diverged``); a level whose learning or flight failed is marked ``failed`` with the reason
+and does not pass.  Outputs:
 ``envelope.json`` (infinities as the string ``"inf"``, see :mod:`quadsim.experiments.compare`)
 and ``envelope.png``.  No run directories are written.
 """
@@ -19,21 +22,26 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from quadsim.experiments.common import (
-    DEFAULT_THRESHOLD_M,
     INF_NOTE,
     check_names,
     check_workers,
+    failure_text,
     first_fault_time,
     fmt,
     json_ready,
     largest,
     passes,
     plant_policies,
+    stop_kind,
+    stop_word,
+    table,
+    threshold_of,
     variant,
     worst_rms,
 )
 from quadsim.experiments.engine import fly_point, fly_runs, run_point
 from quadsim.experiments.styles import controller_colour, controller_style
+from quadsim.learning.policies import PolicySet
 from quadsim.output.atomic import write_json
 from quadsim.output.figures import save  # also selects the Agg backend
 from quadsim.scenario import Scenario, ScenarioError
@@ -91,19 +99,40 @@ def check_sweep(scenario: Scenario, quad: int, rotor: int, levels: list[float], 
     return sorted(set(levels), reverse=True)
 
 
+def fly_level(scenario: Scenario, policies: PolicySet | None) -> dict[str, Any]:
+    """The point function of :func:`envelope`: one level's ``metrics.json`` (no files written), or
+    ``{"error": why}`` for a flight that raised (that level fails; the others fly on)."""
+    try:
+        return fly_point(scenario, policies)
+    except Exception as exc:  # noqa: BLE001 - one level's failure is its cell, not the envelope's end
+        return {"error": f"the flight failed: {failure_text(exc)}"}
+
+
 def _record(scenario: Scenario, m: dict[str, Any], level: float, threshold: float) -> dict[str, Any]:
-    """Summarise one level from its metrics (``metrics.json``'s, of a run with no outputs written)."""
+    """Summarise one level from its metrics (``metrics.json``'s, of a run with no outputs written),
+    or from ``{"error": why}`` of a level that did not fly."""
+    head = {"plant": scenario.plant, "controller": scenario.controller.name, "effectiveness": level}
+    if "error" in m:
+        return dict(
+            head,
+            diverged=False,
+            stop_kind=None,
+            diverged_at_s=None,
+            worst_rms_m=None,
+            worst_max_error_m=None,
+            passed=False,
+            error=m["error"],
+        )
     worst = worst_rms(m)
-    return {
-        "plant": scenario.plant,
-        "controller": scenario.controller.name,
-        "effectiveness": level,
-        "diverged": m["diverged"],
-        "diverged_at_s": m["diverged_at_s"],
-        "worst_rms_m": worst,
-        "worst_max_error_m": largest(m["max_error_post_fault_m"]),
-        "passed": passes(worst, threshold) is True,
-    }
+    return dict(
+        head,
+        diverged=m["diverged"],
+        stop_kind=stop_kind(m),
+        diverged_at_s=m["diverged_at_s"],
+        worst_rms_m=worst,
+        worst_max_error_m=largest(m["max_error_post_fault_m"]),
+        passed=passes(worst, threshold) is True,
+    )
 
 
 def _records_of(runs: list[dict[str, Any]], plant: str, controller: str) -> list[dict[str, Any]]:
@@ -141,18 +170,18 @@ def _feasibility_boundary(ax, report: dict[str, Any]) -> None:
 
 
 def envelope_figure(report: dict[str, Any], path: Path) -> Path:
-    """Worst post-fault RMS against effectiveness per controller, one panel per plant; × = diverged."""
+    """Worst post-fault RMS against effectiveness per controller, one panel per plant; × = stopped early."""
     plants = report["plants"]
     fig, axes = plt.subplots(1, len(plants), figsize=(6.5 * len(plants), 4.5), squeeze=False, sharey=True)
     for ax, plant in zip(axes[0], plants):
         for controller in report["controllers"]:
             recs = _records_of(report["runs"], plant, controller)
             colour = controller_colour(controller)
-            ok = [r for r in recs if not math.isinf(r["worst_rms_m"])]
+            ok = [r for r in recs if r["worst_rms_m"] is not None and not math.isinf(r["worst_rms_m"])]
             xy = ([r["effectiveness"] for r in ok], [r["worst_rms_m"] for r in ok])
             ax.plot(*xy, marker="o", ls=controller_style(controller), color=colour, ms=4, lw=1.2, label=controller)
-            lost = [r["effectiveness"] for r in recs if math.isinf(r["worst_rms_m"])]
-            # diverged runs have no RMS: a × on the top edge (x in data, y in axes units)
+            lost = [r["effectiveness"] for r in recs if r["worst_rms_m"] is not None and math.isinf(r["worst_rms_m"])]
+            # stopped runs have no RMS: a × on the top edge (x in data, y in axes units)
             top = ax.get_xaxis_transform()
             ax.plot(lost, np.full(len(lost), 0.96), "x", color=colour, ms=8, mew=2, transform=top)
         ax.axhline(report["threshold_m"], color="0.4", ls=":", lw=1.0, label=f"threshold {report['threshold_m']:g} m")
@@ -160,7 +189,7 @@ def envelope_figure(report: dict[str, Any], path: Path) -> Path:
         ax.set_yscale("log")
         ax.invert_xaxis()
         ax.set_xlabel(f"effectiveness of quad {report['quad']}, rotor {report['rotor']} (fault worse →)")
-        ax.set_title(f"{plant} plant (× on top: diverged)")
+        ax.set_title(f"{plant} plant (× on top: stopped early: diverged, crashed, flipped, lost, controller error)", fontsize=9)
         ax.grid(alpha=0.3, which="both")
     axes[0, 0].set_ylabel("worst post-fault RMS error [m]")
     axes[0, 0].legend(loc="upper left", fontsize=8)
@@ -174,7 +203,7 @@ def envelope(
     quad: int = 1,
     rotor: int = 1,
     levels: list[float] | None = None,
-    threshold: float = DEFAULT_THRESHOLD_M,
+    threshold: float | None = None,
     out_dir: Path | None = None,
     progress: bool = False,
     cache: CacheSettings | None = None,
@@ -184,7 +213,7 @@ def envelope(
     """Sweep the effectiveness of one rotor for every plant and controller; write envelope.json/.png.
 
     The runs fly on the sweep engine (:func:`quadsim.experiments.engine.dispatch`) with its
-    point function (:func:`quadsim.experiments.engine.fly_point`); the policies are resolved
+    point function (:func:`fly_level`, around :func:`quadsim.experiments.engine.fly_point`); the policies are resolved
     here, once per plant.  The numbers do not depend on ``workers``.
 
     Parameters
@@ -193,7 +222,8 @@ def envelope(
     controllers, plants : names as for :func:`quadsim.experiments.compare.compare`
     quad, rotor : the faulty rotor, 1-based
     levels : effectiveness values in (0, 1]; default 1.0, 0.9, …, 0.1, 0.05
-    threshold : a level passes with worst post-fault RMS below this [m]
+    threshold : a level passes with worst post-fault RMS at or below this [m]; None: the
+        scenario's ``validation.max_rms_m``, else 0.2 m (:func:`~quadsim.experiments.common.threshold_of`)
     out_dir : DIR (default ``runs/<scenario name>_envelope``)
     progress : show a progress bar over the sweep
     cache : where learned policies are cached (default: :class:`~quadsim.learning.cache.CacheSettings`)
@@ -206,8 +236,9 @@ def envelope(
     dict
         ``scenario``, ``quad``, ``rotor``, ``fault_time_s``, ``threshold_m``, ``levels``
         (healthiest first), ``controllers``, ``plants``, ``runs`` (per plant, controller,
-        level: ``diverged``, ``diverged_at_s``, ``worst_rms_m`` (inf when diverged),
-        ``worst_max_error_m`` (over [t_s, end of log]), ``passed``) and ``envelopes``
+        level: ``diverged`` (stopped early), ``stop_kind``, ``diverged_at_s``, ``worst_rms_m``
+        (inf when stopped), ``worst_max_error_m`` (over [t_s, end of log]), ``passed``, and
+        ``error`` for a level that did not fly) and ``envelopes``
         (per plant and controller: ``envelope``, a level or None).
 
     Raises
@@ -217,6 +248,7 @@ def envelope(
         written; for an unreachable scheduler.
     """
     controllers, plants = check_names(scenario, controllers, plants)
+    threshold = threshold_of(scenario, threshold)
     levels = check_sweep(scenario, quad, rotor, list(DEFAULT_LEVELS if levels is None else levels), threshold)
     check_workers(scenario, workers)
     t_s = sweep_fault_time(scenario)
@@ -226,15 +258,21 @@ def envelope(
         fault = {"quad": quad, "rotor": rotor, "effectiveness": level, "time": t_s}
         return variant(scenario, plant, controller, [fault])
 
+    runs: list[dict[str, Any] | None] = []
     points, policies = [], []
     for plant in plants:
-        by_controller = plant_policies(scenario, plant, controllers, progress, cache)
+        by_controller, failed = plant_policies(scenario, plant, controllers, progress, cache)
         for controller in controllers:
             for level in levels:
-                points.append(run_point(len(points), faulted(plant, controller, level), {"effectiveness": level}))
+                s = faulted(plant, controller, level)
+                if controller in failed:
+                    runs.append(_record(s, {"error": f"learning failed on the {plant} plant: {failed[controller]}"}, level, threshold))
+                    continue
+                points.append(run_point(len(points), s, {"effectiveness": level, "at": len(runs)}))
                 policies.append(by_controller[controller])
-    metrics = fly_runs(points, fly_point, policies, workers, scheduler, progress, name="envelope")
-    runs = [_record(p.scenario, m, p.values["effectiveness"], threshold) for p, m in zip(points, metrics)]
+                runs.append(None)
+    for p, m in zip(points, fly_runs(points, fly_level, policies, workers, scheduler, progress, name="envelope")):
+        runs[p.values["at"]] = _record(p.scenario, m, p.values["effectiveness"], threshold)
     report = {
         "scenario": scenario.name,
         "quad": quad,
@@ -259,24 +297,36 @@ def envelope(
     return report
 
 
+#: what the envelope table's cells mean (its footnote)
+TABLE_NOTE = (
+    "cells: worst post-fault RMS [m]; *: the level fails (worst RMS above the threshold); "
+    "diverged, crashed, flipped, lost, controller error: the run stopped early there; failed: it did not fly"
+)
+
+
 def envelope_table(report: dict[str, Any]) -> str:
-    """Worst post-fault RMS per level (``div`` = diverged, ``*`` = failed) and the envelope per row."""
+    """Worst post-fault RMS per level (how a stopped run stopped, ``*`` = failed) and the envelope
+    per row; columns as wide as their cells; a footnote says what the marks mean."""
     levels = report["levels"]
-    head = f"{'plant':<7} {'controller':<14} " + " ".join(f"{x:>8g}" for x in levels) + f" {'envelope':>9}"
-    lines = [
-        f"{report['scenario']}: quad {report['quad']}, rotor {report['rotor']} from t = {report['fault_time_s']:g} s; "
-        f"pass: bounded with worst post-fault RMS < {report['threshold_m']:g} m",
-        head,
-        "-" * len(head),
-    ]
+    header = ["plant", "controller", *[f"{x:g}" for x in levels], "envelope"]
+    rows = []
     for env in report["envelopes"]:
         recs = {r["effectiveness"]: r for r in _records_of(report["runs"], env["plant"], env["controller"])}
-        cells = " ".join(f"{_cell(recs[x]):>8}" for x in levels)
-        lines.append(f"{env['plant']:<7} {env['controller']:<14} {cells} {fmt(env['envelope'], 'g'):>9}")
+        rows.append([env["plant"], env["controller"], *[_cell(recs[x]) for x in levels], fmt(env["envelope"], "g")])
+    lines = [
+        f"{report['scenario']}: quad {report['quad']}, rotor {report['rotor']} from t = {report['fault_time_s']:g} s; "
+        f"pass: bounded with worst post-fault RMS ≤ {report['threshold_m']:g} m",
+        *table(header, rows, right=set(range(2, len(header)))),
+        TABLE_NOTE,
+    ]
+    errors = [f"{r['plant']} {r['controller']} at {r['effectiveness']:g}: {r['error']}" for r in report["runs"] if r.get("error")]
+    lines += [f"failed: {e}" for e in dict.fromkeys(errors)]
     return "\n".join(lines)
 
 
 def _cell(record: dict[str, Any]) -> str:
+    if record.get("error"):
+        return "failed"
     if record["diverged"]:
-        return "div"
+        return stop_word(record) or "diverged"
     return fmt(record["worst_rms_m"], ".3g") + ("" if record["passed"] else "*")

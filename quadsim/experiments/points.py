@@ -3,8 +3,9 @@
 Each point's key is the SHA-256 (first 16 hex digits) of its resolved scenario (JSON, sorted
 keys), the code fingerprint (:func:`code_fingerprint`: the sources of the simulator, the
 controllers, learning, the scenario schema, the metrics and the modules that make a point's
-row) and the bytes of its model files: a row made by other code or another airframe file is
-never reused.
+row), the bytes of its model files and, for a plug-in controller, the sources of its module
+and of what it imports from its own package (:mod:`quadsim.experiments.plugin_code`): a row
+made by other code, another airframe file or another version of the plug-in is never reused.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from quadsim.experiments.plugin_code import plugin_sources
 from quadsim.experiments.sweep_file import GridAxis, Sweep, ZipAxis
 from quadsim.learning.key import digest, model_files
 from quadsim.scenario import Scenario, ScenarioError, load_scenario
@@ -30,7 +32,7 @@ from quadsim.scenario import Scenario, ScenarioError, load_scenario
 #: a new key, so no row of other code is reused
 CODE_PACKAGES = ("quadsim.sim", "quadsim.controllers", "quadsim.learning", "quadsim.scenario", "quadsim.output")
 #: the modules besides this one that make a point's row (its flight and its columns): part of the fingerprint too
-ROW_MODULES = ("quadsim.experiments.engine", "quadsim.experiments.rows")
+ROW_MODULES = ("quadsim.experiments.engine", "quadsim.experiments.rows", "quadsim.experiments.plugin_code")
 
 
 @dataclass
@@ -149,14 +151,16 @@ def code_fingerprint(read: Callable[[Path], bytes] = Path.read_bytes) -> str:
     return digest(code_sources(), read)[:16]
 
 
-def point_key(scenario: Scenario, code: str, read: Callable[[Path], bytes] = Path.read_bytes) -> str:
+def point_key(scenario: Scenario, code: str, read: Callable[[Path], bytes] = Path.read_bytes, plugin: list[Path] | None = None) -> str:
     """A point's key: SHA-256 (first 16 hex digits) of its resolved scenario, the code fingerprint
-    (:func:`code_fingerprint`) and the bytes of the model files it is composed from."""
-    text = json.dumps(
-        {"scenario": scenario.resolved(), "code": code, "models": digest(model_files(scenario), read)},
-        sort_keys=True,
-        separators=(",", ":"),
-    )
+    (:func:`code_fingerprint`), the bytes of the model files it is composed from and, for a
+    plug-in controller, of its sources (``plugin``; default
+    :func:`~quadsim.experiments.plugin_code.plugin_sources` of its name)."""
+    plugin = plugin_sources(scenario.controller.name) if plugin is None else plugin
+    parts = {"scenario": scenario.resolved(), "code": code, "models": digest(model_files(scenario), read)}
+    if plugin:
+        parts["plugin"] = digest(plugin, read)
+    text = json.dumps(parts, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -188,6 +192,7 @@ def build_points(sweep: Sweep, source: str, folder: Path, axes: list[AxisInfo] |
     base = _base_path(sweep.base, folder)
     points = expand_points(sweep, axes)
     code = code_fingerprint() if code is None else code
+    plugins: dict[str, list[Path]] = {}
     for p in points:
         try:
             p.scenario = load_scenario(base, p.overrides)
@@ -197,5 +202,8 @@ def build_points(sweep: Sweep, source: str, folder: Path, axes: list[AxisInfo] |
                 raise ScenarioError(source, "base", str(exc)) from None
             what = ", ".join(f"{k}={value_label(v, 40)}" for k, v in p.values.items()) or "the fixed overrides"
             raise ScenarioError(source, origin, f"point {p.index} ({what}): {exc.field}: {exc.message}") from None
-        p.key, p.code = point_key(p.scenario, code), code
+        name = p.scenario.controller.name
+        if name not in plugins:
+            plugins[name] = plugin_sources(name)
+        p.key, p.code = point_key(p.scenario, code, plugin=plugins[name]), code
     return points

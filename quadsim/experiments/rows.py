@@ -2,7 +2,8 @@
 and written as ``results.parquet`` and ``results.csv``.
 
 A row holds ``index`` (position in the sweep), ``key``, ``status`` (``ok``, ``diverged``
-or ``failed``), one column per swept path (lists and mappings as JSON text), every field
+(stopped early: ``stop_kind`` says how, ``crashed``, ``flipped``, ``lost``,
+``controller_error`` or ``diverged``) or ``failed``), one column per swept path (lists and mappings as JSON text), every field
 of ``metrics.json`` (a per-quadrotor list ``x`` also as ``worst_x`` (the largest) and
 ``mean_x``; ``fault_feasibility`` and ``fault_detection`` summarised and as JSON text;
 the simulation's own ``wall_time_s`` as ``sim_wall_time_s``), then ``code`` (the code
@@ -131,12 +132,21 @@ def evaluate_point(
             continue
         row = _head(point, "diverged" if metrics.get("diverged") else "ok")
         row.update(flatten_metrics(metrics))
+        row["stop_kind"] = row_stop_kind(row)
         row.update(_head(point, row["status"]))  # the point's own columns win over a metric of the same name
         row.update(code=point.code, wall_time_s=time.perf_counter() - start, attempts=attempt, error=None)
         return row
     row = _head(point, "failed")
     row.update(code=point.code, wall_time_s=time.perf_counter() - start, attempts=retries + 1, error=error, traceback=trace)
     return row
+
+
+def row_stop_kind(row: dict[str, Any]) -> str | None:
+    """How a row's run stopped early (``metrics.json``'s ``stop_kind``; ``diverged`` for a row
+    written without one), None for a run that flew to the end or a failed point."""
+    if row.get("status") != "diverged":
+        return None
+    return row.get("stop_kind") or "diverged"
 
 
 def failed_row(point: Point, exc: BaseException) -> dict[str, Any]:

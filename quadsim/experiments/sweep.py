@@ -8,7 +8,8 @@ then the tables, ``sweep.md`` and the figures.  Outputs in ``OUT/``:
 
 - ``points/<key>.json``: one row per point, written whole as soon as the point is done.
   A re-run skips every point whose file exists (a failed point is tried again), so an
-  interrupted sweep resumes where it stopped.
+  interrupted sweep resumes where it stopped; ``force`` (``--force``) flies every point
+  again.  The key covers the code, the model files and a plug-in controller's sources.
 - ``results.parquet``, ``results.csv``: every row (in the CSV, lists are JSON text).
 - ``sweep.md``: counts, wall time, the best and worst points, a pivot of the worst
   post-fault RMS over the first two axes.
@@ -27,6 +28,7 @@ from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from quadsim.experiments.cells import stop_words
 from quadsim.experiments.engine import dispatch
 from quadsim.experiments.points import AxisInfo, Point, build_points, expand_axes
 from quadsim.experiments.policy_groups import policy_groups
@@ -61,6 +63,7 @@ def run_sweep(
     *,
     point_fn: Callable[[Scenario, PolicySet | None], dict[str, Any]] | None = None,
     figures: bool = True,
+    force: bool = False,
 ) -> dict[str, Any]:
     """Run a sweep: every point not yet on disk, then the tables, ``sweep.md`` and figures.
 
@@ -76,12 +79,14 @@ def run_sweep(
     point_fn : ``(scenario, policies) -> metrics dict`` flown per point (default
         :func:`quadsim.experiments.engine.fly_point`); it must be importable by the workers
     figures : write the summary figures (``OUT/figures/``)
+    force : fly every point again, even those whose row is on disk (the rows are replaced)
 
     Returns
     -------
     dict
         ``name``, ``out_dir``, ``points`` (how many), ``done`` (finished: ``ok`` + ``diverged``),
-        ``ok``, ``diverged``, ``failed``, ``run_now`` (points flown by this call), ``reused``
+        ``ok``, ``diverged`` (stopped early), ``stopped_by_kind`` (how many crashed, diverged, …),
+        ``failed``, ``run_now`` (points flown by this call), ``reused``
         (found on disk), ``missing`` (not done when interrupted), ``interrupted``,
         ``wall_time_s`` (this call), ``startup_s`` (starting the Dask cluster), ``dispatch_s``
         (flying the points), ``points_per_second`` (``run_now / dispatch_s``), ``rows`` (as in
@@ -105,7 +110,7 @@ def run_sweep(
     todo = []
     for key, p in unique.items():
         row = read_row(point_file(out_dir, key)) if point_file(out_dir, key).is_file() else None
-        if row is None or row.get("status") == "failed" or row.get("code") != p.code:
+        if force or row is None or row.get("status") == "failed" or row.get("code") != p.code:
             todo.append(p)
     groups, by_point = policy_groups(todo, progress=progress, cache=cache)
 
@@ -151,12 +156,17 @@ def run_sweep(
 
 def _summary(sweep, out_dir, points, rows, run_now, reused, interrupted, timing) -> dict[str, Any]:
     count = {s: sum(r["status"] == s for r in rows) for s in ("ok", "diverged", "failed")}
+    by_kind: dict[str, int] = {}
+    for r in rows:
+        if r["status"] == "diverged":
+            by_kind[stop_words([r])] = by_kind.get(stop_words([r]), 0) + 1
     return {
         "name": sweep.name or "sweep",
         "out_dir": str(out_dir),
         "points": len(points),
         "done": count["ok"] + count["diverged"],
         **count,
+        "stopped_by_kind": dict(sorted(by_kind.items())),
         "run_now": run_now,
         "reused": reused,
         "missing": len(points) - len(rows),
@@ -169,10 +179,12 @@ def _summary(sweep, out_dir, points, rows, run_now, reused, interrupted, timing)
 
 
 def summary_line(s: dict[str, Any]) -> str:
-    """``sweep NAME: 44/44 points done (2 diverged), 0 failed; 40 flown, 4 reused; 61.2 s, 0.71 points/s``."""
+    """``sweep NAME: 44/44 points done (1 crashed, 2 diverged), 0 failed; 40 flown, 4 reused; 61.2 s, 0.71 points/s``."""
     pps = "-" if s["points_per_second"] is None else f"{s['points_per_second']:.3g}"
+    kinds = s.get("stopped_by_kind") or {}
+    stopped = ", ".join(f"{n} {k}" for k, n in kinds.items()) if kinds else f"{s['diverged']} stopped early"
     text = (
-        f"sweep {s['name']}: {s['done']}/{s['points']} points done ({s['diverged']} diverged), {s['failed']} failed; "
+        f"sweep {s['name']}: {s['done']}/{s['points']} points done ({stopped}), {s['failed']} failed; "
         f"{s['run_now']} flown, {s['reused']} reused; {s['wall_time_s']:.1f} s, {pps} points/s"
     )
     if s["interrupted"]:

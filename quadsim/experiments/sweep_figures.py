@@ -1,5 +1,6 @@
 """The sweep's figures: the worst post-fault RMS as a heat map and as curves, and the
-fraction of diverged points, over the first axes.
+fraction of points stopped early (diverged, crashed, flipped, lost, controller error), over
+the first axes.
 """
 
 from __future__ import annotations
@@ -8,26 +9,28 @@ from pathlib import Path
 
 import numpy as np
 
-from quadsim.experiments.cells import cell_verdict, group_cells, matrix
+from quadsim.experiments.cells import cell_verdict, group_cells, matrix, stop_words
 from quadsim.experiments.points import AxisInfo, Point
 from quadsim.experiments.styles import CONTROLLER_COLOURS
 from quadsim.output.figures import save  # selects Agg
 
 
 def heatmap_figure(axes: list[AxisInfo], points: list[Point], rows: list[dict], path: Path) -> Path:
-    """Worst post-fault RMS over the first two axes, log colour scale; × = diverged, ! = failed, blank = none."""
+    """Worst post-fault RMS over the first two axes, log colour scale; × = stopped early (labelled
+    how), ! = failed, blank = none."""
     import matplotlib.pyplot as plt
     from matplotlib.colors import LogNorm
 
     cells, ylabels, xlabels, ylab, xlab = matrix(axes, points, rows)
     data = np.full((len(ylabels), len(xlabels)), np.nan)
-    marks = {}
+    marks, words = {}, {}
     for (i, j), rs in cells.items():
         kind, value = cell_verdict(rs)
         if kind == "value":
             data[i, j] = value
         else:
             marks[(i, j)] = {"div": "×", "failed": "!", "none": ""}[kind]
+            words[(i, j)] = stop_words(rs) if kind == "div" else ""
     positive = data[np.isfinite(data) & (data > 0)]
     fig, ax = plt.subplots(figsize=(max(4.5, 0.7 * len(xlabels) + 2.5), max(3.0, 0.45 * len(ylabels) + 1.5)))
     norm = LogNorm(vmin=positive.min(), vmax=max(positive.max(), positive.min() * 1.0001)) if positive.size else None
@@ -37,6 +40,8 @@ def heatmap_figure(axes: list[AxisInfo], points: list[Point], rows: list[dict], 
         if m:
             ax.add_patch(plt.Rectangle((j - 0.5, i - 0.5), 1, 1, color="0.75" if m == "×" else "mistyrose"))
             ax.text(j, i, m, ha="center", va="center", color="tab:red", fontsize=13, fontweight="bold")
+            if words[(i, j)]:
+                ax.text(j, i + 0.3, words[(i, j)], ha="center", va="center", color="tab:red", fontsize=6)
     if data.size <= 200 and norm is not None:
         for i, j in zip(*np.nonzero(np.isfinite(data) & (data > 0))):
             dark = norm(data[i, j]) < 0.6  # viridis: light text on the dark end
@@ -44,7 +49,7 @@ def heatmap_figure(axes: list[AxisInfo], points: list[Point], rows: list[dict], 
     if norm is not None:
         fig.colorbar(im, ax=ax, label="worst post-fault RMS [m]")
     _label_grid(ax, xlabels, ylabels, xlab, ylab)
-    ax.set_title("Worst post-fault RMS (×: diverged, !: failed)", fontsize=10)
+    ax.set_title("Worst post-fault RMS (×: stopped early, !: failed)", fontsize=10)
     return save(fig, path)
 
 
@@ -101,15 +106,15 @@ def curves_figure(axes: list[AxisInfo], points: list[Point], rows: list[dict], p
         ax.set_xticks(xs, first.labels, rotation=30, ha="right")
     ax.set_xlabel(first.label)
     ax.set_ylabel("worst post-fault RMS error [m]")
-    ax.set_title("Worst post-fault RMS (× on top: diverged)" + (f"; lines: {axes[g].label}" if g is not None else ""), fontsize=10)
+    ax.set_title("Worst post-fault RMS (× on top: stopped early)" + (f"; lines: {axes[g].label}" if g is not None else ""), fontsize=10)
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8, loc="best")
     return save(fig, path)
 
 
 def divergence_figure(axes: list[AxisInfo], points: list[Point], rows: list[dict], path: Path) -> Path:
-    """The fraction of diverged points per cell of the first two axes (text: diverged/finished and the
-    earliest divergence time; ! = a point failed)."""
+    """The fraction of points stopped early per cell of the first two axes (text: stopped/finished,
+    the earliest stop time and how they stopped; ! = a point failed)."""
     import matplotlib.pyplot as plt
 
     cells, ylabels, xlabels, ylab, xlab = matrix(axes, points, rows)
@@ -123,11 +128,11 @@ def divergence_figure(axes: list[AxisInfo], points: list[Point], rows: list[dict
         text = f"{n_div}/{len(finished)}" + ("!" if len(finished) < len(rs) else "")
         times = [r["diverged_at_s"] for r in finished if r["status"] == "diverged" and r.get("diverged_at_s") is not None]
         if times:
-            text += f"\nfrom {min(times):.3g} s"
+            text += f"\nfrom {min(times):.3g} s\n{stop_words(finished)}"
         dark = finished and n_div / len(finished) > 0.5
         ax.text(j, i, text, ha="center", va="center", fontsize=7, color="white" if dark else "black")
     im = ax.imshow(np.ma.masked_invalid(frac), cmap="Reds", vmin=0.0, vmax=1.0, aspect="auto", origin="upper")
-    fig.colorbar(im, ax=ax, label="fraction diverged")
+    fig.colorbar(im, ax=ax, label="fraction stopped early")
     _label_grid(ax, xlabels, ylabels, xlab, ylab)
-    ax.set_title("Diverged points (diverged/finished, earliest time; !: a point failed)", fontsize=10)
+    ax.set_title("Points stopped early (stopped/finished, earliest time, how; !: a point failed)", fontsize=10)
     return save(fig, path)

@@ -8,11 +8,16 @@ Rungs, in order (docs/validation.md):
    wind, which acts through the drag; sensor noise and delay) — only those the scenario turns on;
 4. ``mujoco+all``: MuJoCo with every effect of the scenario.
 
-Each rung is flown with the policies learned on the paper plant (*transfer*) and with the
-policies relearned on the rung's own plant.  A learning that fails its self-checks is a
-result too: the rung records why.  Every flight is a normal run directory
-(``DIR/rungs/<rung>_<source>/``: log, metrics, figures; ``quadsim render`` works on it).
-Verdicts use the scenario's ``validation`` tolerances.
+A controller that learns is flown on each rung with the policies learned on the paper plant
+(*transfer*) and with the policies relearned on the rung's own plant.  A learning that fails
+its self-checks is a result too: the rung records why.  A controller that learns nothing (a
+plug-in, ``model_based``, ``controller.policy: model``) flies once per rung (source ``own``):
+its two flights would be the same.  ``rungs`` picks rungs by name.  Every flight is a normal
+run directory (``DIR/rungs/<rung>_<source>/``: log, metrics, figures; ``quadsim render``
+works on it).  Verdicts use the threshold (:func:`quadsim.experiments.common.threshold_of`,
+shared with compare and envelope) and the scenario's other ``validation`` tolerances; a run
+that stopped early breaks, named by how it stopped (``crashed``, ``flipped``, ``lost``,
+``controller error``, ``diverged``).
 """
 
 from __future__ import annotations
@@ -24,20 +29,57 @@ from typing import TYPE_CHECKING, Any
 import matplotlib.pyplot as plt
 import numpy as np
 
-from quadsim.experiments.common import json_ready, largest
+from quadsim.experiments.common import json_ready, largest, stop_word, stopped_text, threshold_of
 from quadsim.learning.flights import LearningError
 from quadsim.output.atomic import write_json, write_text
 from quadsim.output.figures import mark_faults, save
 from quadsim.output.metrics import formation_error
 from quadsim.progress import Progress
-from quadsim.scenario import Scenario, parse_scenario
+from quadsim.scenario import Scenario, ScenarioError, parse_scenario
 from quadsim.scenario.schema import Effects
+from quadsim.sim.plugins import is_plugin
 from quadsim.sim.run import execute, resolve_policies, write_outputs
 
 if TYPE_CHECKING:
     from quadsim.learning.cache import CacheSettings
 
+#: the policy sources of a controller that learns; one that learns nothing flies ``own`` once per rung
 SOURCES = ("transfer", "relearned")
+OWN = "own"
+PANEL_TITLES = {
+    "transfer": "policies learned on the paper plant",
+    "relearned": "policies relearned on each rung",
+    OWN: "one flight per rung (the controller learns nothing)",
+}
+
+
+def learns(scenario: Scenario) -> bool:
+    """Whether the scenario's controller flies learned policies (not a plug-in, not the model's)."""
+    c = scenario.controller
+    return not (is_plugin(c.name) or c.name == "model_based" or c.policy == "model")
+
+
+def own_label(scenario: Scenario) -> str:
+    """The ``policy learned on`` cell of a controller that learns nothing."""
+    return "plug-in (learns nothing)" if is_plugin(scenario.controller.name) else "model (learns nothing)"
+
+
+def pick_rungs(scenario: Scenario, rungs: list[dict[str, Any]], names: list[str] | None) -> list[dict[str, Any]]:
+    """The rungs named in ``names`` (ladder order), all of them for None.
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``--rungs``, for an empty choice or a name not on this scenario's ladder (with the list).
+    """
+    if names is None:
+        return rungs
+    known = [r["name"] for r in rungs]
+    unknown = [n for n in names if n not in known]
+    if unknown or not names:
+        what = f"unknown {', '.join(map(repr, unknown))}" if unknown else "give at least one rung"
+        raise ScenarioError(scenario.name, "--rungs", f"{what}; this scenario's rungs: {', '.join(known)}")
+    return [r for r in rungs if r["name"] in names]
 
 
 def _effects_of(scenario: Scenario) -> dict[str, dict[str, Any]]:
@@ -95,8 +137,7 @@ def verdict(entry: dict[str, Any], tol) -> str:
         return f"learning failed on this plant: {entry['learning_error']}"
     m = entry["metrics"]
     if m["diverged"]:
-        who = f"quadrotor {m['diverged_quad']}" if m["diverged_quad"] else "the team"
-        return f"breaks: diverged at {m['diverged_at_s']:.2f} s ({who}: {m['divergence_reason']})"
+        return f"breaks: {stopped_text(m, 'quadrotor')}"
     worst = largest(m["rms_error_post_fault_m"]) if m["rms_error_post_fault_m"] is not None else largest(m["formation_error_final_m"])
     parts = []
     what = "post-fault RMS" if m["rms_error_post_fault_m"] is not None else "final error"
@@ -115,79 +156,105 @@ def verdict(entry: dict[str, Any], tol) -> str:
     return "; ".join(parts)
 
 
-def validate(scenario: Scenario, out_dir: Path, progress: bool = False, cache: CacheSettings | None = None) -> dict[str, Any]:
+def validate(
+    scenario: Scenario,
+    out_dir: Path,
+    progress: bool = False,
+    cache: CacheSettings | None = None,
+    threshold: float | None = None,
+    rungs: list[str] | None = None,
+) -> dict[str, Any]:
     """Fly the ladder; write ``validation.json``, ``validation.md``, ``validation.png`` and the run folders.
+
+    Parameters
+    ----------
+    scenario : the controller and its scenario
+    out_dir : DIR
+    progress : progress bars
+    cache : where learned policies are cached
+    threshold : a rung holds at or below this worst post-fault RMS [m]; None: the scenario's
+        ``validation.max_rms_m``, else 0.2 m (as for compare and envelope)
+    rungs : the rungs to fly, by name (default: all of the scenario's ladder)
 
     Returns
     -------
     dict
-        ``{"scenario", "controller", "tolerances", "rungs": [{"name", "plant", "effects",
-        "policy_learned_on", "metrics", "saturation_fraction", "deviation_from_reference_m",
+        ``{"scenario", "controller", "learns", "tolerances", "rungs": [{"name", "plant", "effects",
+        "policy_learned_on", "source", "metrics", "saturation_fraction", "deviation_from_reference_m",
         "verdict", "run_dir"}, …]}`` (``metrics`` null and ``learning_error`` set where the
-        relearning failed).
+        relearning failed; the deviation null when the ``paper`` rung is not flown).
+
+    Raises
+    ------
+    ScenarioError
+        For an unknown rung or a bad threshold, before anything flies.
     """
     out_dir = Path(out_dir)
-    rungs = ladder(scenario)
-    tol = scenario.validation
-    transfer = resolve_policies(rungs[0]["scenario"], progress=progress, cache=cache)
+    ladder_rungs = ladder(scenario)
+    chosen = pick_rungs(scenario, ladder_rungs, rungs)
+    tol = scenario.validation.model_copy(update={"max_rms_m": threshold_of(scenario, threshold)})
+    learning = learns(scenario)
+    sources = SOURCES if learning else (OWN,)
+    # the transfer policies are the paper rung's, whether or not that rung is flown
+    transfer = resolve_policies(ladder_rungs[0]["scenario"], progress=progress, cache=cache) if learning else None
+    flights = [(r, src) for r in chosen for src in sources if not (r["plant"] == "paper" and src == "relearned")]
     entries, logs = [], {}
     reference_log = None
-    with Progress(2 * len(rungs) - 1, "validate", "flight", enabled=progress, leave=True) as bar:
-        for rung in rungs:
-            for source in SOURCES:
-                if rung["plant"] == "paper" and source == "relearned":
-                    continue  # the same policies: learned on the paper plant
-                s = rung["scenario"]
-                entry = {
-                    "name": rung["name"],
-                    "plant": rung["plant"],
-                    "effects": rung["effects"],
-                    "policy_learned_on": "paper" if source == "transfer" else rung["name"],
-                    "source": source,
-                }
-                try:
-                    policies = transfer if source == "transfer" else resolve_policies(s, progress=progress, cache=cache)
-                except LearningError as exc:
-                    entry.update(metrics=None, learning_error=str(exc), saturation_fraction=0.0, deviation_from_reference_m=None)
-                    entry["verdict"] = verdict(entry, tol)
-                    entries.append(entry)
-                    bar.update()
-                    continue
-                result = execute(s, policies=policies)
-                run_dir = out_dir / "rungs" / f"{rung['name'].replace('+', '_')}_{source}"
-                metrics = write_outputs(s, result, run_dir)
-                if reference_log is None:
-                    reference_log = result.log
-                clipped = metrics["rotor_command_clipped_fraction"] or [0.0]
-                entry.update(
-                    metrics=metrics,
-                    run_dir=str(run_dir.relative_to(out_dir)),
-                    saturation_fraction=float(max(clipped)),
-                    deviation_from_reference_m=_deviation(result.log, reference_log),
-                )
+    with Progress(len(flights), "validate", "flight", enabled=progress, leave=True) as bar:
+        for rung, source in flights:
+            s = rung["scenario"]
+            learned_on = {"transfer": "paper", "relearned": rung["name"], OWN: own_label(scenario)}[source]
+            entry = {
+                "name": rung["name"],
+                "plant": rung["plant"],
+                "effects": rung["effects"],
+                "policy_learned_on": learned_on,
+                "source": source,
+            }
+            try:
+                policies = transfer if source == "transfer" else resolve_policies(s, progress=progress, cache=cache)
+            except LearningError as exc:
+                entry.update(metrics=None, learning_error=str(exc), saturation_fraction=0.0, deviation_from_reference_m=None)
                 entry["verdict"] = verdict(entry, tol)
                 entries.append(entry)
-                logs[(rung["name"], source)] = result.log
                 bar.update()
+                continue
+            result = execute(s, policies=policies)
+            run_dir = out_dir / "rungs" / f"{rung['name'].replace('+', '_')}_{source}"
+            metrics = write_outputs(s, result, run_dir)
+            if reference_log is None and rung["name"] == "paper":
+                reference_log = result.log
+            clipped = metrics["rotor_command_clipped_fraction"] or [0.0]
+            entry.update(
+                metrics=metrics,
+                run_dir=str(run_dir.relative_to(out_dir)),
+                saturation_fraction=float(max(clipped)),
+                deviation_from_reference_m=_deviation(result.log, reference_log),
+            )
+            entry["verdict"] = verdict(entry, tol)
+            entries.append(entry)
+            logs[(rung["name"], source)] = result.log
+            bar.update()
     report = {
         "scenario": scenario.name,
         "controller": scenario.controller.name,
+        "learns": learning,
         "tolerances": tol.model_dump(mode="json"),
         "rungs": entries,
     }
     faults = [f.time for f in scenario.faults]
-    report["figure"] = str(validation_figure(logs, faults, out_dir / "validation.png").relative_to(out_dir))
+    report["figure"] = str(validation_figure(logs, faults, out_dir / "validation.png", sources).relative_to(out_dir))
     write_json(out_dir / "validation.json", json_ready(report))
     write_text(out_dir / "validation.md", validation_markdown(report))
     return report
 
 
-def validation_figure(logs: dict[tuple[str, str], dict], fault_times: list[float], path: Path) -> Path:
+def validation_figure(logs: dict[tuple[str, str], dict], fault_times: list[float], path: Path, sources: tuple[str, ...] = SOURCES) -> Path:
     """The worst quadrotor's formation error against time for every rung, one panel per policy source."""
-    fig, axes = plt.subplots(1, 2, figsize=(13, 4.5), sharey=True, squeeze=False)
+    fig, axes = plt.subplots(1, len(sources), figsize=(6.5 * len(sources), 4.5), sharey=True, squeeze=False)
     names = list(dict.fromkeys(name for name, _ in logs))
     colours = plt.get_cmap("tab10")
-    for ax, source in zip(axes[0], SOURCES):
+    for ax, source in zip(axes[0], sources):
         for k, name in enumerate(names):
             log = logs.get((name, source)) or (logs.get((name, "transfer")) if name == "paper" else None)
             if log is None:
@@ -196,7 +263,7 @@ def validation_figure(logs: dict[tuple[str, str], dict], fault_times: list[float
         mark_faults(ax, fault_times)
         ax.set_yscale("log")
         ax.set_xlabel("t [s]")
-        ax.set_title({"transfer": "policies learned on the paper plant", "relearned": "policies relearned on each rung"}[source])
+        ax.set_title(PANEL_TITLES[source])
         ax.grid(alpha=0.3, which="both")
     axes[0, 0].set_ylabel("worst quadrotor's formation error [m]")
     axes[0, 0].legend(fontsize=8, loc="upper right")
@@ -221,13 +288,13 @@ def validation_markdown(report: dict[str, Any]) -> str:
     ]
     for e in report["rungs"]:
         m = e.get("metrics")
-        worst = None
+        worst = "-"
         if m is not None and not m["diverged"]:
-            worst = largest(m["rms_error_post_fault_m"]) if m["rms_error_post_fault_m"] is not None else None
+            worst = _cell(largest(m["rms_error_post_fault_m"]) if m["rms_error_post_fault_m"] is not None else None)
         elif m is not None:
-            worst = float("inf")
+            worst = stop_word(m)  # crashed, flipped, lost, controller error, diverged
         lines.append(
-            f"| {e['name']} | {', '.join(e['effects']) or '-'} | {e['policy_learned_on']} | {_cell(worst)} | "
+            f"| {e['name']} | {', '.join(e['effects']) or '-'} | {e['policy_learned_on']} | {worst} | "
             f"{100 * e['saturation_fraction']:.1f} % | {_cell(e['deviation_from_reference_m'])} | {e['verdict']} |"
         )
     lines += ["", f"![]({report['figure']})", ""]

@@ -72,6 +72,7 @@ def compute_metrics(scenario: Scenario, result: RunResult) -> dict[str, Any]:
         "diverged_at_s": None if div is None else float(div.time),
         "diverged_quad": None if div is None or div.quad < 0 else int(div.quad) + 1,
         "divergence_reason": None if div is None else div.message,
+        "stop_kind": "diverged" if div is not None else None,
         "fault_time_s": t_s,
         "formation_error_at_fault_m": _per_quad(at_fault),
         "rms_error_post_fault_m": _per_quad(rms_post),

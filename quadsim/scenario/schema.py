@@ -336,7 +336,12 @@ class Learning(_Strict):
 class Validation(_Strict):
     """Verdict tolerances of ``quadsim validate`` (docs/validation.md)."""
 
-    max_rms_m: float = Field(0.10, gt=0, description="a rung holds when every quadrotor's post-fault RMS error is at most this [m]")
+    max_rms_m: float | None = Field(
+        None,
+        gt=0,
+        description="a rung (a compare or envelope run) holds when every quadrotor's post-fault RMS error is at most this [m]; "
+        "null: 0.2 m, the default of `--threshold` (which overrides it)",
+    )
     max_deviation_m: float = Field(
         0.05, gt=0, description="a rung agrees with the reference rung when the RMS distance between their trajectories is at most this [m]"
     )
