@@ -16,6 +16,7 @@ import signal
 import threading
 import time
 import uuid
+import warnings
 from collections.abc import Callable
 from functools import partial
 from typing import Any
@@ -58,7 +59,12 @@ def _start_client(workers: int | None, scheduler: str | None, n_pending: int):
             raise ScenarioError("--scheduler", scheduler, f"cannot connect: {exc}") from None
     n = max(1, min(default_workers() if workers is None else workers, n_pending))
     env = {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "disable")}
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=logging.ERROR, env=env)
+    with warnings.catch_warnings():
+        # another cluster on this machine holds Dask's default HTTP port: this one takes a free port, silently
+        warnings.filterwarnings("ignore", message="Port .* is already in use", category=UserWarning)
+        cluster = LocalCluster(
+            n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=logging.ERROR, env=env
+        )
     client = Client(cluster)
     try:
         client.run(_ignore_sigint)
@@ -67,16 +73,31 @@ def _start_client(workers: int | None, scheduler: str | None, n_pending: int):
     return client, cluster
 
 
+class Raised:
+    """An exception a point function raised, carried back to the driver as the task's result.
+
+    Returned rather than raised, so that a worker logs no "Compute Failed" traceback: the
+    driver raises the exception itself (:func:`fly_runs`), and quadsim's own errors reach the
+    user as their message.
+    """
+
+    def __init__(self, exc: BaseException):
+        self.exc = exc
+
+
 def call_point(
     payload: dict[str, Any], policies: PolicySet | None, point_fn: Callable[[Scenario, PolicySet | None], Any] | None = None
 ) -> Any:
     """A task that flies one point with ``point_fn`` (default :func:`fly_point`) and returns what it returns.
 
     Unlike :func:`quadsim.experiments.rows.evaluate_point` it neither retries nor records a
-    failure: an exception reaches the driver (``compare`` and ``envelope`` stop on it, as a
-    sequential loop would).
+    failure: an exception comes back as :class:`Raised` and :func:`fly_runs` raises it in the
+    driver (as a sequential loop would).
     """
-    return (fly_point if point_fn is None else point_fn)(payload["point"].scenario, policies)
+    try:
+        return (fly_point if point_fn is None else point_fn)(payload["point"].scenario, policies)
+    except Exception as exc:  # noqa: BLE001 - raised again in the driver
+        return Raised(exc)
 
 
 def dispatch(
@@ -229,6 +250,8 @@ def fly_runs(
     with Progress(len(points), name, "run", enabled=progress, leave=True) as bar:
 
         def record(p: Point, result: Any) -> None:
+            if isinstance(result, Raised):
+                raise result.exc
             results[p.index] = result
             bar.update()
 
