@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from quadsim.experiments.common import json_ready
-from quadsim.experiments.compare import compare, comparison_table, improvement
+from quadsim.experiments.common import DEFAULT_THRESHOLD_M, check_names, check_params, json_ready, parse_params, run_name, threshold_of
+from quadsim.experiments.compare import compare, comparison_markdown, comparison_table, improvement, verdict_lines, verdicts
 from quadsim.experiments.envelope import envelope, envelope_level, envelope_table, sweep_fault_time
 from quadsim.scenario import ScenarioError, load_scenario
 from quadsim.sim.airframe import Airframe
@@ -61,7 +61,7 @@ def test_compare_writes_every_output(triangle):
         ("mujoco", "ftc"),
     ]
     md = (out / "comparison.md").read_text()
-    assert "| plant | controller | diverged | quad 1 | quad 2 | quad 3 |" in md  # one column per quadrotor
+    assert "| plant | controller | stopped | quad 1 | quad 2 | quad 3 |" in md  # one column per quadrotor
     assert md.count("| mujoco | ftc |") == 5 and "mujoco: ftc" in md  # one row per metric table
     table = comparison_table(report)
     assert "model_based" in table and "mujoco: ftc" in table
@@ -209,3 +209,218 @@ def test_sweep_fault_time():
     with pytest.raises(ScenarioError) as exc:
         sweep_fault_time(load_scenario(SCENARIO, ["faults=[]", "duration=3"]))
     assert exc.value.field == "duration"
+
+
+# --- how a run stopped, failed runs, params, names and the threshold ---------------------------
+
+HOVER_PLUGIN = "plugin_controllers:Hover"
+BROKEN_PLUGIN = "plugin_controllers:BrokenBuild"
+#: one second on the paper plant: cheap runs for the bookkeeping tests
+TINY = ["duration=1", "controller.policy=model", "faults=[]"]
+
+
+def _stopped_metrics(kind: str | None, at: float = 3.2, quad: int | None = 2) -> dict:
+    m = {
+        "n_quads": 3,
+        "diverged": True,
+        "diverged_at_s": at,
+        "diverged_quad": quad,
+        "divergence_reason": "below the ground",
+        "rms_error_post_fault_m": None,
+        "max_error_post_fault_m": [1.0, 2.0, 3.0],
+        "formation_error_at_fault_m": [0.0, 0.0, 0.0],
+    }
+    if kind is not None:
+        m["stop_kind"] = kind
+    return m
+
+
+def _fake_report(runs):
+    report = {"scenario": "s", "fault_time_s": 2.0, "threshold_m": 0.2, "runs": runs}
+    report["verdicts"] = verdicts(runs, 0.2)
+    return report
+
+
+def test_verdicts_and_tables_say_how_a_run_stopped():
+    long_name = "mypkg.cascade_controller:PX4StyleCascade"
+    ok = {"n_quads": 3, "diverged": False, "diverged_at_s": None, "diverged_quad": None, "divergence_reason": None}
+    ok.update(rms_error_post_fault_m=[0.01, 0.02, 0.03], max_error_post_fault_m=[0.1, 0.2, 0.3], formation_error_at_fault_m=[0, 0, 0])
+    runs = [
+        {"plant": "mujoco", "controller": "nominal", "metrics": ok, "control_effort": [1, 1, 1], "chattering": [0, 0, 0]},
+        {
+            "plant": "mujoco",
+            "controller": long_name,
+            "metrics": _stopped_metrics("crashed"),
+            "control_effort": [1, 1, 1],
+            "chattering": [0, 0, 0],
+        },
+        {
+            "plant": "mujoco",
+            "controller": "ftc",
+            "metrics": _stopped_metrics("controller_error", quad=None),
+            "control_effort": [1] * 3,
+            "chattering": [0] * 3,
+        },
+        {"plant": "mujoco", "controller": "realloc", "metrics": _stopped_metrics(None), "control_effort": [1] * 3, "chattering": [0] * 3},
+        {
+            "plant": "mujoco",
+            "controller": "ftc_realloc",
+            "run_dir": None,
+            "metrics": None,
+            "error": "learning failed on the mujoco plant: not converged",
+        },
+    ]
+    report = _fake_report(runs)
+    lines = verdict_lines(report)
+    assert (
+        lines[1] == f"mujoco: {long_name}: crashed at 3.20 s, where nominal stayed bounded (30 mm); does not hold the formation (> 0.2 m)"
+    )
+    assert lines[2].startswith("mujoco: ftc: controller error at 3.20 s")
+    assert lines[3].startswith("mujoco: realloc: diverged at 3.20 s")  # a metrics.json without stop_kind
+    assert lines[4] == "mujoco: ftc_realloc: not flown: learning failed on the mujoco plant: not converged"
+    assert [v.get("stop_kind") for v in report["verdicts"]] == [None, "crashed", "controller_error", "diverged", None]
+    md = comparison_markdown(report)
+    assert f"| mujoco | {long_name} | crashed at t = 3.200 s, quad 2 |" in md
+    assert "| mujoco | ftc | controller error at t = 3.200 s, the team |" in md
+    assert "| mujoco | ftc_realloc | not flown | - | - | - |" in md
+    table = comparison_table(report).splitlines()
+    rows = [line for line in table if line.startswith("mujoco ")]
+    # columns as wide as their widest cell: every row's numbers end where the header's do
+    assert len({len(line) for line in [table[1], *rows[:4]]}) == 1
+    assert rows[1].split()[1] == long_name
+
+
+def test_run_folder_names_are_safe():
+    assert run_name("mujoco", "ftc") == "mujoco_ftc"
+    assert run_name("mujoco", "mypkg.cascade:Cascade") == "mujoco_mypkg.cascade-Cascade"
+    assert run_name("paper", "a/b c:D") == "paper_a-b-c-D"
+
+
+def test_mistyped_names_get_a_did_you_mean(tmp_path):
+    with pytest.raises(ScenarioError, match="did you mean 'ftc_practical'"):
+        check_names(short(), ["ftc_practcal"], ["mujoco"])
+    with pytest.raises(ScenarioError, match="did you mean 'mujoco'"):
+        check_names(short(), ["ftc"], ["mujco"])
+    with pytest.raises(ScenarioError, match="has no 'Hovr'.*did you mean 'Hover'"):
+        check_names(short(), ["plugin_controllers:Hovr"], ["mujoco"])
+
+
+def test_params_per_controller_are_parsed_and_checked():
+    controllers = ["nominal", HOVER_PLUGIN]
+    parsed = parse_params([f"{HOVER_PLUGIN}.gain=1.5", f"{HOVER_PLUGIN}.gains.kp=[1, 2]"], controllers, "s")
+    assert parsed == {HOVER_PLUGIN: {"gain": 1.5, "gains": {"kp": [1, 2]}}}
+    with pytest.raises(ScenarioError, match="names no controller of --controllers.*did you mean 'plugin_controllers:Hover'") as exc:
+        parse_params(["plugin_controllers:Hovr.gain=1"], controllers, "s")
+    assert exc.value.field == "--params"
+    with pytest.raises(ScenarioError, match="NAME.key=value"):
+        parse_params([f"{HOVER_PLUGIN}.gain"], controllers, "s")
+    with pytest.raises(ScenarioError, match="the built-in controller 'nominal' takes no params") as exc:
+        check_params(short(), controllers, {"nominal": {"kp": 1}})
+    assert exc.value.field == "--params"
+
+
+def test_compare_flies_each_controller_with_its_own_params_and_a_broken_one_is_a_row(tmp_path):
+    import yaml
+
+    out = tmp_path / "cmp"
+    s = load_scenario(SCENARIO, TINY)
+    report = compare(s, ["model_based", HOVER_PLUGIN, BROKEN_PLUGIN], ["paper"], out, params={HOVER_PLUGIN: {"gain": 1.01}})
+    by = {r["controller"]: r for r in report["runs"]}
+    assert by[HOVER_PLUGIN]["run_dir"] == "runs/paper_plugin_controllers-Hover"
+    flown = yaml.safe_load((out / "runs" / "paper_plugin_controllers-Hover" / "scenario.yaml").read_text())
+    assert flown["controller"]["params"] == {"gain": 1.01}
+    assert by[BROKEN_PLUGIN]["metrics"] is None and "the gains file is missing" in by[BROKEN_PLUGIN]["error"]
+    assert sorted(p.name for p in (out / "runs").iterdir()) == ["paper_model_based", "paper_plugin_controllers-Hover"]
+    assert not list(out.glob(".compare-*"))  # the staging folder is gone
+    assert "not flown: the flight failed" in comparison_table(report)
+    assert json.loads((out / "comparison.json").read_text())["runs"][2]["error"] == by[BROKEN_PLUGIN]["error"]
+
+
+def test_a_failed_learning_is_a_row_and_the_others_fly(tmp_path, monkeypatch, capsys):
+    import quadsim.experiments.common as common
+    from quadsim.cli import main
+    from quadsim.learning.flights import LearningError
+
+    def fails(scenario, progress=False, cache=None):
+        raise LearningError(scenario.name, "learning", "policy iteration did not converge")
+
+    monkeypatch.setattr(common, "resolve_policies", fails)
+    out = tmp_path / "cmp"
+    args = ["compare", SCENARIO, "--controllers", f"nominal,ftc,{HOVER_PLUGIN}", "--plants", "paper", "--out", str(out), "--quiet"]
+    assert main([*args, *[a for s in TINY for a in ("--set", s)]]) == 1  # a run did not fly
+    text = capsys.readouterr().out
+    assert "paper: nominal: not flown: learning failed on the paper plant: policy iteration did not converge" in text
+    assert "paper: ftc: not flown: learning failed" in text
+    runs = json.loads((out / "comparison.json").read_text())["runs"]
+    assert [r["metrics"] is None for r in runs] == [True, True, False]
+
+
+def test_a_compare_that_stops_leaves_no_run_folder_behind(tmp_path, monkeypatch):
+    import quadsim.experiments.compare as cmp
+
+    def boom(*args, **kwargs):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(cmp, "plant_figures", boom)
+    out = tmp_path / "cmp"
+    with pytest.raises(RuntimeError, match="disk full"):
+        compare(load_scenario(SCENARIO, TINY), ["model_based"], ["paper"], out)
+    assert not out.exists()
+
+
+def test_one_threshold_for_compare_envelope_and_validate():
+    from quadsim.cli import build_parser
+
+    assert DEFAULT_THRESHOLD_M == 0.2
+    assert threshold_of(short(), None) == DEFAULT_THRESHOLD_M
+    assert threshold_of(short("validation.max_rms_m=0.1"), None) == 0.1
+    assert threshold_of(short("validation.max_rms_m=0.1"), 0.3) == 0.3
+    with pytest.raises(ScenarioError) as exc:
+        threshold_of(short(), -1.0)
+    assert exc.value.field == "--threshold"
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    for command in ("compare", "envelope", "validate"):
+        (opt,) = [a for a in sub.choices[command]._actions if "--threshold" in a.option_strings]
+        assert opt.default is None and f"else {DEFAULT_THRESHOLD_M:g} m" in opt.help, command
+
+
+def test_the_envelope_table_says_how_runs_stopped_and_explains_its_marks():
+    long_name = "mypkg.cascade_controller:PX4StyleCascade"
+    runs = [
+        {"plant": "mujoco", "controller": long_name, "effectiveness": 1.0, "diverged": False, "worst_rms_m": 0.01, "passed": True},
+        {"plant": "mujoco", "controller": long_name, "effectiveness": 0.5, "diverged": False, "worst_rms_m": 0.5, "passed": False},
+        {
+            "plant": "mujoco",
+            "controller": "ftc",
+            "effectiveness": 1.0,
+            "diverged": True,
+            "stop_kind": "flipped",
+            "worst_rms_m": math.inf,
+            "passed": False,
+        },
+        {
+            "plant": "mujoco",
+            "controller": "ftc",
+            "effectiveness": 0.5,
+            "diverged": False,
+            "worst_rms_m": None,
+            "passed": False,
+            "error": "boom",
+        },
+    ]
+    report = {"scenario": "s", "quad": 1, "rotor": 1, "fault_time_s": 2.0, "threshold_m": 0.2, "levels": [1.0, 0.5], "runs": runs}
+    report["envelopes"] = [{"plant": "mujoco", "controller": c, "envelope": e} for c, e in ((long_name, 1.0), ("ftc", None))]
+    lines = envelope_table(report).splitlines()
+    head, rule, a, b = lines[1:5]
+    assert len(head) == len(rule) == len(a) == len(b)  # aligned with the long name
+    assert a.split()[1:] == [long_name, "0.01", "0.5*", "1"] and b.split()[1:] == ["ftc", "flipped", "failed", "-"]
+    assert "*: the level fails" in lines[5] and "flipped" in lines[5]
+    assert lines[6] == "failed: mujoco ftc at 0.5: boom"
+
+
+def test_an_envelope_level_that_fails_to_fly_fails_and_the_others_fly(tmp_path):
+    s = load_scenario(SCENARIO, [*SHORT, FAULT, "duration=4.5"])
+    report = envelope(s, [BROKEN_PLUGIN, HOVER_PLUGIN], ["paper"], levels=[1.0], out_dir=tmp_path)
+    broken, hover = report["runs"]
+    assert broken["error"].startswith("the flight failed") and not broken["passed"]
+    assert hover.get("error") is None and hover["worst_rms_m"] is not None

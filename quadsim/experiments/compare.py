@@ -7,9 +7,9 @@ plug-in ``mypkg.cascade:Cascade``) and a comparison of them all: ``comparison.js
 ``comparison.md`` and ``figures/`` (:mod:`quadsim.experiments.compare_report`,
 :mod:`quadsim.experiments.compare_figures`).  Each controller may get its own params
 (``--params NAME.key=value``).  A controller whose learning or flight fails is a row marked
-with the reason; the others fly.  The run directories are written into a staging folder
-and moved into ``DIR/runs/`` once every run is done: a compare that stops on an error
-leaves no run directory of its own behind.
+with the reason; the others fly.  The run directories, figures and report are written into
+a staging folder ``DIR/.compare-<id>/`` and moved into ``DIR`` once all are written: a
+compare that stops on an error leaves nothing of its own behind.
 
 JSON has no infinity.  In ``comparison.json`` (and ``envelope.json``) an infinite value
 is written as the string ``"inf"`` (a stopped run's worst RMS; the improvement over a
@@ -98,7 +98,7 @@ def fly_run(
 
 
 def _move_into_place(stage: Path, out_dir: Path, rel: str) -> None:
-    """Replace ``out_dir/rel`` by ``stage/rel`` (an older run of the same name goes)."""
+    """Replace ``out_dir/rel`` by ``stage/rel``, a file or a run directory (an older one of the same name goes)."""
     final, staged = out_dir / rel, stage / rel
     final.parent.mkdir(parents=True, exist_ok=True)
     old = None
@@ -194,7 +194,8 @@ def compare(
 def _fly_and_report(
     scenario, controllers, plants, variants, out_dir, stage, t_s, threshold, progress, cache, workers, scheduler
 ) -> dict[str, Any]:
-    """Learn per plant, fly every run into ``stage``, move the runs into ``out_dir/runs`` and write the report."""
+    """Learn per plant, fly every run into ``stage``, write the figures and the report there, then
+    move it all into ``out_dir``."""
     points, policies, entries = [], [], {}
     for plant in plants:
         by_controller, failed = plant_policies(scenario, plant, controllers, progress, cache)
@@ -215,11 +216,10 @@ def _fly_and_report(
             entry, log = entries[(plant, controller)]
             runs.append(entry)
             if entry["run_dir"] is not None:
-                _move_into_place(stage, out_dir, entry["run_dir"])
                 logs[controller] = log
                 if entry["metrics"]["diverged"]:
                     stopped[controller] = stop_word(entry["metrics"])
-        figures += [str(p.relative_to(out_dir)) for p in plant_figures(plant, logs, stopped, t_s, out_dir, threshold)]
+        figures += [str(p.relative_to(stage)) for p in plant_figures(plant, logs, stopped, t_s, stage, threshold)]
     report = {
         "scenario": scenario.name,
         "fault_time_s": t_s,
@@ -229,6 +229,9 @@ def _fly_and_report(
         "figures": figures,
         "note": INF_NOTE,
     }
-    write_text(out_dir / "comparison.md", comparison_markdown(report))
-    write_json(out_dir / "comparison.json", dict(report, verdicts=json_ready(report["verdicts"])))
+    write_text(stage / "comparison.md", comparison_markdown(report))
+    write_json(stage / "comparison.json", dict(report, verdicts=json_ready(report["verdicts"])))
+    # everything is written: into place, the report last
+    for rel in [r["run_dir"] for r in runs if r["run_dir"] is not None] + figures + ["comparison.md", "comparison.json"]:
+        _move_into_place(stage, out_dir, rel)
     return report
