@@ -44,12 +44,12 @@ def test_the_example_controller_in_compare_envelope_and_validate(tmp_path):
     scenario = qs.load("paper_triangle", set=SHORT)
     report = compare(scenario, ["nominal", PD], ["mujoco"], tmp_path / "cmp")
     assert [r["controller"] for r in report["runs"]] == ["nominal", PD]
-    assert (tmp_path / "cmp" / "runs" / f"mujoco_{PD}" / "log.npz").is_file()
+    assert (tmp_path / "cmp" / "runs" / "mujoco_examples.pd_controller-PDFormation" / "log.npz").is_file()  # no ':' in a folder name
     assert any(line.startswith(f"- mujoco: {PD}:") for line in (tmp_path / "cmp" / "comparison.md").read_text().splitlines())
     env = envelope(scenario, [PD], ["mujoco"], levels=[1.0, 0.8], out_dir=tmp_path / "env")
     assert [r["controller"] for r in env["runs"]] == [PD, PD]
     val = validate(qs.load(scenario, set=[f"controller.name={PD}", "duration=4"]), tmp_path / "val")
-    assert [r["name"] for r in val["rungs"]] == ["paper", "mujoco", "mujoco"] and val["controller"] == PD
+    assert [r["name"] for r in val["rungs"]] == ["paper", "mujoco"] and val["controller"] == PD  # one flight per rung
 
 
 class WrongShape:

@@ -352,6 +352,110 @@ def test_cli_reuses_the_points_on_disk(small, tmp_path, capsys):
     assert "sweep s: 4/4 points done" in printed and "0 flown, 4 reused" in printed
 
 
+# --- a plug-in's code, --force, how points stopped ------------------------------------------------
+
+PLUGIN_CASCADE = """
+import numpy as np
+
+from . import gains
+from .shared.mixer import mix
+
+
+class Cascade:
+    def __init__(self, context):
+        self.n, self.hover = context.n_quads, context.hover_command
+
+    def reset(self):
+        self.signals = {}
+
+    def step(self, t, meas, leader_state):
+        return mix(np.full((self.n, 4), gains.GAIN * self.hover / 4))
+"""
+
+
+def _plugin_package(root: Path) -> Path:
+    """``h6plug``: a plug-in module that imports a sibling and a module of a subpackage."""
+    pkg = root / "h6plug"
+    (pkg / "shared").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "cascade.py").write_text(PLUGIN_CASCADE)
+    (pkg / "gains.py").write_text("GAIN = 1.0\n")
+    (pkg / "shared" / "__init__.py").write_text("")
+    (pkg / "shared" / "mixer.py").write_text("def mix(commands):\n    return commands\n")
+    (pkg / "unused.py").write_text("X = 1\n")
+    return pkg
+
+
+def test_a_sweep_flies_again_after_the_plugins_source_changes_and_with_force(tmp_path, monkeypatch):
+    from quadsim.experiments.plugin_code import plugin_sources
+
+    pkg = _plugin_package(tmp_path / "src")
+    monkeypatch.syspath_prepend(str(tmp_path / "src"))
+    name = "h6plug.cascade:Cascade"
+    assert [p.relative_to(pkg).as_posix() for p in plugin_sources(name)] == [
+        "__init__.py",
+        "cascade.py",
+        "gains.py",
+        "shared/__init__.py",
+        "shared/mixer.py",
+    ]  # its own package only: not numpy, not the module nobody imports
+    assert plugin_sources("ftc") == []
+    sweep = fake_sweep([0.9, 0.5])
+    sweep["set"] = [*sweep["set"], f"controller.name={name}"]
+    out, flown = tmp_path / "out", []
+
+    def counting(scenario, policies):
+        flown.append(scenario.faults[0].effectiveness)
+        return fake_metrics(scenario)
+
+    def again(**kwargs):
+        flown.clear()
+        s = run_sweep(sweep, out, workers=0, progress=False, figures=False, point_fn=counting, **kwargs)
+        return s["run_now"], s["reused"]
+
+    assert again() == (2, 0) and flown == [0.9, 0.5]
+    assert again() == (0, 2)
+    (pkg / "shared" / "mixer.py").write_text("def mix(commands):\n    return 1.0 * commands\n")  # an imported module changes
+    assert again() == (2, 0) and flown == [0.9, 0.5]
+    assert again() == (0, 2)
+    (pkg / "unused.py").write_text("X = 2\n")  # not part of the plug-in
+    assert again() == (0, 2)
+    assert again(force=True) == (2, 0) and flown == [0.9, 0.5]
+
+
+def test_cli_sweep_force_reaches_the_sweep(tmp_path, monkeypatch):
+    import quadsim.experiments.sweep as sweep_module
+
+    seen = {}
+
+    def fake_run(sweep, out, **kwargs):
+        seen.update(kwargs)
+        return {"summary": "sweep s: done", "interrupted": False, "failed": 0}
+
+    monkeypatch.setattr(sweep_module, "run_sweep", fake_run)
+    path = str(_write(tmp_path, SMALL))
+    assert main(["sweep", path, "--out", str(tmp_path / "o"), "--quiet", "--force"]) == 0 and seen["force"] is True
+    assert main(["sweep", path, "--out", str(tmp_path / "o"), "--quiet"]) == 0 and seen["force"] is False
+
+
+def test_the_sweep_says_how_its_points_stopped(tmp_path):
+    def stopping(scenario, policies):
+        m = fake_metrics(scenario)
+        rho = scenario.faults[0].effectiveness
+        if rho < 0.6:
+            m.update(diverged=True, diverged_at_s=1.5, stop_kind="crashed" if rho < 0.4 else None)
+        return m
+
+    summary = run_sweep(fake_sweep([0.9, 0.5, 0.3]), tmp_path / "out", workers=0, progress=False, figures=True, point_fn=stopping)
+    assert [r["stop_kind"] for r in summary["rows"]] == [None, "diverged", "crashed"]  # no stop_kind in metrics: diverged
+    assert summary["stopped_by_kind"] == {"crashed": 1, "diverged": 1}
+    assert "(1 crashed, 1 diverged)" in summary["summary"]
+    md = (tmp_path / "out" / "sweep.md").read_text()
+    assert "| 2 (1 crashed, 1 diverged) |" in md
+    assert "| 2 | 0.3 | crashed |" in md and "| 1 | 0.5 | diverged |" in md  # worst points: how each stopped
+    assert "| 0.3 | crashed |" in md  # the pivot
+
+
 # --- on Dask ----------------------------------------------------------------------------------
 
 

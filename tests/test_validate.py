@@ -13,7 +13,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from quadsim.experiments.validate import ladder, validate
+from quadsim.cli import main
+from quadsim.experiments.validate import ladder, validate, verdict
 from quadsim.scenario import ScenarioError, load_scenario
 from quadsim.sim import build
 from quadsim.sim.airframe import Airframe
@@ -96,14 +97,46 @@ def test_validate_writes_the_report_and_normal_run_folders(tmp_path, load_paper)
     scenario = load_paper("duration=2", "faults=[]", "controller.name=model_based")
     report = validate(scenario, tmp_path)
     data = json.loads((tmp_path / "validation.json").read_text())
-    assert [r["name"] for r in data["rungs"]] == ["paper", "mujoco", "mujoco"]
+    # the model's policies learn nothing: one flight per rung
+    assert [(r["name"], r["source"], r["policy_learned_on"]) for r in data["rungs"]] == [
+        ("paper", "own", "model (learns nothing)"),
+        ("mujoco", "own", "model (learns nothing)"),
+    ]
+    assert data["learns"] is False and data["tolerances"]["max_rms_m"] == 0.2
     for key in ("name", "plant", "effects", "policy_learned_on", "metrics", "saturation_fraction", "deviation_from_reference_m", "verdict"):
         assert all(key in r for r in data["rungs"]), key
     rows = [line for line in (tmp_path / "validation.md").read_text().splitlines() if line.startswith("| mujoco |")]
-    assert len(rows) == 2
+    assert len(rows) == 1
     assert (tmp_path / "validation.png").stat().st_size > 0
     for r in report["rungs"]:
         run = tmp_path / r["run_dir"]
         assert (run / "log.npz").is_file() and (run / "metrics.json").is_file() and (run / "team.xml").is_file()
     # the two plants agree on the healthy paper scenario within the first-order Euler-vs-RK4 term
     assert data["rungs"][1]["deviation_from_reference_m"] < 0.02
+
+
+def test_a_plugin_flies_once_per_picked_rung_and_says_it_learns_nothing(tmp_path, load_paper):
+    scenario = load_paper("duration=1", "faults=[]", "controller.name=plugin_controllers:Hover")
+    report = validate(scenario, tmp_path, rungs=["mujoco"], threshold=0.3)
+    (rung,) = report["rungs"]
+    assert (rung["name"], rung["source"], rung["policy_learned_on"]) == ("mujoco", "own", "plug-in (learns nothing)")
+    assert rung["deviation_from_reference_m"] is None  # the paper rung was not flown
+    assert report["tolerances"]["max_rms_m"] == 0.3
+    assert (tmp_path / "rungs" / "mujoco_own" / "log.npz").is_file()
+    assert "| mujoco | - | plug-in (learns nothing) |" in (tmp_path / "validation.md").read_text()
+
+
+def test_an_unknown_rung_is_bad_input_naming_the_ladder(tmp_path, capsys):
+    out = tmp_path / "val"
+    assert main(["validate", "paper_triangle", "--rungs", "mujoco,mujoco+wind", "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "--rungs: unknown 'mujoco+wind'; this scenario's rungs: paper, mujoco" in err
+    assert not out.exists()
+
+
+def test_a_stopped_rung_breaks_and_says_how(load_paper):
+    tol = load_paper().validation.model_copy(update={"max_rms_m": 0.2})
+    m = {"diverged": True, "diverged_at_s": 3.2, "diverged_quad": 2, "divergence_reason": "below the ground", "stop_kind": "crashed"}
+    assert verdict({"metrics": m}, tol) == "breaks: crashed at 3.20 s (quadrotor 2: below the ground)"
+    old = dict(m, stop_kind=None)  # a metrics.json that has no stop kind: it diverged
+    assert verdict({"metrics": old}, tol).startswith("breaks: diverged at 3.20 s")
