@@ -54,7 +54,8 @@ def untimed(metrics: dict) -> dict:
 def sequential_metrics(s, controller: str, faults: list[dict] | None = None):
     """One run flown in this process and measured, one after another: (metrics, log)."""
     run = variant(s, "mujoco", controller, faults)
-    policies = plant_policies(s, "mujoco", [controller], progress=False)[controller]
+    policies, _ = plant_policies(s, "mujoco", [controller], progress=False)
+    policies = policies[controller]
     result = execute(run, policies=policies)
     return compute_metrics(run, result), result.log
 
