@@ -164,8 +164,10 @@ def cmd_validate(args) -> int:
     out = _out_dir(args, scenario, "validation")
     rungs = _csv(args.rungs) if args.rungs is not None else None
     report = validate(scenario, out, progress=not args.quiet, cache=_cache(args), threshold=args.threshold, rungs=rungs)
+    name_w = max((len(e["name"]) for e in report["rungs"]), default=0)
+    source_w = max((len(e["policy_learned_on"]) for e in report["rungs"]), default=0)
     for e in report["rungs"]:
-        print(f"{e['name']:<20} {e['policy_learned_on']:>22}: {e['verdict']}")
+        print(f"{e['name']:<{name_w}}  {e['policy_learned_on']:>{source_w}}: {e['verdict']}")
     print(f"outputs in {out}/ (validation.md, validation.json, validation.png, rungs/)")
     return EXIT_OK
 

@@ -149,3 +149,19 @@ def test_a_negative_worker_count_writes_nothing(tmp_path):
     with pytest.raises(ScenarioError) as exc:
         envelope(scenario(), ["nominal"], ["mujoco"], levels=[1.0], out_dir=tmp_path / "env", workers=-1)
     assert exc.value.field == "--workers" and not (tmp_path / "env").exists()
+
+
+def bad_input_point(scenario, policies):
+    """A point function that raises quadsim's own error (on a worker)."""
+    raise ScenarioError(scenario.name, "controller.params.kp", "must be > 0")
+
+
+def test_an_error_raised_on_a_worker_reaches_the_driver_as_its_own_message(capfd):
+    from quadsim.experiments.engine import fly_runs, run_point
+
+    points = [run_point(0, scenario())]
+    with pytest.raises(ScenarioError) as exc:
+        fly_runs(points, bad_input_point, [None], workers=1)
+    assert (exc.value.field, exc.value.message) == ("controller.params.kp", "must be > 0")
+    err = capfd.readouterr().err
+    assert "Compute Failed" not in err and "Traceback" not in err

@@ -75,7 +75,7 @@ def fly_run(
     (a worker), so ``out_dir`` must be reachable from there.  The directory is written under
     ``stage`` (default ``out_dir``) at ``runs/<run_name>``; the entry's ``run_dir`` is that
     path relative to either.  An exception of the flight or of writing it is the entry's
-    ``error`` (no log, nothing left on disk): the other runs fly on.
+    ``error`` (no log; nothing of it left in ``stage``): the other runs fly on.
     """
     root = Path(out_dir if stage is None else stage)
     rel = Path("runs") / run_name(variant_scenario.plant, variant_scenario.controller.name)
@@ -83,7 +83,8 @@ def fly_run(
         result = execute(variant_scenario, policies=policies)
         metrics = write_outputs(variant_scenario, result, root / rel)
     except Exception as exc:  # noqa: BLE001 - one run's failure is its row, not the compare's end
-        shutil.rmtree(root / rel, ignore_errors=True)
+        if stage is not None:  # what the run wrote of its own folder goes (an older run in out_dir stays)
+            shutil.rmtree(root / rel, ignore_errors=True)
         return _not_flown(variant_scenario, f"the flight failed: {failure_text(exc)}"), None
     t_s = first_fault_time(variant_scenario)
     entry = {
@@ -101,6 +102,9 @@ def _move_into_place(stage: Path, out_dir: Path, rel: str) -> None:
     """Replace ``out_dir/rel`` by ``stage/rel``, a file or a run directory (an older one of the same name goes)."""
     final, staged = out_dir / rel, stage / rel
     final.parent.mkdir(parents=True, exist_ok=True)
+    if staged.is_file():
+        os.replace(staged, final)  # atomic over an older file
+        return
     old = None
     if final.exists():
         old = final.with_name(f".{final.name}.old-{uuid.uuid4().hex[:8]}")
