@@ -140,3 +140,22 @@ def test_a_stopped_rung_breaks_and_says_how(load_paper):
     assert verdict({"metrics": m}, tol) == "breaks: crashed at 3.20 s (quadrotor 2: below the ground)"
     old = dict(m, stop_kind=None)  # a metrics.json that has no stop kind: it diverged
     assert verdict({"metrics": old}, tol).startswith("breaks: diverged at 3.20 s")
+
+
+def test_a_failed_transfer_learning_is_a_result_and_the_relearned_rungs_fly(tmp_path, load_paper, monkeypatch):
+    import quadsim.experiments.validate as val
+    from quadsim.learning.flights import LearningError
+    from quadsim.learning.policies import model_policies
+
+    def learn(scenario, progress=False, cache=None):
+        """Learning fails on the paper plant; elsewhere it gives the model's policies (no learning flown)."""
+        if scenario.plant == "paper":
+            raise LearningError(scenario.name, "learning", "not converged")
+        return model_policies(scenario, Airframe.from_mjcf(scenario.airframe_path))
+
+    monkeypatch.setattr(val, "resolve_policies", learn)
+    report = validate(load_paper("duration=1", "faults=[]", learning=True), tmp_path, rungs=["paper", "mujoco"])
+    got = [(r["name"], r["source"], r["metrics"] is None) for r in report["rungs"]]
+    assert got == [("paper", "transfer", True), ("mujoco", "transfer", True), ("mujoco", "relearned", False)]
+    assert report["rungs"][0]["verdict"].startswith("learning failed on the paper plant: ")
+    assert "not converged" in report["rungs"][0]["verdict"]

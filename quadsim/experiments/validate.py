@@ -134,7 +134,8 @@ def _deviation(log: dict[str, np.ndarray], reference: dict[str, np.ndarray] | No
 def verdict(entry: dict[str, Any], tol) -> str:
     """One sentence: holds or breaks, and the first reason why."""
     if entry.get("learning_error"):
-        return f"learning failed on this plant: {entry['learning_error']}"
+        where = "the paper plant" if entry.get("source") == "transfer" else "this plant"
+        return f"learning failed on {where}: {entry['learning_error']}"
     m = entry["metrics"]
     if m["diverged"]:
         return f"breaks: {stopped_text(m, 'quadrotor')}"
@@ -196,7 +197,12 @@ def validate(
     learning = learns(scenario)
     sources = SOURCES if learning else (OWN,)
     # the transfer policies are the paper rung's, whether or not that rung is flown
-    transfer = resolve_policies(ladder_rungs[0]["scenario"], progress=progress, cache=cache) if learning else None
+    transfer, transfer_error = None, None
+    if learning:
+        try:
+            transfer = resolve_policies(ladder_rungs[0]["scenario"], progress=progress, cache=cache)
+        except LearningError as exc:  # a result too: every transfer flight records it, the relearned ones fly
+            transfer_error = exc
     flights = [(r, src) for r in chosen for src in sources if not (r["plant"] == "paper" and src == "relearned")]
     entries, logs = [], {}
     reference_log = None
@@ -212,6 +218,8 @@ def validate(
                 "source": source,
             }
             try:
+                if source == "transfer" and transfer_error is not None:
+                    raise transfer_error
                 policies = transfer if source == "transfer" else resolve_policies(s, progress=progress, cache=cache)
             except LearningError as exc:
                 entry.update(metrics=None, learning_error=str(exc), saturation_fraction=0.0, deviation_from_reference_m=None)
@@ -266,7 +274,9 @@ def validation_figure(logs: dict[tuple[str, str], dict], fault_times: list[float
         ax.set_title(PANEL_TITLES[source])
         ax.grid(alpha=0.3, which="both")
     axes[0, 0].set_ylabel("worst quadrotor's formation error [m]")
-    axes[0, 0].legend(fontsize=8, loc="upper right")
+    labelled = [ax for ax in axes[0] if ax.get_legend_handles_labels()[0]]
+    if labelled:  # a panel may be empty (every transfer learning failed)
+        labelled[0].legend(fontsize=8, loc="upper right")
     return save(fig, path)
 
 
