@@ -1,4 +1,4 @@
-"""Command line: ``quadsim run | learn | compare | envelope | validate | sweep | render | scenarios``.
+"""Command line: ``quadsim run | learn | compare | envelope | validate | sweep | render | scenarios | warmup``.
 
 Exit codes: 0 success, 1 unexpected error, 2 bad input (nothing written),
 3 the run diverged (log and metrics written, marked as diverged), 4 no usable
@@ -47,7 +47,7 @@ def cmd_run(args) -> int:
     for line in feasibility_lines(fault_feasibility(scenario)):
         print(line)
     result = execute(scenario, progress=not args.quiet, cache=_cache(args))
-    metrics = write_outputs(scenario, result, out)
+    metrics = write_outputs(scenario, result, out, figures=not args.no_figures)
     print(summary_table(metrics))
     print(f"outputs in {out}/")
     if args.video:
@@ -185,6 +185,13 @@ def cmd_scenarios(args) -> int:
     return EXIT_OK
 
 
+def cmd_warmup(args) -> int:
+    from quadsim.warmup import warmup
+
+    warmup(args.scenario, progress=not args.quiet)
+    return EXIT_OK
+
+
 def _first_comment(path: Path) -> str:
     """The first comment line of a scenario file: its one-line description."""
     for line in path.read_text().splitlines():
@@ -259,6 +266,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp = add("run", "fly a scenario headless: log, metrics, figures (and a video with --video)", cmd_run)
     scenario_args(sp)
     sp.add_argument("--video", action="store_true", help="render video.mp4 (follow camera, 640x480) after the run")
+    sp.add_argument("--no-figures", action="store_true", help="write no figures/ (the log, metrics and team.xml only)")
 
     sp = add("learn", "learn the position and attitude policies from flight data (off-policy IRL)", cmd_learn)
     scenario_args(sp)
@@ -320,6 +328,15 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--quiet", action="store_true", help="no progress bar")
 
     add("scenarios", "list the shipped scenarios (run one by name: quadsim run NAME)", cmd_scenarios)
+
+    sp = add(
+        "warmup",
+        "compile and cache the kernels that flying the scenario with each controller on each plant needs "
+        "(once after an install or a change of a kernel; `make demo` runs it first)",
+        cmd_warmup,
+    )
+    sp.add_argument("scenario", nargs="?", default="paper_triangle", help="scenario YAML file or shipped scenario name")
+    sp.add_argument("--quiet", action="store_true", help="no summary line")
     return p
 
 
@@ -359,13 +376,15 @@ def _mujoco_importable() -> bool:
 
 def main(argv: list[str] | None = None) -> int:
     from quadsim.scenario import ScenarioError
+    from quadsim.warmup import stated_compiles
 
     args = build_parser().parse_args(argv)
     _choose_gl(args)
     if not _mujoco_importable():
         return EXIT_RENDER
     try:
-        return args.func(args)
+        with stated_compiles(enabled=not getattr(args, "quiet", False)):
+            return args.func(args)
     except ScenarioError as exc:
         _err(str(exc))
         return EXIT_BAD_INPUT

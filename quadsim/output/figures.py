@@ -1,19 +1,19 @@
 """Figures of a run, from its log: the paper's Figs 1-4 and the rotor commands.
 
-Every figure is written atomically (temporary file, then rename).
+Every figure is written atomically (temporary file, then rename).  Drawing is matplotlib's Agg
+canvas on a bare :class:`~matplotlib.figure.Figure` (no pyplot, no GUI backend), imported on the
+first figure: a run with ``--no-figures`` never loads matplotlib.  Each figure is drawn once, at
+its final size, with fixed margins in inches (no tight-bounding-box pass, which draws it twice)
+and its title at a fixed height (no search for overlapping tick labels).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from quadsim.output.atomic import atomic_path  # noqa: E402
+from quadsim.output.atomic import atomic_path
 
 AXES = ("x", "y", "z")
 #: One colour per quadrotor in every figure and the video: matplotlib's tab10 without its red,
@@ -38,10 +38,31 @@ def quad_colour(i: int) -> tuple[float, float, float]:
     return tuple(float(c) for c in QUAD_RGB[i % len(QUAD_RGB)])
 
 
+#: Pixels per inch of every figure.
+DPI = 120
+
+
+#: Margins [inch] around the axes: left (tick labels and a two-line axis label), right, top (a
+#: two-line title), bottom (the x label and a caption line).
+MARGINS = (0.85, 0.15, 0.4, 0.6)
+
+
+def new_figure(figsize: tuple[float, float], margins: tuple[float, float, float, float] = MARGINS):
+    """A figure on matplotlib's Agg canvas, ``margins`` (left, right, top, bottom) [inch] around its axes."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize, dpi=DPI)
+    FigureCanvasAgg(fig)
+    width, height = figsize
+    left, right, top, bottom = margins
+    fig.subplots_adjust(left=left / width, right=1 - right / width, top=1 - top / height, bottom=bottom / height, hspace=0.25)
+    return fig
+
+
 def save(fig, path: Path) -> Path:
     with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=120, bbox_inches="tight", format="png")
-    plt.close(fig)
+        fig.savefig(tmp, dpi=DPI, format="png")
     return path
 
 
@@ -53,14 +74,15 @@ def mark_faults(ax, fault_times: list[float]) -> None:
 def observer_errors(log, path: Path) -> Path:
     """Fig. 1: the observers' position estimation errors ``p̂_ri − p_ri`` per axis."""
     t, err = log["t"], log["observer_error"][:, :, :3]
-    fig, axes = plt.subplots(3, 1, figsize=(7, 6), sharex=True)
+    fig = new_figure((7, 6))
+    axes = fig.subplots(3, 1, sharex=True)
     for a, ax in enumerate(axes):
         for i in range(err.shape[1]):
             ax.plot(t, err[:, i, a], color=quad_colour(i), lw=1.2, label=f"quad {i + 1}")
         ax.set_ylabel(f"$\\tilde p_{{{AXES[a]}}}$ [m]")
         ax.grid(alpha=0.3)
     axes[0].legend(loc="upper right", fontsize=8)
-    axes[0].set_title("Observer estimation errors (Fig. 1)")
+    axes[0].set_title("Observer estimation errors (Fig. 1)", y=1.0)
     axes[-1].set_xlabel("t [s]")
     t_zoom = min(1.0, float(t[-1]))
     for ax in axes:
@@ -71,7 +93,7 @@ def observer_errors(log, path: Path) -> Path:
 
 def trajectories_3d(log, path: Path) -> Path:
     """Fig. 2: 3-D trajectories of the team and the leader."""
-    fig = plt.figure(figsize=(7, 6))
+    fig = new_figure((7, 6), margins=(-0.45, -0.2, -0.05, 0.0))  # the cube fills the frame; title and legend on it
     ax = fig.add_subplot(projection="3d")
     p, ref = log["p"], log["p_ref"]
     ax.plot(*log["leader"][:, :3].T, color="0.5", ls=":", lw=1.5, label="leader")
@@ -88,8 +110,8 @@ def trajectories_3d(log, path: Path) -> Path:
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
     _equal_axes(ax, np.concatenate([p.reshape(-1, 3), ref.reshape(-1, 3), log["leader"][:, :3]]))
-    ax.set_title("3-D trajectories (Fig. 2); dashed and ×: desired slots")
-    ax.legend(loc="upper left", fontsize=8)
+    fig.suptitle("3-D trajectories (Fig. 2); dashed and ×: desired slots", y=0.975)
+    fig.legend(*ax.get_legend_handles_labels(), loc="upper left", bbox_to_anchor=(0.02, 0.94), fontsize=8)
     return save(fig, path)
 
 
@@ -109,7 +131,9 @@ def _equal_axes(ax, points: np.ndarray) -> None:
 def position_errors(log, path: Path, fault_times: list[float], title: str) -> Path:
     """Figs 3-4: position tracking errors ``p_i − p_0 − δ_i`` per axis, faults marked."""
     t, e = log["t"], log["p"] - log["p_ref"]
-    fig, axes = plt.subplots(3, 1, figsize=(7, 6), sharex=True)
+    top = 0.25 + 0.2 * (title.count("\n") + 1)
+    fig = new_figure((7, 6), margins=(*MARGINS[:2], top, MARGINS[3]))
+    axes = fig.subplots(3, 1, sharex=True)
     for a, ax in enumerate(axes):
         for i in range(e.shape[1]):
             ax.plot(t, e[:, i, a], color=quad_colour(i), lw=1.2, label=f"quad {i + 1}")
@@ -117,7 +141,7 @@ def position_errors(log, path: Path, fault_times: list[float], title: str) -> Pa
         ax.set_ylabel(f"$e_{{{AXES[a]}}}$ [m]")
         ax.grid(alpha=0.3)
     axes[0].legend(loc="upper right", fontsize=8)
-    axes[0].set_title(title)
+    axes[0].set_title(title, y=1.0, fontsize=10)
     axes[-1].set_xlabel("t [s]")
     return save(fig, path)
 
@@ -131,7 +155,8 @@ def rotor_commands(log, path: Path, fault_times: list[float], faults=(), rotor_r
     """Rotor commands ω² of every quadrotor, faults marked, the rotors' range shaded outside."""
     t, cmd = log["t"], log["rotor_cmd"]
     n = cmd.shape[1]
-    fig, axes = plt.subplots(n, 1, figsize=(7, 1.9 * n + 0.6), sharex=True, squeeze=False)
+    fig = new_figure((7, 1.9 * n + 0.6))
+    axes = fig.subplots(n, 1, sharex=True, squeeze=False)
     for i, ax in enumerate(axes[:, 0]):
         for k in range(4):
             faulty = [f for f in faults if f[0] == i + 1 and f[1] == k + 1]
@@ -148,7 +173,7 @@ def rotor_commands(log, path: Path, fault_times: list[float], faults=(), rotor_r
         ax.set_ylabel(f"quad {i + 1}\n$\\omega^2$")
         ax.grid(alpha=0.3)
     axes[0, 0].legend(loc="upper right", fontsize=7, ncol=2)
-    axes[0, 0].set_title("Rotor commands; dotted: the rotors' range (shaded: outside it)")
+    axes[0, 0].set_title("Rotor commands; dotted: the rotors' range (shaded: outside it)", y=1.0)
     if faults:
         fig.text(0.01, 0.005, "faults: " + fault_label(faults), fontsize=7, alpha=0.8)
     axes[-1, 0].set_xlabel("t [s]")
@@ -160,7 +185,8 @@ def effectiveness(log, path: Path, fault_times: list[float]) -> Path:
     t, est, truth = log["t"], log["effectiveness_estimate"], log["effectiveness"]
     flags = np.nan_to_num(log["fault_detected"]) > 0.5
     n = est.shape[1]
-    fig, axes = plt.subplots(n, 1, figsize=(7, 1.9 * n + 0.6), sharex=True, squeeze=False)
+    fig = new_figure((7, 1.9 * n + 0.6))
+    axes = fig.subplots(n, 1, sharex=True, squeeze=False)
     for i, ax in enumerate(axes[:, 0]):
         for k in range(4):
             (line,) = ax.plot(t, est[:, i, k], lw=1.2, label=f"rotor {k + 1} estimate")
@@ -172,7 +198,7 @@ def effectiveness(log, path: Path, fault_times: list[float]) -> Path:
         ax.set_ylabel(f"quad {i + 1}\n$\\hat\\rho$")
         ax.grid(alpha=0.3)
     axes[0, 0].legend(loc="lower left", fontsize=7, ncol=4)
-    axes[0, 0].set_title("Rotor effectiveness: estimate (solid), truth (dotted), detected (shaded)")
+    axes[0, 0].set_title("Rotor effectiveness: estimate (solid), truth (dotted), detected (shaded)", y=1.0)
     axes[-1, 0].set_xlabel("t [s]")
     return save(fig, path)
 

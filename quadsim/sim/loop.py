@@ -8,11 +8,11 @@ there and the result says when and which quadrotor.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import numpy as np
 
+from quadsim.controllers.jit import Stopwatch
 from quadsim.output.log import derive_references
 from quadsim.progress import Progress
 from quadsim.sim.compiled_loop import compiled_loop
@@ -73,7 +73,7 @@ def simulate(
     plant.reset(initial_state)
     controller.reset()
     bar = Progress(n_steps, desc, "step", enabled=progress)
-    start = time.perf_counter()
+    clock = Stopwatch()  # the loop's time, less the kernels' compilation on their first calls
     fast = compiled_loop(plant, controller, times) if compiled else None
     if fast is not None:
         leaders = np.ascontiguousarray(leader_states, dtype=float)
@@ -82,7 +82,7 @@ def simulate(
         k, divergence = _python_loop(plant, controller, recorder, times.tolist(), leader_states, steps_per_attitude, bar, controller_name)
     bar.update(k - bar.n)
     bar.close()
-    wall = time.perf_counter() - start
+    wall = clock()
     # the state after a failing step is not trustworthy: the log of a diverged run ends before it
     samples = k + 1
     log = {key: np.ascontiguousarray(arr[:samples]) for key, arr in recorder.log.items()}  # each field its own array
