@@ -18,7 +18,10 @@ $(STAMP): pyproject.toml
 
 # The paper's faults make some controllers diverge (exit 3): that is a result, not a failed demo.
 # The headline run is the best controller (realloc); the paper's laws stay in the comparison.
+# `quadsim warmup` first: the kernels compile once, two processes side by side (after an install or
+# a change of a kernel; a few seconds otherwise), instead of inside each run and each worker.
 demo: $(STAMP)
+	$(VENV)/bin/quadsim warmup paper_triangle
 	$(VENV)/bin/quadsim run paper_triangle --set controller.name=realloc --video
 	$(VENV)/bin/quadsim compare paper_triangle --plants mujoco,paper
 	$(VENV)/bin/quadsim render runs/paper_triangle_compare/runs/mujoco_ftc

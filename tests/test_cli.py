@@ -141,6 +141,20 @@ def test_good_run_exit_code_and_files(good_run):
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", png
 
 
+def test_no_figures_writes_everything_but_figures(tmp_path):
+    out = tmp_path / "run"
+    assert main(["run", PAPER, "--out", str(out), "--no-figures", *GOOD]) == 0
+    assert (out / "log.npz").is_file() and (out / "metrics.json").is_file()
+    assert not list(out.glob("figures/*.png"))
+
+
+def test_warmup_is_a_command():
+    from quadsim.cli import build_parser
+
+    args = build_parser().parse_args(["warmup"])
+    assert args.func.__name__ == "cmd_warmup" and args.scenario == "paper_triangle"
+
+
 def test_written_scenario_reloads_equal(good_run):
     _, out, scenario = good_run
     again = load_scenario(out / "scenario.yaml")

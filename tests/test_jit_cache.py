@@ -73,8 +73,43 @@ def test_editing_a_callee_recompiles_its_caller(tmp_path):
     # the control: numba's own cache=True still answers from the caller's stale machine code
     assert plain == 4, "numba now tracks callees itself: controllers.jit's call-tree key may be dropped"
     assert answers(tmp_path, pkg) == (22, 4)  # and the new code is what stays cached
+    # the entry of the old call tree is pruned: one data file per function and signature
+    assert len(list((folder / "__pycache__").glob("caller.twice-*.nbc"))) == 1
     (folder / "callee.py").write_text(CALLEE.format(add=10, scale=3))  # a module-level value numba freezes
     assert answers(tmp_path, pkg)[0] == 26
+    (folder / "caller.py").write_text("\n\n" + CALLER.format(pkg=pkg))  # the caller moves two lines down
+    assert answers(tmp_path, pkg)[0] == 26
+    files = sorted(p.name for p in (folder / "__pycache__").glob("caller.twice-*.nb?"))
+    assert len(files) == 2 and len({name.split(".")[1] for name in files}) == 1, files  # its old line's files are gone
+
+
+def test_compiling_is_stated_and_left_out_of_a_loops_time(capsys):
+    """A cache miss says so on standard error with its time; :class:`Stopwatch` leaves it out."""
+    import time
+
+    from numba import njit
+    from quadsim.controllers.jit import Stopwatch, compile_seconds
+
+    from quadsim.warmup import STEP, stated_compiles
+
+    @njit
+    def fresh(x):
+        return x + 1
+
+    before = compile_seconds()
+    with stated_compiles(quiet_below=0.0):
+        start = time.perf_counter()
+        clock = Stopwatch()
+        assert fresh(1) == 2
+        loop, wall = clock(), time.perf_counter() - start
+    compiling = compile_seconds() - before
+    assert compiling > 0.01
+    assert loop < wall - 0.9 * compiling
+    err = capsys.readouterr().err
+    assert err.count(STEP) == 1 and err.strip().endswith(" s"), err
+    with stated_compiles(quiet_below=0.0):
+        fresh(2)  # compiled already: nothing to say
+    assert STEP not in capsys.readouterr().err
 
 
 def test_the_loops_call_tree_is_seen():
