@@ -1,19 +1,28 @@
 """Figures of a run, from its log: the paper's Figs 1-4 and the rotor commands.
 
-Every figure is written atomically (temporary file, then rename).  Drawing is matplotlib's Agg
-canvas on a bare :class:`~matplotlib.figure.Figure` (no pyplot, no GUI backend), imported on the
-first figure: a run with ``--no-figures`` never loads matplotlib.  Each figure is drawn once, at
-its final size, with fixed margins in inches (no tight-bounding-box pass, which draws it twice)
-and its title at a fixed height (no search for overlapping tick labels).
+Every figure is written atomically (temporary file, then rename).  A run's figures are drawn on
+matplotlib's Agg canvas of a bare :class:`~matplotlib.figure.Figure` (:func:`new_figure`: no
+pyplot), imported on the first figure, so that a run with ``--no-figures`` never loads
+matplotlib; each is drawn once, at its final size, with fixed margins in inches (no
+tight-bounding-box pass, which draws it twice) and its title at a fixed height (no search for
+overlapping tick labels).  Importing this module makes Agg pyplot's backend too, for the
+experiments' figures that :func:`save` writes.
 """
 
 from __future__ import annotations
 
+import os
+import sys
 from pathlib import Path
 
 import numpy as np
 
 from quadsim.output.atomic import atomic_path
+
+if "matplotlib" in sys.modules:
+    sys.modules["matplotlib"].use("Agg")
+else:
+    os.environ["MPLBACKEND"] = "Agg"  # what matplotlib reads when it is first imported
 
 AXES = ("x", "y", "z")
 #: One colour per quadrotor in every figure and the video: matplotlib's tab10 without its red,
@@ -60,9 +69,24 @@ def new_figure(figsize: tuple[float, float], margins: tuple[float, float, float,
     return fig
 
 
+def _grid(ax) -> None:
+    """A light grid on at most 6 ticks per axis: each tick is several artists to lay out and draw."""
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(6))
+    ax.yaxis.set_major_locator(MaxNLocator(5))
+    ax.grid(alpha=0.3)
+
+
 def save(fig, path: Path) -> Path:
+    """Write ``fig`` as PNG: a :func:`new_figure` as laid out; a pyplot figure cropped to its content, then closed."""
+    pyplot = fig.canvas.manager is not None
     with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=DPI, format="png")
+        fig.savefig(tmp, dpi=DPI, format="png", **({"bbox_inches": "tight"} if pyplot else {}))
+    if pyplot:
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
     return path
 
 
@@ -80,7 +104,7 @@ def observer_errors(log, path: Path) -> Path:
         for i in range(err.shape[1]):
             ax.plot(t, err[:, i, a], color=quad_colour(i), lw=1.2, label=f"quad {i + 1}")
         ax.set_ylabel(f"$\\tilde p_{{{AXES[a]}}}$ [m]")
-        ax.grid(alpha=0.3)
+        _grid(ax)
     axes[0].legend(loc="upper right", fontsize=8)
     axes[0].set_title("Observer estimation errors (Fig. 1)", y=1.0)
     axes[-1].set_xlabel("t [s]")
@@ -93,7 +117,7 @@ def observer_errors(log, path: Path) -> Path:
 
 def trajectories_3d(log, path: Path) -> Path:
     """Fig. 2: 3-D trajectories of the team and the leader."""
-    fig = new_figure((7, 6), margins=(-0.45, -0.2, -0.05, 0.0))  # the cube fills the frame; title and legend on it
+    fig = new_figure((7, 6), margins=(-0.45, -0.2, -0.05, 0.2))  # the cube fills the frame; title and legend on it
     ax = fig.add_subplot(projection="3d")
     p, ref = log["p"], log["p_ref"]
     ax.plot(*log["leader"][:, :3].T, color="0.5", ls=":", lw=1.5, label="leader")
@@ -111,7 +135,7 @@ def trajectories_3d(log, path: Path) -> Path:
     ax.set_zlabel("z [m]")
     _equal_axes(ax, np.concatenate([p.reshape(-1, 3), ref.reshape(-1, 3), log["leader"][:, :3]]))
     fig.suptitle("3-D trajectories (Fig. 2); dashed and ×: desired slots", y=0.975)
-    fig.legend(*ax.get_legend_handles_labels(), loc="upper left", bbox_to_anchor=(0.02, 0.94), fontsize=8)
+    ax.legend(loc="upper left", bbox_to_anchor=(0.02, 0.94), bbox_transform=fig.transFigure, fontsize=8)
     return save(fig, path)
 
 
@@ -139,7 +163,7 @@ def position_errors(log, path: Path, fault_times: list[float], title: str) -> Pa
             ax.plot(t, e[:, i, a], color=quad_colour(i), lw=1.2, label=f"quad {i + 1}")
         mark_faults(ax, fault_times)
         ax.set_ylabel(f"$e_{{{AXES[a]}}}$ [m]")
-        ax.grid(alpha=0.3)
+        _grid(ax)
     axes[0].legend(loc="upper right", fontsize=8)
     axes[0].set_title(title, y=1.0, fontsize=10)
     axes[-1].set_xlabel("t [s]")
@@ -171,7 +195,7 @@ def rotor_commands(log, path: Path, fault_times: list[float], faults=(), rotor_r
             ax.axhspan(min(float(np.nanmin(cmd[:, i])), low) - 1.0, low, color="0.85", zorder=0)
         mark_faults(ax, fault_times)
         ax.set_ylabel(f"quad {i + 1}\n$\\omega^2$")
-        ax.grid(alpha=0.3)
+        _grid(ax)
     axes[0, 0].legend(loc="upper right", fontsize=7, ncol=2)
     axes[0, 0].set_title("Rotor commands; dotted: the rotors' range (shaded: outside it)", y=1.0)
     if faults:
@@ -196,7 +220,7 @@ def effectiveness(log, path: Path, fault_times: list[float]) -> Path:
         mark_faults(ax, fault_times)
         ax.set_ylim(0.0, 1.1)
         ax.set_ylabel(f"quad {i + 1}\n$\\hat\\rho$")
-        ax.grid(alpha=0.3)
+        _grid(ax)
     axes[0, 0].legend(loc="lower left", fontsize=7, ncol=4)
     axes[0, 0].set_title("Rotor effectiveness: estimate (solid), truth (dotted), detected (shaded)", y=1.0)
     axes[-1, 0].set_xlabel("t [s]")
