@@ -209,7 +209,7 @@ class _CompileClock(event.Listener):
         else:
             if local.compiling == 0:
                 for start, _ in self.watchers:
-                    start(ev.data["dispatcher"].py_func.__qualname__)
+                    start(_compiled_name(ev))
             local.compiling += 1
 
     def on_end(self, ev):
@@ -222,7 +222,13 @@ class _CompileClock(event.Listener):
             local.compiling -= 1
             if local.compiling == 0:
                 for _, end in self.watchers:
-                    end(ev.data["dispatcher"].py_func.__qualname__)
+                    end(_compiled_name(ev))
+
+
+def _compiled_name(ev) -> str:
+    """The qualified name of the function a ``numba:compile`` event compiles."""
+    fn = getattr((ev.data or {}).get("dispatcher"), "py_func", None)
+    return getattr(fn, "__qualname__", "?")
 
 
 _CLOCK = _CompileClock()
