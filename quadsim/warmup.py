@@ -77,26 +77,26 @@ DEMO_FLIGHTS = (
 )
 
 
-#: How long each warm-up flight lasts after the scenario's last fault [s]: long enough for every
-#: path a fault opens (the event, its detection, the re-allocation) to run once.
-AFTER_LAST_FAULT = 1.0
+#: Each warm-up flight moves the scenario's faults to this time [s] and ends this long after it:
+#: every path a fault opens (the event, its detection, the re-allocation) runs once, in a second.
+FAULT_AT, AFTER_FAULT = 0.5, 0.5
 
 
 def fly_each(scenario: str, plant: str, controllers: list[str]) -> None:
-    """Fly ``scenario`` on ``plant`` once per controller, writing nothing (its kernels compile and are cached).
+    """Fly ``scenario`` on ``plant`` briefly once per controller, writing nothing (its kernels compile and are cached).
 
-    Each flight ends :data:`AFTER_LAST_FAULT` after the last fault (the duration is not part of the
-    policies' key: the cached policies serve).
+    The faults move to :data:`FAULT_AT` and the flight ends :data:`AFTER_FAULT` later; neither
+    the faults' times nor the duration are part of the policies' key, so the cached policies serve.
     """
     from quadsim.learning.cache import CacheSettings
     from quadsim.scenario import load_scenario
     from quadsim.sim.run import execute
 
     base = load_scenario(scenario, [])
-    duration = min(base.duration, max((f.time for f in base.faults), default=0.0) + AFTER_LAST_FAULT)
+    faults = ", ".join(f"{{quad: {f.quad}, rotor: {f.rotor}, effectiveness: {f.effectiveness}, time: {FAULT_AT}}}" for f in base.faults)
+    brief = [f"faults=[{faults}]", f"duration={min(base.duration, FAULT_AT + AFTER_FAULT)}"]
     for name in controllers:
-        overrides = [f"plant={plant}", f"controller.name={name}", f"duration={duration}"]
-        execute(load_scenario(scenario, overrides), cache=CacheSettings(None))
+        execute(load_scenario(scenario, [f"plant={plant}", f"controller.name={name}", *brief]), cache=CacheSettings(None))
 
 
 def warmup(scenario: str = "paper_triangle", progress: bool = True) -> float:
