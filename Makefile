@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml
 # The paper's faults make some controllers diverge (exit 3): that is a result, not a failed demo.
 # The headline run is the best controller (realloc); the paper's laws stay in the comparison.
 # `quadsim warmup` first: the kernels compile once, two processes side by side (after an install or
-# a change of a kernel; a few seconds otherwise), instead of inside each run and each worker.
+# a change of a kernel; ~10 s of brief flights otherwise), instead of inside each run and each worker.
 demo: $(STAMP)
 	$(VENV)/bin/quadsim warmup paper_triangle
 	$(VENV)/bin/quadsim run paper_triangle --set controller.name=realloc --video
