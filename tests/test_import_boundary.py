@@ -56,6 +56,12 @@ ALLOWED_ROOTS = {
     "hashlib",
     "types",  # jit.py's cache key: digests of code objects, nothing read from disk
 }
+#: ``jit.py`` alone may also use these: numba's disk cache is pruned of stale entries in its own
+#: cache folder (``os``, ``re`` for the entries' file names, ``re.compile`` its pattern), and the
+#: kernels' compilation is timed and stated while it runs (``threading``, ``time``, ``contextlib``).
+#: It is the compiler's plumbing; no controller or learner module reads anything through it.
+JIT_ONLY = {"os", "re", "threading", "time", "contextlib"}
+JIT_CALLS = {"re.compile"}
 #: Calls that import by name or run code from strings.
 DYNAMIC_NAMES = {"__import__", "exec", "eval", "compile"}
 #: Names that read or write files when called, bare or as attributes (np.load, Path.read_text, io.open…).
@@ -83,23 +89,25 @@ FILE_NAMES = {
 
 def violations(source: str, filename: str = "<source>") -> list[str]:
     """Every boundary violation in one module's source, as readable strings."""
+    allowed = ALLOWED_ROOTS | JIT_ONLY if filename == "jit.py" else ALLOWED_ROOTS
+    calls = JIT_CALLS if filename == "jit.py" else set()
     found = []
     for node in ast.walk(ast.parse(source, filename)):
         where = f"{filename}:{getattr(node, 'lineno', '?')}"
         if isinstance(node, ast.Import):
             for alias in node.names:
                 root = alias.name.split(".")[0]
-                if root not in ALLOWED_ROOTS:
+                if root not in allowed:
                     found.append(f"{where}: import {alias.name}")
         elif isinstance(node, ast.ImportFrom):
             if node.level > 1:
                 found.append(f"{where}: relative import leaves the package (level {node.level})")
-            elif node.level == 0 and (node.module or "").split(".")[0] not in ALLOWED_ROOTS:
+            elif node.level == 0 and (node.module or "").split(".")[0] not in allowed:
                 found.append(f"{where}: from {node.module} import ...")
         elif isinstance(node, ast.Call):
             f = node.func
             name = f.id if isinstance(f, ast.Name) else f.attr if isinstance(f, ast.Attribute) else None
-            if name in DYNAMIC_NAMES or name in FILE_NAMES:
+            if (name in DYNAMIC_NAMES or name in FILE_NAMES) and ast.unparse(f) not in calls:
                 found.append(f"{where}: call {ast.unparse(f)}(...)")
         elif isinstance(node, ast.Constant) and isinstance(node.value, str):
             # a module name in a string is how dynamic imports smuggle it in
@@ -115,6 +123,7 @@ def test_scanner_flags_what_it_should():
         "from quadsim.sim.airframe import Airframe": 1,
         "from .. import quadsim": 1,
         "import pickle": 1,
+        "import os": 1,  # outside jit.py
         "from pathlib import Path": 1,
         "x = np.load('w.npz')": 1,
         "x = Path('a').read_text()": 1,
