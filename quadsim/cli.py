@@ -1,4 +1,4 @@
-"""Command line: ``quadsim run | learn | compare | envelope | validate | sweep | render | scenarios``.
+"""Command line: ``quadsim run | learn | compare | envelope | validate | sweep | render | scenarios | warmup``.
 
 Exit codes: 0 success, 1 unexpected error, 2 bad input (nothing written),
 3 the run stopped early: diverged, crashed, flipped, lost or its controller failed (log and
@@ -49,7 +49,7 @@ def cmd_run(args) -> int:
     for line in feasibility_lines(fault_feasibility(scenario)):
         print(line)
     result = fly(scenario, progress=not args.quiet, cache=_cache(args))
-    metrics = write_outputs(scenario, result, out)
+    metrics = write_outputs(scenario, result, out, figures=not args.no_figures)
     print(summary_table(metrics))
     print(f"outputs in {out}/")
     if args.video:
@@ -77,13 +77,15 @@ def _csv(text: str) -> list[str]:
 
 
 def cmd_compare(args) -> int:
+    from quadsim.experiments.common import parse_params
     from quadsim.experiments.compare import compare, comparison_table
 
     scenario = _load(args)
     out = _out_dir(args, scenario, "compare")
+    controllers = _csv(args.controllers)
     report = compare(
         scenario,
-        _csv(args.controllers),
+        controllers,
         _csv(args.plants),
         out,
         progress=not args.quiet,
@@ -91,10 +93,11 @@ def cmd_compare(args) -> int:
         threshold=args.threshold,
         workers=args.workers,
         scheduler=args.scheduler,
+        params=parse_params(args.params, controllers, scenario.name),
     )
     print(comparison_table(report))
     print(f"outputs in {out}/")
-    return EXIT_OK
+    return EXIT_ERROR if any(r.get("error") for r in report["runs"]) else EXIT_OK
 
 
 def _levels(text: str, source: str) -> list[float]:
@@ -135,7 +138,9 @@ def cmd_sweep(args) -> int:
     from quadsim.experiments.sweep_file import find_sweep
 
     out = Path(args.out) if args.out else Path("runs") / f"{find_sweep(args.sweep).stem}_sweep"
-    summary = run_sweep(args.sweep, out, workers=args.workers, scheduler=args.scheduler, progress=not args.quiet, cache=_cache(args))
+    summary = run_sweep(
+        args.sweep, out, workers=args.workers, scheduler=args.scheduler, progress=not args.quiet, cache=_cache(args), force=args.force
+    )
     print(summary["summary"])
     print(f"outputs in {out}/ (sweep.md, results.parquet, results.csv, figures/; one row per point in points/)")
     return EXIT_ERROR if summary["interrupted"] or summary["failed"] else EXIT_OK
@@ -159,9 +164,12 @@ def cmd_validate(args) -> int:
 
     scenario = _load(args)
     out = _out_dir(args, scenario, "validation")
-    report = validate(scenario, out, progress=not args.quiet, cache=_cache(args))
+    rungs = _csv(args.rungs) if args.rungs is not None else None
+    report = validate(scenario, out, progress=not args.quiet, cache=_cache(args), threshold=args.threshold, rungs=rungs)
+    name_w = max((len(e["name"]) for e in report["rungs"]), default=0)
+    source_w = max((len(e["policy_learned_on"]) for e in report["rungs"]), default=0)
     for e in report["rungs"]:
-        print(f"{e['name']:<20} {e['policy_learned_on']:>22}: {e['verdict']}")
+        print(f"{e['name']:<{name_w}}  {e['policy_learned_on']:>{source_w}}: {e['verdict']}")
     print(f"outputs in {out}/ (validation.md, validation.json, validation.png, rungs/)")
     return EXIT_OK
 
@@ -186,6 +194,13 @@ def cmd_scenarios(args) -> int:
         path = resources.scenarios_dir() / f"{name}.yaml"
         print(f"{name:<24} {_first_comment(path)}")
     print(f"(in {resources.scenarios_dir()}; run one with: quadsim run NAME)")
+    return EXIT_OK
+
+
+def cmd_warmup(args) -> int:
+    from quadsim.experiments.warmup import warmup
+
+    warmup(args.scenario, progress=not args.quiet)
     return EXIT_OK
 
 
@@ -242,6 +257,16 @@ def build_parser() -> argparse.ArgumentParser:
             help=f"address of a running `dask scheduler` (tcp://host:8786) to use instead of an embedded cluster (--workers ignored){note}",
         )
 
+    def threshold_arg(sp, what: str):
+        # one option, one default for compare, envelope and validate (quadsim.experiments.common.threshold_of)
+        sp.add_argument(
+            "--threshold",
+            type=float,
+            default=None,
+            metavar="METRES",
+            help=f"{what} at or below this worst post-fault RMS error [m] (default: the scenario's validation.max_rms_m, else 0.2 m)",
+        )
+
     def scenario_args(sp, learns: bool = True):
         sp.add_argument("scenario", help="scenario YAML file, or the name of a shipped scenario (see `quadsim scenarios`)")
         sp.add_argument("--out", help="output folder (default: runs/<scenario name>[_<command>] in the working folder)")
@@ -264,19 +289,30 @@ def build_parser() -> argparse.ArgumentParser:
     sp = add("run", "fly a scenario headless: log, metrics, figures (and a video with --video)", cmd_run)
     scenario_args(sp)
     sp.add_argument("--video", action="store_true", help="render video.mp4 (follow camera, 640x480) after the run")
+    sp.add_argument("--no-figures", action="store_true", help="write no figures/ (the log, metrics and team.xml only)")
 
     sp = add("learn", "learn the position and attitude policies from flight data (off-policy IRL)", cmd_learn)
     scenario_args(sp)
 
-    sp = add("compare", "fly several controllers on several plants under the scenario's faults (in parallel on Dask)", cmd_compare)
+    sp = add(
+        "compare",
+        "fly several controllers on several plants under the scenario's faults (in parallel on Dask). "
+        "A run whose learning or flight fails is a row marked with the reason; exit 1 if any did not fly",
+        cmd_compare,
+    )
     scenario_args(sp)
     sp.add_argument(
         "--controllers", default="ftc,ftc_practical,nominal,model_based,realloc,ftc_realloc", help="comma-separated controller names"
     )
     sp.add_argument("--plants", default="mujoco,paper", help="comma-separated plant names")
     sp.add_argument(
-        "--threshold", type=float, default=0.2, help="a controller holds the formation at or below this worst post-fault RMS [m]"
+        "--params",
+        action="append",
+        default=[],
+        metavar="NAME.KEY=VALUE",
+        help="a param of the plug-in controller NAME (as given in --controllers; the value is YAML, as for --set); repeatable",
     )
+    threshold_arg(sp, "a controller holds the formation")
     parallel_args(sp, "runs", note="; each run's directory is written by its worker, so the workers must see --out")
 
     sp = add(
@@ -290,7 +326,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--quad", type=int, default=1, help="faulty quadrotor (1-based)")
     sp.add_argument("--rotor", type=int, default=1, help="faulty rotor (1-4)")
     sp.add_argument("--levels", default=None, help="comma-separated effectiveness values (default: 1.0, 0.9, ..., 0.1, 0.05)")
-    sp.add_argument("--threshold", type=float, default=0.2, help="a level passes at or below this worst post-fault RMS error [m]")
+    threshold_arg(sp, "a level passes")
     parallel_args(sp, "runs")
 
     sp = add(
@@ -303,16 +339,20 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", help="output folder (default: runs/<sweep file stem>_sweep in the working folder)")
     parallel_args(sp, "points")
     sp.add_argument("--quiet", action="store_true", help="no progress bars")
+    sp.add_argument("--force", action="store_true", help="fly every point again, even those whose row is on disk")
     sp.add_argument("--no-cache", action="store_true", help="learn afresh: neither read nor write the policy cache")
     sp.add_argument("--cache-dir", default=None, help="policy cache folder (default: $QUADSIM_CACHE_DIR, else ~/.cache/quadsim/policies)")
 
     sp = add(
         "validate",
         "fly the scenario's controller up a ladder: paper plant, MuJoCo, MuJoCo with each effect alone, with all; "
-        "policies learned on the paper plant (transfer) and relearned on each rung",
+        "policies learned on the paper plant (transfer) and relearned on each rung (one flight per rung for a controller "
+        "that learns nothing: a plug-in, model_based, controller.policy=model)",
         cmd_validate,
     )
     scenario_args(sp)
+    threshold_arg(sp, "a rung holds")
+    sp.add_argument("--rungs", default=None, metavar="NAMES", help="comma-separated rungs to fly (default: every rung of the ladder)")
 
     sp = add("render", "render a finished run directory to MP4 (off-screen, either plant)", cmd_render)
     sp.add_argument("run_dir", help="a run directory (holds log.npz and team.xml)")
@@ -325,6 +365,15 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--quiet", action="store_true", help="no progress bar")
 
     add("scenarios", "list the shipped scenarios (run one by name: quadsim run NAME)", cmd_scenarios)
+
+    sp = add(
+        "warmup",
+        "compile and cache the kernels that flying the scenario with each controller on each plant needs "
+        "(once after an install or a change of a kernel; `make demo` runs it first)",
+        cmd_warmup,
+    )
+    sp.add_argument("scenario", nargs="?", default="paper_triangle", help="scenario YAML file or shipped scenario name")
+    sp.add_argument("--quiet", action="store_true", help="no summary line")
     return p
 
 
@@ -363,6 +412,7 @@ def _mujoco_importable() -> bool:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from quadsim.progress import stated_compiles
     from quadsim.scenario import ScenarioError
 
     args = build_parser().parse_args(argv)
@@ -370,7 +420,8 @@ def main(argv: list[str] | None = None) -> int:
     if not _mujoco_importable():
         return EXIT_RENDER
     try:
-        return args.func(args)
+        with stated_compiles(enabled=not getattr(args, "quiet", False)):
+            return args.func(args)
     except ScenarioError as exc:
         _err(str(exc))
         return EXIT_BAD_INPUT

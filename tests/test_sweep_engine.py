@@ -1,6 +1,6 @@
 """`compare` and `envelope` on the sweep engine: the same numbers in this process, on two Dask
 workers (through the command line's ``--workers 2``) and from a plain sequential loop
-(each run flown with ``fly`` and measured with ``compute_metrics``, one after
+(each run flown with ``execute`` and measured with ``compute_metrics``, one after
 another).  Every run is a 3 s paper-scenario flight with the model's policies (nothing is
 learned), one fault at 0.5 s, so the post-fault RMS window [2.5 s, 3 s] holds samples.
 Timing fields (``wall_time_s``, ``real_time_factor``) are left out of every comparison.
@@ -54,7 +54,8 @@ def untimed(metrics: dict) -> dict:
 def sequential_metrics(s, controller: str, faults: list[dict] | None = None):
     """One run flown in this process and measured, one after another: (metrics, log)."""
     run = variant(s, "mujoco", controller, faults)
-    policies = plant_policies(s, "mujoco", [controller], progress=False)[controller]
+    policies, _ = plant_policies(s, "mujoco", [controller], progress=False)
+    policies = policies[controller]
     result = fly(run, policies=policies)
     return compute_metrics(run, result), result.log
 
@@ -148,3 +149,19 @@ def test_a_negative_worker_count_writes_nothing(tmp_path):
     with pytest.raises(ScenarioError) as exc:
         envelope(scenario(), ["nominal"], ["mujoco"], levels=[1.0], out_dir=tmp_path / "env", workers=-1)
     assert exc.value.field == "--workers" and not (tmp_path / "env").exists()
+
+
+def bad_input_point(scenario, policies):
+    """A point function that raises quadsim's own error (on a worker)."""
+    raise ScenarioError(scenario.name, "controller.params.kp", "must be > 0")
+
+
+def test_an_error_raised_on_a_worker_reaches_the_driver_as_its_own_message(capfd):
+    from quadsim.experiments.engine import fly_runs, run_point
+
+    points = [run_point(0, scenario())]
+    with pytest.raises(ScenarioError) as exc:
+        fly_runs(points, bad_input_point, [None], workers=1)
+    assert (exc.value.field, exc.value.message) == ("controller.params.kp", "must be > 0")
+    err = capfd.readouterr().err
+    assert "Compute Failed" not in err and "Traceback" not in err

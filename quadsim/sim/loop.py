@@ -1,7 +1,7 @@
 """The closed loop: measure → controller → rotor commands → plant, at explicit rates.
 
 The loop produces a log (a dict of arrays, documented in
-:data:`quadsim.output.log.LOG_FIELDS`) and nothing else: metrics, figures and videos read the log afterwards.  A run stops early,
+:data:`quadsim.sim.log.LOG_FIELDS`) and nothing else: metrics, figures and videos read the log afterwards.  A run stops early,
 and the result says when, which quadrotor and why (:class:`~quadsim.sim.plants.base.Divergence`,
 its ``kind`` the run's ``stop_kind``), where
 
@@ -20,11 +20,11 @@ A plug-in's signals beyond the known ones (:data:`~quadsim.sim.controller.LOGGED
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import numpy as np
 
+from quadsim.controllers.jit import Stopwatch
 from quadsim.progress import Progress
 from quadsim.sim.compiled_loop import compiled_loop
 from quadsim.sim.controller import Controller
@@ -95,9 +95,9 @@ def simulate(
     plant.reset(initial_state)
     controller.reset()
     bar = Progress(n_steps, desc, "step", enabled=progress)
-    start = time.perf_counter()
     rule = None if safety is None else SafetyRule(safety, offsets, recorder)
     extra = ExtraSignals(n_steps + 1)
+    clock = Stopwatch()  # the loop's time, less the kernels' compilation on their first calls
     fast = compiled_loop(plant, controller, times) if compiled else None
     if fast is not None:
         leaders = np.ascontiguousarray(leader_states, dtype=float)
@@ -108,7 +108,7 @@ def simulate(
         )
     bar.update(k - bar.n)
     bar.close()
-    wall = time.perf_counter() - start
+    wall = clock()
     # the state after a failing step is not trustworthy: the log of a diverged run ends before it
     samples = k + 1
     log = {key: np.ascontiguousarray(arr[:samples]) for key, arr in recorder.log.items()}  # each field its own array
