@@ -4,6 +4,10 @@ Exit codes: 0 success, 1 unexpected error, 2 bad input (nothing written),
 3 the run stopped early: diverged, crashed, flipped, lost or its controller failed (log and
 metrics written up to the stop, marked with its kind), 4 no usable
 off-screen GL backend for rendering (no partial video written).
+
+One job, the command line, in one module of about 440 lines: each command's handler stands
+beside its options and help text, so a command reads top to bottom in one place; every
+handler is a few lines that call the layer below (``quadsim.run``, ``quadsim.experiments``).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The scenario schema: typed, validated fields with units (pydantic).
+"""The scenario schema: the root :class:`Scenario` of the sections in :mod:`quadsim.scenario.sections`.
 
 A scenario is YAML.  Every field has a unit in its description; unknown keys are
 errors; indices of quadrotors and rotors are **1-based**, as in the paper (ρ_11 is
@@ -9,389 +9,53 @@ quadrotor 1, rotor 1).  Cross-field checks live in :mod:`quadsim.scenario.checks
 
 from __future__ import annotations
 
-import re
 import typing
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, field_validator
+from pydantic import BaseModel, Field, PrivateAttr
 
 from quadsim.resources import portable_model_name, resolve_model_path
 from quadsim.scenario.offsets import resolve_offsets
+from quadsim.scenario.sections import (  # noqa: F401  (the sections, importable from the schema as before)
+    BUILTIN_CONTROLLERS,
+    AttitudeLearning,
+    Compensation,
+    Controller,
+    ControllerName,
+    DragEffect,
+    Effectiveness,
+    Effects,
+    Exploration,
+    FaultSpec,
+    Formation,
+    Graph,
+    Leader,
+    Learning,
+    LearnPhase,
+    Limits,
+    MotorLagEffect,
+    NoiseEffect,
+    NonNegative,
+    Observer,
+    PairOffset,
+    Physics,
+    PlantName,
+    PositionLearning,
+    Positive,
+    PracticalCompensation,
+    Rates,
+    Safety,
+    Subsystem,
+    Team,
+    Validation,
+    Vec3,
+    WindEffect,
+    _Strict,
+    is_plugin,
+)
 from quadsim.sim.airframe import Airframe
-
-ControllerName = Literal["ftc", "ftc_practical", "nominal", "model_based", "realloc", "ftc_realloc"]
-BUILTIN_CONTROLLERS: tuple[str, ...] = typing.get_args(ControllerName)
-PlantName = Literal["mujoco", "paper"]
-
-
-def is_plugin(name: str) -> bool:
-    """Whether a controller name is a plug-in (``module:Class`` or an entry point), not a built-in."""
-    return name not in BUILTIN_CONTROLLERS
-
-
-Vec3 = tuple[float, float, float]
-
-
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
-
-
-NonNegative = Annotated[float, Field(ge=0)]
-Positive = Annotated[float, Field(gt=0)]
-
-
-class MotorLagEffect(_Strict):
-    enabled: bool = Field(False, description="first-order lag of each rotor's ω² (exact discretisation per physics step)")
-    time_constant: float = Field(0.05, gt=0, description="motor time constant τ [s]")
-
-
-class DragEffect(_Strict):
-    rotor_coefficient: float = Field(
-        0.0, ge=0, description="rotor drag k_d [N s/m per rotor]: force −k_d·(in-plane airspeed at the rotor); 0 for none"
-    )
-    body_coefficient: float = Field(0.0, ge=0, description="parasitic body drag c_d [N/(m/s)²]: force −c_d |v_air| v_air; 0 for none")
-
-
-class WindEffect(_Strict):
-    mean: tuple[float, float, float] = Field((0.0, 0.0, 0.0), description="constant wind, world frame, where the air goes [m/s]")
-    gusts: bool = Field(False, description="Dryden gusts (MIL-F-8785C, low altitude), seeded by `seed`")
-    altitude: float = Field(10.0, gt=0, description="altitude for the Dryden length scales and intensities [m]")
-    wind_speed_6m: float | None = Field(
-        None, ge=0, description="W20, the wind speed at 6 m that sets the gust intensities [m/s]; default |mean|"
-    )
-
-
-class NoiseEffect(_Strict):
-    position_std: float = Field(0.0, ge=0, description="σ of the measured position [m]")
-    velocity_std: float = Field(0.0, ge=0, description="σ of the measured velocity [m/s]")
-    euler_std: float = Field(0.0, ge=0, description="σ of the measured Euler angles [rad]")
-    euler_rate_std: float = Field(0.0, ge=0, description="σ of the measured Euler-angle rates [rad/s]")
-    delay_steps: int = Field(0, ge=0, description="measurement delay in attitude periods")
-
-
-class Effects(_Strict):
-    """Fidelity beyond the rigid body (MuJoCo plant only; all off by default)."""
-
-    motor_lag: MotorLagEffect = MotorLagEffect()
-    saturation: bool = Field(True, description="rotor commands clipped to the airframe's ctrlrange (as the actuator does)")
-    drag: DragEffect = DragEffect()
-    wind: WindEffect = WindEffect()
-    noise: NoiseEffect = NoiseEffect()
-
-    def stochastic(self) -> bool:
-        n = self.noise
-        return self.wind.gusts or any(x > 0 for x in (n.position_std, n.velocity_std, n.euler_std, n.euler_rate_std))
-
-    def per_step(self) -> bool:
-        """Whether the plant must apply something at every physics step (lag, drag, wind)."""
-        d = self.drag
-        return self.motor_lag.enabled or d.rotor_coefficient > 0 or d.body_coefficient > 0 or self.wind.gusts or any(self.wind.mean)
-
-    def any(self) -> bool:
-        return self.per_step() or self.stochastic() or self.noise.delay_steps > 0 or not self.saturation
-
-
-class Physics(_Strict):
-    timestep: float = Field(0.001, gt=0, description="physics step [s]")
-    integrator: Literal["Euler", "RK4", "implicit", "implicitfast"] = Field(
-        "Euler", description="MuJoCo integrator (the paper plant always uses fixed-step RK4)"
-    )
-    contacts: bool = Field(False, description="collisions between quadrotors and with the floor (MuJoCo plant only)")
-    paper_attitude_model: Literal["constant", "exact"] = Field(
-        "constant", description="paper plant: constant J_Θ as in (1) (paper) or exact J(Θ) = WᵀIW"
-    )
-    effects: Effects = Effects()
-    actuation: Literal["auto", "actuators", "forces"] = Field(
-        "auto",
-        description="how the rotors act (MuJoCo plant): `actuators` the airframe's site actuators; `forces` the same "
-        "thrust and yaw torque written into the free joints' generalised forces (qfrc_applied), the actuators "
-        "compiled out and the team compiled for "
-        "physics alone, without its visual geoms and sites (equal to rounding, far cheaper for large teams; Euler or "
-        "implicit integrators only); `auto` forces from 4 quadrotors up "
-        "(quadsim.assembly.spec.FORCES_FROM_N), unless RK4",
-    )
-
-
-class Rates(_Strict):
-    attitude: float = Field(200.0, gt=0, description="attitude loop and logging rate [Hz]")
-    position: float = Field(50.0, gt=0, description="position loop and observer output rate [Hz]")
-
-
-class Leader(_Strict):
-    dynamics: list[list[float]] | None = Field(
-        None, description="A_p0 (6×6) of dx_p0/dt = A_p0 x_p0; default constant velocity [[0, I3], [0, 0]]"
-    )
-    initial_state: list[float] = Field([0.0, 0.0, 0.0, 1.0, 1.0, 1.0], description="x_p0(0) = [p_0 (m); dp_0 (m/s)]")
-
-    def matrix(self) -> np.ndarray:
-        if self.dynamics is None:
-            A = np.zeros((6, 6))
-            A[:3, 3:] = np.eye(3)
-            return A
-        return np.asarray(self.dynamics, dtype=float)
-
-
-class Graph(_Strict):
-    adjacency: list[list[float]] = Field(description="w_ij ≥ 0 (N×N): row i lists whom quadrotor i listens to; w_13 = 1 means 1 hears 3")
-    pin_gains: list[float] = Field(description="ρ_i ≥ 0 (N): > 0 where quadrotor i hears the leader")
-
-
-class PairOffset(_Strict):
-    i: int = Field(ge=1, description="quadrotor i (1-based)")
-    j: int = Field(ge=1, description="quadrotor j (1-based)")
-    delta: Vec3 = Field(description="δ_ij = δ_i − δ_j [m]")
-
-
-class Formation(_Strict):
-    offsets: list[Vec3] | None = Field(None, description="δ_i, each quadrotor's slot relative to the leader [m]")
-    pair_offsets: list[PairOffset] | None = Field(
-        None,
-        description="δ_ij pairs; with no `offsets`, δ_i are solved from them with Σδ_i = 0 "
-        "(the formation's centroid on the leader, docs/decisions.md E6)",
-    )
-
-
-class Observer(_Strict):
-    gain: float = Field(80.0, gt=0, description="γ_i of the distributed observer (9)")
-    initial_state: Literal["zero", "own_offset"] = Field(
-        "zero", description="ς_i(0): zero, or the quadrotor's own offset δ̄_i (a leader assumed at rest at 0)"
-    )
-
-
-class Team(_Strict):
-    initial_positions: list[Vec3] = Field(description="p_i(0) [m]; the team size N is its length")
-    initial_velocities: list[Vec3] | None = Field(None, description="dp_i(0) [m/s], default 0")
-    initial_euler: list[Vec3] | None = Field(None, description="Θ_i(0) [rad], default 0")
-
-
-class Subsystem(_Strict):
-    Q: tuple[NonNegative, NonNegative, NonNegative] = Field(description="diagonal of the tracking-error weight Q ≥ 0 (cost (11)/(20))")
-    R: tuple[Positive, Positive, Positive] = Field((1.0, 1.0, 1.0), description="diagonal of the input weight R > 0")
-    alpha: float = Field(0.1, ge=0, description="discount α of (11)/(20) [1/s]")
-
-
-class PracticalCompensation(_Strict):
-    """``ftc_practical``: a practical variant of the compensation (E12), per input channel."""
-
-    estimator: Literal["signed", "bound"] = Field(
-        "signed",
-        description="`signed`: u = u* + û with a signed loss estimate per input channel, dû/dt = k_σ(R u* − leak·û) "
-        "(integral action); `bound`: the paper's law (14)/(22) on bound estimates (15)/(23) with σ(t) ≥ sigma_floor",
-    )
-    k_sigma_position: float = Field(1.0, gt=0, description="k_σ1 (tuned for `signed`; `bound` was tuned at 2)")
-    k_sigma_attitude: float = Field(20.0, gt=0, description="k_σ2 (tuned for `signed`; `bound` was tuned at 2)")
-    leak: float = Field(1e-4, ge=0, description="`signed`: leakage of the estimate [1/s per k_σ]")
-    sigma_floor: float = Field(0.1, gt=0, description="`bound`: σ(t) = max(exp(−sigma_rate·t), sigma_floor)")
-    per_channel: bool = Field(True, description="`bound`: one estimator per input channel (u_x, u_y, u_z; u_φ, u_θ, u_ψ)")
-    u_hat_max_position: float = Field(50.0, gt=0, description="û_Δp projected onto [−this, this] (signed) or [0, this] (bound)")
-    u_hat_max_attitude: float = Field(50.0, gt=0, description="û_ΔΘ projected onto [−this, this] (signed) or [0, this] (bound)")
-
-
-class Compensation(_Strict):
-    k_sigma_position: float = Field(0.1, gt=0, description="k_σ1 of (15) (Section 4: 0.1)")
-    k_sigma_attitude: float = Field(0.1, gt=0, description="k_σ2 of (23) (Section 4: 0.1)")
-    u_hat0_position: float = Field(0.1, ge=0, description="û_Δp(0) of (15) (Section 4: 0.1)")
-    u_hat0_attitude: float = Field(0.1, ge=0, description="û_ΔΘ(0) of (23) (Section 4: 0.1)")
-    sigma_rate: float = Field(1.0, gt=0, description="σ(t) = exp(−sigma_rate·t) [1/s] (Section 4: 1)")
-    practical: PracticalCompensation = PracticalCompensation()
-
-
-class Effectiveness(_Strict):
-    """``realloc``, ``ftc_realloc``: each rotor's effectiveness from flight data, fault detection, re-allocation."""
-
-    forgetting_time: float = Field(0.1, gt=0, description="memory of the recursive least squares on ρ [s]: shorter tracks faster, noisier")
-    threshold: float = Field(0.15, gt=0, lt=1, description="a rotor is flagged faulty when ρ̂ < 1 − threshold for `dwell` seconds")
-    dwell: float = Field(0.05, ge=0, description="time ρ̂ must stay below the threshold before a flag [s]")
-    release_ratio: float = Field(0.5, gt=0, lt=1, description="hysteresis: the flag clears when ρ̂ > 1 − threshold·release_ratio")
-
-
-class Limits(_Strict):
-    """What a flight stack lets the position loop ask for (applied to u_p before the attitude reference)."""
-
-    max_tilt_deg: float | None = Field(
-        35.0, gt=0, lt=90, description="largest tilt of the thrust axis from the vertical [deg]; null for no limit"
-    )
-    max_tilt_rate_deg: float | None = Field(
-        180.0, gt=0, description="largest rate of change of the roll and pitch references [deg/s]; null for no limit"
-    )
-    thrust_range: tuple[NonNegative, Positive] | None = Field(
-        None,
-        description="(low, high) collective u_z [input units, Σω²]; default: what the rotors can give, 4× their command range",
-    )
-
-
-class Controller(_Strict):
-    name: str = Field(
-        "ftc",
-        description="ftc | ftc_practical | nominal | model_based | realloc (learned policies, effectiveness "
-        "estimate, fault-aware allocation) | ftc_realloc (realloc with the ftc_practical compensation on top) | "
-        "a plug-in: 'package.module:ClassName' or an entry point of the quadsim.controllers group (docs/controllers.md)",
-    )
-    params: dict[str, Any] = Field({}, description="parameters passed to a plug-in controller (its context's `params`)")
-    policy: Literal["learned", "model"] = Field(
-        "learned",
-        description="where u*_p, u*_τ come from: `learned` (IRL, Algorithms 3.2-3.3) or `model` "
-        "(LQR on the known model); `model_based` always uses `model`",
-    )
-    policy_path: str | None = Field(
-        None, description="policy.npz written by `quadsim learn` (relative to the working folder); default: learn and cache"
-    )
-    position: Subsystem = Subsystem(Q=(10.0, 10.0, 10.0))
-    attitude: Subsystem = Subsystem(Q=(100.0, 100.0, 100.0))
-    compensation: Compensation = Compensation()
-    effectiveness: Effectiveness = Effectiveness()
-    limits: Limits = Limits()
-    gravity: Literal["feedforward", "literal"] = Field(
-        "feedforward",
-        description="E11: `feedforward` keeps the hover thrust outside the compensated term of (14); "
-        "`literal` puts it inside, as the paper writes it",
-    )
-    attitude_reference: Literal["exact", "paper"] = Field(
-        "exact", description="E13: exact inversion of u_p = R(Θ)e3 u_z, or the paper's (17)"
-    )
-    yaw_reference: float = Field(0.0, description="desired yaw ψ_r [rad]")
-
-    @field_validator("name")
-    @classmethod
-    def _known(cls, v: str) -> str:
-        if v in BUILTIN_CONTROLLERS or re.match(r"^[A-Za-z_][\w.]*(:[A-Za-z_]\w*)?$", v):
-            return v
-        raise ValueError(f"{v!r}: choose one of {', '.join(BUILTIN_CONTROLLERS)}, or a plug-in 'package.module:ClassName'")
-
-
-class Exploration(_Strict):
-    amplitude: float = Field(gt=0, description="RMS of the exploration input on each channel (input units)")
-    n_sinusoids: int = Field(40, ge=4, description="sinusoids summed per input channel")
-    frequency_range: tuple[Positive, Positive] = Field((0.1, 5.0), description="their frequencies, low < high [Hz]")
-
-    @field_validator("frequency_range")
-    @classmethod
-    def _ordered(cls, v):
-        if not v[0] < v[1]:
-            raise ValueError(f"need low < high, got {list(v)}")
-        return v
-
-
-class LearnPhase(_Strict):
-    """One learning flight (the defaults differ per subsystem: see the two subclasses)."""
-
-    duration: float = Field(gt=0, description="length of the data-collection flight [s]")
-    exploration: Exploration
-    reference_amplitude: float = Field(gt=0, description="reference excursion (rad for attitude, m/s for position)")
-    reference_hold: float = Field(gt=0, description="time between reference rate changes [s]")
-    behaviour_gains: tuple[float, float] = Field(description="(k_p, k_d) of the admissible behaviour policy")
-    critic_degrees: list[int] = Field(description="monomial degrees of the critic basis φ")
-    actor_degrees: list[int] = Field(description="monomial degrees of the actor basis ψ")
-    coordinates: Literal["error", "augmented"] = Field(
-        "error",
-        description="bases on the tracking error [e; ė] (translation invariant) or on the paper's full "
-        "augmented state X = [x; dx; x_r; dx_r]",
-    )
-
-    @field_validator("critic_degrees", "actor_degrees")
-    @classmethod
-    def _degrees(cls, v, info):
-        if not v or min(v) < 0 or len(set(v)) != len(v):
-            raise ValueError(f"need distinct degrees ≥ 0, got {v}")
-        if info.field_name == "actor_degrees" and 1 not in v:
-            raise ValueError("the actor basis needs degree 1 (the linear gain)")
-        if info.field_name == "critic_degrees" and 2 not in v:
-            raise ValueError("the critic basis needs degree 2 (a quadratic value)")
-        return v
-
-
-class AttitudeLearning(LearnPhase):
-    duration: float = Field(12.0, gt=0, description="length of the attitude flight [s]")
-    exploration: Exploration = Exploration(amplitude=0.02, frequency_range=(0.2, 8.0))
-    reference_amplitude: float = Field(0.05, gt=0, description="Θ_r knots uniform in ±this [rad]")
-    reference_hold: float = Field(0.25, gt=0, description="time between reference rate changes [s]")
-    behaviour_gains: tuple[float, float] = Field((0.5, 0.08), description="(k_p, k_d) of the behaviour PD on Θ")
-    critic_degrees: list[int] = Field([2], description="monomial degrees of the critic basis φ")
-    actor_degrees: list[int] = Field([1], description="monomial degrees of the actor basis ψ")
-
-
-class PositionLearning(LearnPhase):
-    duration: float = Field(30.0, gt=0, description="length of the position flight [s]")
-    exploration: Exploration = Exploration(amplitude=0.8, frequency_range=(0.05, 2.0))
-    reference_amplitude: float = Field(1.0, gt=0, description="reference speed bound per axis [m/s]")
-    reference_hold: float = Field(0.5, gt=0, description="time between reference velocity changes [s]")
-    behaviour_gains: tuple[float, float] = Field((2.0, 2.5), description="(k_p, k_d) of the behaviour PD on p")
-    critic_degrees: list[int] = Field([0, 1, 2], description="monomial degrees of the critic basis φ (affine: gravity)")
-    actor_degrees: list[int] = Field([0, 1], description="monomial degrees of the actor basis ψ (affine: gravity)")
-
-
-class Learning(_Strict):
-    interval: float = Field(0.05, gt=0, description="IRL integration interval Δt of (16)/(24) [s]")
-    tolerance: float = Field(1e-6, gt=0, description="stop when the policy change is below this")
-    max_iterations: int = Field(30, ge=1, description="policy-iteration limit")
-    max_condition: float = Field(1e10, gt=1, description="largest accepted condition number of the LS matrix")
-    max_holdout_residual: float = Field(
-        0.05,
-        gt=0,
-        description="largest accepted Bellman residual (relative) of the learned policy on held-back intervals "
-        "(docs/learning.md, 'Learning that knows when it failed')",
-    )
-    altitude: float = Field(2.0, description="height of the learning flights above the start [m]")
-    altitude_gains: tuple[float, float, float] = Field(
-        (6.0, 5.0, 4.0), description="(k_p, k_d, k_i) of the behaviour altitude hold of the attitude flight"
-    )
-    attitude: AttitudeLearning = AttitudeLearning()
-    position: PositionLearning = PositionLearning()
-
-
-class Validation(_Strict):
-    """Verdict tolerances of ``quadsim validate`` (docs/validation.md)."""
-
-    max_rms_m: float | None = Field(
-        None,
-        gt=0,
-        description="a rung (a compare or envelope run) holds when every quadrotor's post-fault RMS error is at most this [m]; "
-        "null: 0.2 m, the default of `--threshold` (which overrides it)",
-    )
-    max_deviation_m: float = Field(
-        0.05, gt=0, description="a rung agrees with the reference rung when the RMS distance between their trajectories is at most this [m]"
-    )
-    max_saturation: float = Field(
-        0.05, ge=0, le=1, description="a rung is flagged as leaning on saturation above this fraction of samples clipped"
-    )
-
-
-class Safety(_Strict):
-    """When a flight is over though the simulation could go on: a crash, a flip, a lost vehicle (docs/decisions.md D9b)."""
-
-    floor_z: float | None = Field(
-        -0.5,
-        description="a quadrotor whose height is below this has crashed [m]: the ground (0 m) less a margin; "
-        "it counts with contacts off too; null: no test",
-    )
-    max_tilt_deg: float | None = Field(
-        90.0,
-        gt=0,
-        le=180,
-        description="a quadrotor tilted beyond this (its thrust axis from the vertical) for longer than `tilt_hold` "
-        "has flipped [deg]; null: no test",
-    )
-    tilt_hold: float = Field(0.5, ge=0, description="how long the tilt may stay beyond `max_tilt_deg` [s]")
-    max_formation_error_m: float | None = Field(
-        10.0, gt=0, description="a quadrotor farther than this from its slot p_0 + δ_i is lost [m]; null: no test"
-    )
-    max_speed_m_s: float | None = Field(20.0, gt=0, description="a quadrotor faster than this is lost [m/s]; null: no test")
-
-
-class FaultSpec(_Strict):
-    quad: int = Field(ge=1, description="quadrotor (1-based)")
-    rotor: int = Field(ge=1, le=4, description="rotor 1..4 (layout of docs/decisions.md E1)")
-    effectiveness: float = Field(description="ρ_ij in (0, 1]: fraction of ω² the rotor still delivers")
-    time: float = Field(ge=0, description="fault time t_s [s]")
-
-    @field_validator("effectiveness")
-    @classmethod
-    def _in_unit_interval(cls, v: float) -> float:
-        if not (0.0 < v <= 1.0):
-            raise ValueError(f"effectiveness must be in (0, 1], got {v}")
-        return v
 
 
 class Scenario(_Strict):
