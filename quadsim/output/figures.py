@@ -5,8 +5,10 @@ matplotlib's Agg canvas of a bare :class:`~matplotlib.figure.Figure` (:func:`new
 pyplot), imported on the first figure, so that a run with ``--no-figures`` never loads
 matplotlib; each is drawn once, at its final size, with fixed margins in inches (no
 tight-bounding-box pass, which draws it twice) and its title at a fixed height (no search for
-overlapping tick labels).  Importing this module makes Agg pyplot's backend too, for the
-experiments' figures that :func:`save` writes.
+overlapping tick labels).  Each tick is several artists, so the axes carry few ticks; labels
+write their symbols in Unicode (p̂, ρ̂, ω²), so no figure builds the mathtext parser; the PNG is
+compressed at zlib's fastest level.  Importing this module makes Agg pyplot's backend too, for
+the experiments' figures that :func:`save` writes.
 """
 
 from __future__ import annotations
@@ -56,6 +58,10 @@ DPI = 120
 #: two-line title), bottom (the x label and a caption line).
 MARGINS = (0.85, 0.15, 0.4, 0.6)
 
+#: PNG encoder settings of a run's figures: zlib's fastest level, which writes a flat-coloured plot
+#: several times faster than the default level for a somewhat larger file.
+PNG_OPTIONS = {"compress_level": 1}
+
 
 def new_figure(figsize: tuple[float, float], margins: tuple[float, float, float, float] = MARGINS):
     """A figure on matplotlib's Agg canvas, ``margins`` (left, right, top, bottom) [inch] around its axes."""
@@ -71,11 +77,11 @@ def new_figure(figsize: tuple[float, float], margins: tuple[float, float, float,
 
 
 def _grid(ax) -> None:
-    """A light grid on at most 6 ticks per axis: each tick is several artists to lay out and draw."""
+    """A light grid on at most 6 ticks along x and 5 along y: each tick is several artists to lay out and draw."""
     from matplotlib.ticker import MaxNLocator
 
-    ax.xaxis.set_major_locator(MaxNLocator(6))
-    ax.yaxis.set_major_locator(MaxNLocator(5))
+    ax.xaxis.set_major_locator(MaxNLocator(5))
+    ax.yaxis.set_major_locator(MaxNLocator(4))
     ax.grid(alpha=0.3)
 
 
@@ -83,7 +89,7 @@ def save(fig, path: Path) -> Path:
     """Write ``fig`` as PNG: a :func:`new_figure` as laid out; a pyplot figure cropped to its content, then closed."""
     pyplot = fig.canvas.manager is not None
     with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=DPI, format="png", **({"bbox_inches": "tight"} if pyplot else {}))
+        fig.savefig(tmp, dpi=DPI, format="png", **({"bbox_inches": "tight"} if pyplot else {"pil_kwargs": PNG_OPTIONS}))
     if pyplot:
         import matplotlib.pyplot as plt
 
@@ -99,37 +105,46 @@ def mark_faults(ax, fault_times: list[float]) -> None:
 def observer_errors(log, path: Path) -> Path:
     """Fig. 1: the observers' position estimation errors ``p̂_ri − p_ri`` per axis."""
     t, err = log["t"], log["observer_error"][:, :, :3]
+    t_zoom = max(min(1.0, float(t[-1])), 1e-3)
+    shown = slice(0, int(np.searchsorted(t, t_zoom, side="right")) + 1)  # the samples in view, one past
+    t, err = t[shown], err[shown]
     fig = new_figure((7, 6))
     axes = fig.subplots(3, 1, sharex=True)
     for a, ax in enumerate(axes):
         for i in range(err.shape[1]):
             ax.plot(t, err[:, i, a], color=quad_colour(i), lw=1.2, label=f"quad {i + 1}")
-        ax.set_ylabel(f"$\\tilde p_{{{AXES[a]}}}$ [m]")
+        ax.set_ylabel(f"{AXES[a]}: p̂ − p [m]")
         _grid(ax)
     axes[0].legend(loc="upper right", fontsize=8)
     axes[0].set_title("Observer estimation errors (Fig. 1)", y=1.0)
     axes[-1].set_xlabel("t [s]")
-    t_zoom = min(1.0, float(t[-1]))
-    for ax in axes:
-        ax.set_xlim(0, max(t_zoom, 1e-3))
+    axes[0].set_xlim(0, t_zoom)  # shared by the three axes
     fig.text(0.99, 0.005, "first second shown: the observers converge in ~0.3 s", ha="right", fontsize=7, alpha=0.7)
     return save(fig, path)
+
+
+#: Most points of one line of the 3-D trajectories (a 20 s flight at 200 Hz is thinned to every 8th sample).
+TRAJECTORY_POINTS = 500
 
 
 def trajectories_3d(log, path: Path) -> Path:
     """Fig. 2: 3-D trajectories of the team and the leader."""
     fig = new_figure((7, 6), margins=(-0.45, -0.2, -0.05, 0.2))  # the cube fills the frame; title and legend on it
     ax = fig.add_subplot(projection="3d")
-    p, ref = log["p"], log["p_ref"]
-    ax.plot(*log["leader"][:, :3].T, color="0.5", ls=":", lw=1.5, label="leader")
-    for i in range(p.shape[1]):
-        ax.plot(*p[:, i].T, color=quad_colour(i), lw=1.3, label=f"quad {i + 1}")
-        ax.plot(*ref[:, i].T, color=quad_colour(i), lw=0.8, ls="--", alpha=0.6)
-        ax.scatter(*p[0, i], color=quad_colour(i), marker="o", s=18)
-    for k in np.linspace(0, len(log["t"]) - 1, 5).astype(int)[1:]:
-        tri = np.vstack([p[k], p[k][:1]])
-        ax.plot(*tri.T, color="0.3", lw=0.6, alpha=0.6)
-        ax.scatter(*ref[k].T, color=[quad_colour(i) for i in range(p.shape[1])], marker="x", s=28, linewidths=1.2)
+    p, ref, leader = log["p"], log["p_ref"], log["leader"][:, :3]
+    n = p.shape[1]
+    colours = [quad_colour(i) for i in range(n)]
+    every = slice(None, None, max(1, len(p) // TRAJECTORY_POINTS))  # smooth flights: a few hundred points suffice
+    ax.plot(*leader[every].T, color="0.5", ls=":", lw=1.5, label="leader")
+    for i in range(n):
+        ax.plot(*p[every, i].T, color=colours[i], lw=1.3, label=f"quad {i + 1}")
+        ax.plot(*ref[every, i].T, color=colours[i], lw=0.8, ls="--", alpha=0.6)
+    ax.scatter(*p[0].T, color=colours, marker="o", s=18)
+    snaps = np.linspace(0, len(log["t"]) - 1, 5).astype(int)[1:]
+    # the team's polygon at each snapshot, one line broken by NaN rows
+    polygons = np.concatenate([np.vstack([p[k], p[k][:1], np.full((1, 3), np.nan)]) for k in snaps])
+    ax.plot(*polygons.T, color="0.3", lw=0.6, alpha=0.6)
+    ax.scatter(*ref[snaps].reshape(-1, 3).T, color=colours * len(snaps), marker="x", s=28, linewidths=1.2)
     ax.scatter([], [], [], color="0.3", marker="x", label="desired slots")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
@@ -163,7 +178,7 @@ def position_errors(log, path: Path, fault_times: list[float], title: str) -> Pa
         for i in range(e.shape[1]):
             ax.plot(t, e[:, i, a], color=quad_colour(i), lw=1.2, label=f"quad {i + 1}")
         mark_faults(ax, fault_times)
-        ax.set_ylabel(f"$e_{{{AXES[a]}}}$ [m]")
+        ax.set_ylabel(f"{AXES[a]} error [m]")
         _grid(ax)
     axes[0].legend(loc="upper right", fontsize=8)
     axes[0].set_title(title, y=1.0, fontsize=10)
@@ -195,7 +210,7 @@ def rotor_commands(log, path: Path, fault_times: list[float], faults=(), rotor_r
                 ax.axhline(high, color="0.3", lw=0.8, ls=":")
             ax.axhspan(min(float(np.nanmin(cmd[:, i])), low) - 1.0, low, color="0.85", zorder=0)
         mark_faults(ax, fault_times)
-        ax.set_ylabel(f"quad {i + 1}\n$\\omega^2$")
+        ax.set_ylabel(f"quad {i + 1}\nω²")
         _grid(ax)
     axes[0, 0].legend(loc="upper right", fontsize=7, ncol=2)
     axes[0, 0].set_title("Rotor commands; dotted: the rotors' range (shaded: outside it)", y=1.0)
@@ -203,6 +218,13 @@ def rotor_commands(log, path: Path, fault_times: list[float], faults=(), rotor_r
         fig.text(0.01, 0.005, "faults: " + fault_label(faults), fontsize=7, alpha=0.8)
     axes[-1, 0].set_xlabel("t [s]")
     return save(fig, path)
+
+
+def _intervals(t: np.ndarray, flag: np.ndarray) -> list[tuple[float, float]]:
+    """``(start, end)`` times of each run of ``flag``, a sample held until the next one (``t`` (T,))."""
+    edges = np.diff(np.concatenate([[0], flag.astype(np.int8), [0]]))
+    ends = np.append(t, t[-1])
+    return [(float(t[a]), float(ends[b])) for a, b in zip(np.flatnonzero(edges > 0), np.flatnonzero(edges < 0), strict=True)]
 
 
 def effectiveness(log, path: Path, fault_times: list[float]) -> Path:
@@ -216,11 +238,11 @@ def effectiveness(log, path: Path, fault_times: list[float]) -> Path:
         for k in range(4):
             (line,) = ax.plot(t, est[:, i, k], lw=1.2, label=f"rotor {k + 1} estimate")
             ax.plot(t, truth[:, i, k], lw=1.0, ls=":", color=line.get_color())
-            if flags[:, i, k].any():
-                ax.fill_between(t, 0, 1.1, where=flags[:, i, k], color=line.get_color(), alpha=0.12, step="post", lw=0)
+            for start, end in _intervals(t, flags[:, i, k]):
+                ax.axvspan(start, end, color=line.get_color(), alpha=0.12, lw=0)
         mark_faults(ax, fault_times)
         ax.set_ylim(0.0, 1.1)
-        ax.set_ylabel(f"quad {i + 1}\n$\\hat\\rho$")
+        ax.set_ylabel(f"quad {i + 1}\nρ̂")
         _grid(ax)
     axes[0, 0].legend(loc="lower left", fontsize=7, ncol=4)
     axes[0, 0].set_title("Rotor effectiveness: estimate (solid), truth (dotted), detected (shaded)", y=1.0)
