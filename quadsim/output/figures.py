@@ -134,7 +134,8 @@ def trajectories_3d(log, path: Path) -> Path:
     p, ref, leader = log["p"], log["p_ref"], log["leader"][:, :3]
     n = p.shape[1]
     colours = [quad_colour(i) for i in range(n)]
-    every = slice(None, None, max(1, len(p) // TRAJECTORY_POINTS))  # smooth flights: a few hundred points suffice
+    step = max(1, len(p) // TRAJECTORY_POINTS)  # smooth flights: a few hundred points suffice
+    every = np.unique(np.append(np.arange(0, len(p), step), len(p) - 1))  # the last sample included
     ax.plot(*leader[every].T, color="0.5", ls=":", lw=1.5, label="leader")
     for i in range(n):
         ax.plot(*p[every, i].T, color=colours[i], lw=1.3, label=f"quad {i + 1}")
