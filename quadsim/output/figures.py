@@ -140,12 +140,12 @@ def trajectories_3d(log, path: Path) -> Path:
     for i in range(n):
         ax.plot(*p[every, i].T, color=colours[i], lw=1.3, label=f"quad {i + 1}")
         ax.plot(*ref[every, i].T, color=colours[i], lw=0.8, ls="--", alpha=0.6)
-    ax.scatter(*p[0].T, color=colours, marker="o", s=18)
+    ax.scatter(*p[0].T, color=colours, marker="o", s=18, depthshade=False)  # full colour, like the lines
     snaps = np.linspace(0, len(log["t"]) - 1, 5).astype(int)[1:]
     # the team's polygon at each snapshot, one line broken by NaN rows
     polygons = np.concatenate([np.vstack([p[k], p[k][:1], np.full((1, 3), np.nan)]) for k in snaps])
     ax.plot(*polygons.T, color="0.3", lw=0.6, alpha=0.6)
-    ax.scatter(*ref[snaps].reshape(-1, 3).T, color=colours * len(snaps), marker="x", s=28, linewidths=1.2)
+    ax.scatter(*ref[snaps].reshape(-1, 3).T, color=colours * len(snaps), marker="x", s=28, linewidths=1.2, depthshade=False)
     ax.scatter([], [], [], color="0.3", marker="x", label="desired slots")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
