@@ -21,12 +21,15 @@ from .inlined import inlined
 from .jit import compiled
 
 __all__ = [
-    "MIN_THRUST", "exact_reference_of", "paper_reference_of", "limit_thrust_of", "limit_constants", "exact_attitude_reference",
-    "paper_attitude_reference", "limit_thrust_vector",
+    "MIN_THRUST", "NO_TILT_LIMIT", "exact_reference_of", "paper_reference_of", "limit_thrust_of", "limit_constants",
+    "exact_attitude_reference", "paper_attitude_reference", "limit_thrust_vector",
 ]  # fmt: skip
 
 #: Smallest collective ``u_z`` an attitude reference divides by (input units).
 MIN_THRUST = 1e-6
+
+#: The tilt limit where only the thrust range is set: just short of π/2, where ``tan`` is finite.
+NO_TILT_LIMIT = np.pi / 2 - 1e-9
 
 
 @inlined

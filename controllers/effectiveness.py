@@ -256,6 +256,16 @@ class EffectivenessEstimator:
         return self.rho.copy()
 
     @property
+    def whitened_map(self) -> np.ndarray:
+        """The whitened map ``B / σ``, ``(N, 4, 4)`` (the array the compiled update reads)."""
+        return self._Bw
+
+    @property
+    def whitened_offset(self) -> np.ndarray:
+        """The whitened offset ``c / σ``, ``(N, 4)`` (the array the compiled update reads)."""
+        return self._cw
+
+    @property
     def estimate(self) -> np.ndarray:
         """Current ρ̂, ``(N, 4)`` (a copy)."""
         return self.rho.copy()
@@ -347,6 +357,11 @@ class FaultDetector:
             raise ValueError(f"rho_hat must be ({self.n}, 4), got {rho_hat.shape}")
         detector_update(self._flags, self._below_since, self._first, float(t), rho_hat, self.raise_level, self.clear_level, self.dwell)
         return self._flags.copy()
+
+    @property
+    def buffers(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The live state ``(flags, below_since, first)``, each ``(N, 4)``, that a compiled step updates in place."""
+        return self._flags, self._below_since, self._first
 
     @property
     def flags(self) -> np.ndarray:

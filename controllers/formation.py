@@ -29,6 +29,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .allocation import G_M_INV
+from .attitude_reference import NO_TILT_LIMIT, limit_constants
 from .effectiveness import EffectivenessEstimator, FaultDetector
 from .entry import c_float64, call_and_bind
 from .fault_allocation import allocate_with_effectiveness
@@ -134,7 +135,8 @@ class FormationController(NumpyLoops):
         """The :class:`.formation_plan.StepPlan` (and the ``realloc`` chain's law and state) of this controller."""
         c, n = self.config, self.n
         low, high = c.thrust_range if c.thrust_range is not None else (0.0, np.inf)
-        max_tilt = np.pi / 2 - 1e-9 if c.max_tilt is None else c.max_tilt
+        max_tilt = NO_TILT_LIMIT if c.max_tilt is None else c.max_tilt
+        z_low, z_high, tan_tilt, u_max = limit_constants(max_tilt, low, high)
         slew = c.max_tilt_rate is not None
         pos_comp, pos_hat = _compensation(self.pos_comp, self.position_period, n)
         att_comp, att_hat = _compensation(self.att_comp, c.attitude_period, n)
@@ -142,9 +144,7 @@ class FormationController(NumpyLoops):
         position = PositionLaw(
             lin=_array(pos_lin), const=_array(pos_const), hover=_array(c.hover_command),
             hover_ff=_array(self._hover_ff), feedforward=c.gravity == "feedforward", compensation=pos_comp,
-            # the limit's constants as limit_thrust_vector has them
-            limit=c.max_tilt is not None or c.thrust_range is not None, z_low=float(low * np.cos(max_tilt)),
-            z_high=float(high), tan_tilt=float(np.tan(max_tilt)), u_max=float(high),
+            limit=c.max_tilt is not None or c.thrust_range is not None, z_low=z_low, z_high=z_high, tan_tilt=tan_tilt, u_max=u_max,
             exact=c.attitude_reference == "exact", yaw_ref=float(c.yaw_reference),
             slew=slew, slew_step=float(c.max_tilt_rate * self.position_period) if slew else 0.0, period=float(self.position_period),
         )  # fmt: skip
@@ -163,15 +163,16 @@ class FormationController(NumpyLoops):
         self._exact_level = np.zeros(n, dtype=int)
         law = EffectivenessLaw(
             dt=float(c.attitude_period), gravity=float(e.gravity), rate_scale=float(e.rate_scale),
-            Bw=_array(est._Bw), cw=_array(est._cw), sigma=_array(est.sigma), lam=est.lam, rho_min=est.rho_min,
+            Bw=_array(est.whitened_map), cw=_array(est.whitened_offset), sigma=_array(est.sigma), lam=est.lam, rho_min=est.rho_min,
             rho_max=est.rho_max, p_min=est.p_min, p_max=est.p_max, confidence_sigmas=float(e.confidence_sigmas),
             raise_level=det.raise_level, clear_level=det.clear_level, dwell=det.dwell, reallocate=bool(e.reallocate),
             g_inv=_array(G_M_INV), lo=float(e.rotor_range[0]), hi=float(e.rotor_range[1]),
         )  # fmt: skip
+        flags, below_since, first = det.buffers
         state = EffectivenessState(
             applied=np.empty((n, 4)), y=np.empty((n, 4)), weight=np.empty(n),
             v_prev=np.empty((n, 3)), euler_prev=np.empty((n, 3)), rate_prev=np.empty((n, 3)),
-            rho=est.rho, P=est.P, resid_var=est.resid_var, flags=det._flags, below_since=det._below_since, first=det._first,
+            rho=est.rho, P=est.P, resid_var=est.resid_var, flags=flags, below_since=below_since, first=first,
         )  # fmt: skip
         self._effectiveness = (law, state)
 
@@ -264,7 +265,7 @@ class FormationController(NumpyLoops):
         # the log's realloc signals: NaN where the controller has none, as for an absent signal
         estimate = self.estimator.rho if has_eff else np.full((n, 4), np.nan)
         sigma_position, sigma_attitude = (_sigmas(comp, times) for comp in (self.pos_comp, self.att_comp))
-        observer = observer_plan(self._integrator._transition, np.ones(6 * n + 7))  # [ς; x_p0; 1], filled each period
+        observer = observer_plan(self._integrator.transition, np.ones(6 * n + 7))  # [ς; x_p0; 1], filled each period
         kernel = CompiledController(
             self._plan, law, state, has_eff, sigma_position, sigma_attitude, int(self.estimator.samples if has_eff else 0), observer,
             np.array(self.zeta, dtype=float), estimate, np.full((n, 4), np.nan), np.full(n, np.nan),

@@ -18,13 +18,13 @@ per-step scalars as arguments of their own:
   and with the estimator: what :meth:`.formation.FormationController.step` calls, and what a
   compiled loop calls (``quadsim.sim.compiled_loop``); :func:`advance_observer` — one period of (9).
 
-The numpy functions stay the documentation and the reference: :func:`.attitude_reference.
-limit_thrust_vector`, :func:`.attitude_reference.exact_attitude_reference`,
-:func:`.attitude_reference.paper_attitude_reference`, :func:`.tracking.angles_near`,
-:func:`.ftc.compensated_input`, :func:`.fault_allocation.allocate_with_effectiveness`;
-``tests/test_formation_kernels.py`` checks the chains against them.  The arithmetic is written
-in the same order as there, and the compensation laws, the policy and the estimator are the
-very kernels of :mod:`.kernels`, called from here.  Model-free: arrays in, arrays out.
+Each law of one quadrotor is its own kernel, inlined here: :func:`.angles.near`,
+:func:`.attitude_reference.limit_thrust_of`, :func:`.attitude_reference.exact_reference_of`,
+:func:`.attitude_reference.paper_reference_of`, :func:`.kernels.confidence_of`; the compensation
+laws, the policy and the estimator are the team kernels of :mod:`.kernels`.  The numpy forms
+(:func:`.attitude_reference.limit_thrust_vector`, :func:`.ftc.compensated_input`,
+:func:`.fault_allocation.allocate_with_effectiveness`, …) are their wrappers;
+``tests/test_formation_kernels.py`` checks the chains against them.  Model-free: arrays in, arrays out.
 """
 
 from __future__ import annotations
@@ -33,11 +33,14 @@ import math
 
 import numpy as np
 
+from .angles import near
+from .attitude_reference import exact_reference_of, limit_thrust_of, paper_reference_of
 from .jit import compiled
 from .kernels import (
     affine_policy,
     allocate_into,
     bound_compensation,
+    confidence_of,
     detector_update,
     measured_outputs_into,
     observer_dense_step,
@@ -54,8 +57,6 @@ __all__ = [
 #: Compensation kinds of the chains (:class:`.formation_plan.Compensation`): none, the bound law (14)/(22)
 #: with estimator (15)/(23), the signed variant.  Here, with the kernels that freeze them when compiled.
 NO_COMPENSATION, BOUND, SIGNED = 0, 1, 2
-
-_MIN_THRUST = 1e-6  # as in .attitude_reference
 
 
 @compiled
@@ -115,31 +116,17 @@ def position_chain(law, state, hat, p, v, zeta, euler, sigma, first):
     for i in range(n):
         limited[i] = False
         if law.limit:  # vertical priority: z in range, then the horizontal part scaled down, direction kept
-            z = min(max(u_p[i, 2], z_low), z_high)
-            hx, hy = u_p[i, 0], u_p[i, 1]
-            h_norm = math.sqrt(hx * hx + hy * hy)
-            h_max = min(z * tan_tilt, math.sqrt(max(u_max * u_max - z * z, 0.0)))
-            scale = h_max / max(h_norm, 1e-300) if h_norm > h_max else 1.0
-            if scale < 1.0 or z != u_p[i, 2]:
+            ux, uy, uz, was_limited = limit_thrust_of(u_p[i, 0], u_p[i, 1], u_p[i, 2], z_low, z_high, tan_tilt, u_max)
+            if was_limited:
                 limited[i] = True
-                u_p[i, 0] = hx * scale
-                u_p[i, 1] = hy * scale
-                u_p[i, 2] = z
+                u_p[i, 0], u_p[i, 1], u_p[i, 2] = ux, uy, uz
                 if compensated:  # anti-windup (Compensator.hold): keep the estimate the law used
                     for k in range(hat.used.shape[1]):
                         hat.next[i, k] = hat.used[i, k]
-        ux, uy, uz = u_p[i, 0], u_p[i, 1], u_p[i, 2]
         if law.exact:
-            sy, cy = math.sin(euler[i, 2]), math.cos(euler[i, 2])
-            u_z[i] = max(math.sqrt(ux * ux + uy * uy + uz * uz), _MIN_THRUST)
-            phi_r = math.asin(min(max((ux * sy - uy * cy) / u_z[i], -1.0), 1.0))
-            theta_r = math.atan2(ux * cy + uy * sy, uz)
+            u_z[i], phi_r, theta_r = exact_reference_of(u_p[i, 0], u_p[i, 1], u_p[i, 2], euler[i, 2])
         else:
-            phi, theta, psi = euler[i, 0], euler[i, 1], euler[i, 2]
-            c = uz / math.cos(theta) / math.cos(phi)
-            u_z[i] = _MIN_THRUST if abs(c) < _MIN_THRUST else c
-            phi_r = math.asin(min(max((math.cos(phi) * math.sin(theta) * math.sin(psi) - uy / u_z[i]) / math.cos(psi), -1.0), 1.0))
-            theta_r = math.asin(min(max((ux / u_z[i] - math.sin(phi) * math.sin(psi)) / math.cos(psi) / math.cos(phi), -1.0), 1.0))
+            u_z[i], phi_r, theta_r = paper_reference_of(u_p[i, 0], u_p[i, 1], u_p[i, 2], euler[i, 0], euler[i, 1], euler[i, 2])
         if law.slew:  # along the straight line in (φ_r, θ_r), which keeps the tilt limit (convex there)
             d0, d1 = phi_r - euler_ref[i, 0], theta_r - euler_ref[i, 1]
             f = min(1.0, law.slew_step / max(math.sqrt(d0 * d0 + d1 * d1), 1e-300))
@@ -165,15 +152,11 @@ def attitude_chain(law, hat, u_tau, commands, euler, rate, euler_ref, euler_ref_
     ``X_Θ = [Θ; dΘ; Θ_r; dΘ_r]``.
     """
     n = euler.shape[0]
-    two_pi = 2.0 * math.pi
     X = np.empty((n, 12))
     for i in range(n):
         for j in range(3):
             r = euler_ref[i, j]
-            wrapped = euler[i, j] - r + math.pi
-            if wrapped < 0.0 or wrapped >= two_pi:  # within [0, 2π) the floor-mod returns it unchanged: skip it
-                wrapped = wrapped % two_pi
-            X[i, j] = r + wrapped - math.pi
+            X[i, j] = near(euler[i, j], r)
             X[i, 3 + j] = rate[i, j]
             X[i, 6 + j] = r
             X[i, 9 + j] = euler_ref_rate[i, j]
@@ -211,9 +194,8 @@ def effectiveness_chain(law, state, commands, v, euler, rate, u_tau, u_z, have_p
         )  # fmt: skip
         level = np.empty((n, 4))
         for i in range(n):
-            scale = max(s.resid_var[i], 1.0)
             for j in range(4):
-                level[i, j] = rho[i, j] + law.confidence_sigmas * math.sqrt(P[i, j, j] * scale / (1.0 + law.lam))
+                level[i, j] = rho[i, j] + law.confidence_sigmas * confidence_of(P[i, j, j], s.resid_var[i], law.lam)
         detector_update(s.flags, s.below_since, s.first, t, level, law.raise_level, law.clear_level, law.dwell)
     for i in range(n):
         for j in range(3):

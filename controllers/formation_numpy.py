@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from .allocation import allocate
-from .attitude_reference import exact_attitude_reference, limit_thrust_vector, paper_attitude_reference
+from .attitude_reference import NO_TILT_LIMIT, exact_attitude_reference, limit_thrust_vector, paper_attitude_reference
 from .fault_allocation import allocate_with_effectiveness
 from .kernels import as_float64, measured_outputs_into
 from .tracking import angles_near
@@ -46,7 +46,7 @@ class NumpyLoops:
             u_p = u_p + c.position_exploration(t)
         if c.max_tilt is not None or c.thrust_range is not None:
             low, high = c.thrust_range if c.thrust_range is not None else (0.0, np.inf)
-            u_p, self.limited = limit_thrust_vector(u_p, np.pi / 2 - 1e-9 if c.max_tilt is None else c.max_tilt, low, high)
+            u_p, self.limited = limit_thrust_vector(u_p, NO_TILT_LIMIT if c.max_tilt is None else c.max_tilt, low, high)
             if self.pos_comp is not None:
                 self.pos_comp.hold(self.limited)
         if c.attitude_reference == "exact":

@@ -97,6 +97,11 @@ class ObserverIntegrator:
             self._half = expm(observer.A0 * self.h / 2).T
             self._full = expm(observer.A0 * self.h).T
 
+    @property
+    def transition(self) -> "np.ndarray | FactoredTransition | None":
+        """One period's transition: the dense ``(6N, 6N+7)`` rows, a :class:`FactoredTransition`, or None for RK4."""
+        return self._transition
+
     def _dense_transition(self) -> np.ndarray:
         """The first 6N rows of the exponential of the whole ``(6N+7)²`` system."""
         ob, n = self.observer, self.observer.n
