@@ -22,7 +22,7 @@ from quadsim.output.figures import write_run_figures
 from quadsim.output.metrics import compute_metrics
 from quadsim.scenario import Scenario
 from quadsim.scenario.schema import is_plugin
-from quadsim.sim.loop import simulate
+from quadsim.sim.loop import fly_loop
 from quadsim.sim.team import team_xml
 
 
@@ -68,7 +68,7 @@ def fly(
         controller = build.build_controller(spec, policies)
     team = build.build_run_team(spec) if spec.plant == "mujoco" else None
     plant = build.build_plant(spec, team=team)
-    result = simulate(
+    result = fly_loop(
         plant,
         controller,
         build.build_leader(spec),

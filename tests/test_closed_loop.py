@@ -21,7 +21,7 @@ from quadsim.assembly.spec import run_spec
 from quadsim.output.metrics import compute_metrics
 from quadsim.run import fly, resolve_policies
 from quadsim.scenario import load_scenario
-from quadsim.sim.loop import simulate
+from quadsim.sim.loop import fly_loop
 
 REPO = Path(__file__).resolve().parent.parent
 E6 = np.array([[1.5, 1.0, 0.0], [-1.5, 1.75, 0.0], [0.0, -2.75, 0.0]])
@@ -123,7 +123,7 @@ SCENARIOS = sorted((REPO / "scenarios").glob("*.yaml"))
 def fly_short(s):
     plant = build.build_plant(run_spec(s))
     controller = build.build_controller(run_spec(s), resolve_policies(s))
-    result = simulate(
+    result = fly_loop(
         plant,
         controller,
         build.build_leader(run_spec(s)),

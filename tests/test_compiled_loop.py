@@ -21,7 +21,7 @@ from quadsim.assembly.spec import run_spec
 from quadsim.run import resolve_policies
 from quadsim.scenario import load_scenario
 from quadsim.sim.compiled_loop import _fly, why_not_compiled
-from quadsim.sim.loop import simulate
+from quadsim.sim.loop import fly_loop
 from quadsim.sim.plants.base import screen_limits
 
 
@@ -31,7 +31,7 @@ def fly(scenario, compiled, tweak=None, policies=None):
     plant = build.build_plant(run_spec(scenario))
     if tweak is not None:
         tweak(plant, controller)
-    return simulate(
+    return fly_loop(
         plant, controller, build.build_leader(run_spec(scenario)), build.initial_state(run_spec(scenario)), scenario.offsets(),
         scenario.duration, 1.0 / scenario.rates.attitude, scenario.steps_per_attitude(), compiled=compiled,
     )  # fmt: skip
@@ -172,7 +172,7 @@ def test_the_controller_is_handed_back_as_the_python_loop_leaves_it(load_paper):
     after = []
     for compiled in (False, True):
         controller = build.build_controller(s, policies)
-        result = simulate(
+        result = fly_loop(
             build.build_plant(s), controller, build.build_leader(s), build.initial_state(s), s.offsets(), s.duration,
             1.0 / s.rates.attitude, s.steps_per_attitude(), compiled=compiled,
         )  # fmt: skip

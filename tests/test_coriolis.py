@@ -13,8 +13,8 @@ product of sines and cosines of angles (derivatives bounded by small integers) t
 
 import numpy as np
 import pytest
+from oracles.coriolis import coriolis_force, coriolis_matrix, euler_inertia
 
-from quadsim.sim.plants.coriolis import coriolis_force, coriolis_matrix, euler_inertia
 from quadsim.sim.rotations import body_rate_matrix
 
 INERTIA = np.array([3.1e-3, 4.7e-3, 8.3e-3])  # asymmetric: Ixx ≠ Iyy ≠ Izz

@@ -29,13 +29,13 @@ import textwrap
 import numba
 import numpy as np
 import pytest
+from oracles.coriolis import coriolis_matrix
 from oracles.paper_plant import paper_plant
 
 from quadsim.sim.airframe import G_M, Airframe
 from quadsim.sim.faults import Fault, FaultSchedule
 from quadsim.sim.plants import paper_kernels
 from quadsim.sim.plants.base import PITCH_LIMIT, SANE_BOUNDS, TeamState, first_bad_quad
-from quadsim.sim.plants.coriolis import coriolis_matrix
 from quadsim.sim.plants.paper_plant import PaperPlant
 
 AIRFRAME = Airframe.from_mjcf("models/paper_quad/paper_quad.xml")

@@ -198,7 +198,7 @@ def test_missing_file_and_bad_yaml(tmp_path):
         ("observer.gain=.nan", "observer.gain"),
         ("graph.adjacency.0.2=.nan", "graph.adjacency"),
         ("leader.initial_state=[0, 0, 0, .inf, 0, 0]", "leader.initial_state"),
-        ("duration=.inf", "duration"),  # simulate(): OverflowError
+        ("duration=.inf", "duration"),  # fly_loop(): OverflowError
         ("observer.gain=.inf", "observer.gain"),  # NaN observer
         ("controller.position.alpha=.inf", "controller.position.alpha"),
         ("controller.yaw_reference=.nan", "controller.yaw_reference"),

@@ -237,7 +237,7 @@ def attitude_flight(
             u_tau = u_tau + explore(t)
         ez = z_ref - meas.p[:, 2]
         state["u_int"] = state["u_int"] + t_att * kiz * ez
-        tilt = np.maximum(np.cos(meas.euler[:, 0]) * np.cos(meas.euler[:, 1]), 0.5)
+        tilt = np.maximum(thrust_direction(meas.euler)[:, 2], 0.5)  # cos φ cos θ, the z part of R(Θ) e3
         u_z = (state["u_int"] + kpz * ez - kdz * meas.v[:, 2]) / tilt
         if k >= warm:
             state["trim"].append(state["u_int"])

@@ -1,1 +1,1 @@
-"""Everything that reads a log: metrics, figures, rendering, video; and all-or-nothing file writes."""
+"""Everything that reads a log: metrics, fault detection, figures, replay, rendering, video."""

@@ -1,1 +1,1 @@
-"""Simulation: airframe, team, faults, leader, graph, plants, the closed loop, one run end to end."""
+"""Simulation: airframe, team, faults, leader, graph, plants, effects, the closed loop and its log."""

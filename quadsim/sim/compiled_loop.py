@@ -1,6 +1,6 @@
 """The closed loop as one compiled call per stretch of steps: the built-in formation controller on MuJoCo.
 
-:func:`quadsim.sim.loop.simulate` flies any controller on any plant with a Python loop:
+:func:`quadsim.sim.loop.fly_loop` flies any controller on any plant with a Python loop:
 per attitude step, measure → ``controller.step`` → log → ``plant.step`` → ``plant.check``.  For
 a large team the numbers are all in compiled kernels already, and what remains is the glue
 between them (≈ 50–100 µs a step at N = 100: attribute look-ups, small allocations, a dozen
@@ -97,7 +97,7 @@ def _call_mj_step(typingctx, function, model, data):
 def _fly(io, stop, screen, resume, times, leaders, log, truth, mj_step, physics, per_step, next_event, meas, ctl):
     """Steps ``io[STEP]`` … of the closed loop until ``stop`` or something for Python; the reason in ``io[STATUS]``.
 
-    Per step, as :func:`quadsim.sim.loop.simulate` and the plant take it: measure the free joints
+    Per step, as :func:`quadsim.sim.loop.fly_loop` and the plant take it: measure the free joints
     (:func:`~quadsim.sim.measure_kernels.screened_free_joints`; from the second step on, a failed screen
     or a bad rotor command stops with :data:`CHECK`, unless ``screen`` is False for this first
     step); the controller (:func:`~quadsim.controllers.formation_kernels.formation_step` with the

@@ -1,6 +1,6 @@
 """The contract between the closed loop and a controller (a flight computer for the whole team).
 
-The loop (:func:`quadsim.sim.loop.simulate`) drives any object with this shape; the
+The loop (:func:`quadsim.sim.loop.fly_loop`) drives any object with this shape; the
 built-in one is :class:`quadsim.controllers.formation.FormationController`.
 """
 

@@ -37,7 +37,7 @@ class RunResult:
         return self.divergence is not None
 
 
-def simulate(
+def fly_loop(
     plant: Plant,
     controller: Controller,
     leader: Leader,

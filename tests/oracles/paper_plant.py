@@ -10,9 +10,10 @@ from __future__ import annotations
 import numpy as np
 
 from quadsim.sim.plants.base import SANE_BOUNDS, Divergence, first_bad_quad, surely_sane
-from quadsim.sim.plants.coriolis import coriolis_force_trig
 from quadsim.sim.plants.paper_plant import PaperPlant
 from quadsim.sim.rotations import body_rate_matrix
+
+from .coriolis import coriolis_force_trig
 
 #: The two ways a test can integrate the paper plant: the compiled kernel, or this oracle.
 BACKENDS = ("numba", "numpy")

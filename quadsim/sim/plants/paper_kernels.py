@@ -5,7 +5,7 @@
 eq. (8), and advances every quadrotor ``n_steps`` fixed RK4 steps without allocating.  This is
 the plant's one implementation of its step; the tests hold it to a numpy oracle of the same
 equations (``tests/oracles/paper_plant.py``, with
-:func:`quadsim.sim.plants.coriolis.coriolis_force_trig`), which agrees to round-off except the
+``coriolis_force_trig`` of ``tests/oracles/coriolis.py``), which agrees to round-off except the
 exact model's 3×3 solve (closed form here, LU there; ``tests/test_paper_kernels.py`` states the
 floor).
 
@@ -58,7 +58,7 @@ def coriolis_force_one(sf, cf, st, ct, dphi, dth, dpsi, Ixx, Iyy, Izz):
     """``C(Θ, dΘ) dΘ`` of eq. (1) for one quadrotor (docs/paper-notes.md §7), a 3-tuple.
 
     The same expressions, in the same order, as
-    :func:`quadsim.sim.plants.coriolis.coriolis_force_trig`: with ``D = I_yy − I_zz``,
+    ``coriolis_force_trig`` of ``tests/oracles/coriolis.py``: with ``D = I_yy − I_zz``,
     ``E = I_xx − I_yy sφ² − I_zz cφ²``, ``A± = cθ (D cos 2φ ± I_xx)``::
 
         (C dΘ)₁ = D sφcφ (θ̇² − ψ̇² cθ²) − A₊ θ̇ψ̇

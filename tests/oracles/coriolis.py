@@ -5,9 +5,9 @@ Raffo et al. (2010) write the rotational dynamics in ZYX Euler angles as
 The paper's eq. (1) keeps this ``C`` but replaces ``J(Θ)`` by the constant diagonal
 ``J_Θ``.  ``C`` below is the explicit matrix of Luukkonen (2011) as printed in
 docs/paper-notes.md §7; :func:`coriolis_force` is the same product ``C dΘ`` written out
-with shared sub-expressions for the plant's inner loop.  The numba plant evaluates the very
-expressions of :func:`coriolis_force_trig`, in the same order, per quadrotor
-(:func:`quadsim.sim.plants.paper_kernels.coriolis_force_one`): change both together.
+with shared sub-expressions.  An oracle (tests only): the paper plant's kernel
+(:func:`quadsim.sim.plants.paper_kernels.coriolis_force_one`) evaluates the expressions of
+:func:`coriolis_force_trig`, and the tests hold it to these.
 
 Every function is vectorised over the leading axis (the team), shapes ``(N, 3)``.
 """
