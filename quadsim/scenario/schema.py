@@ -5,6 +5,10 @@ errors; indices of quadrotors and rotors are **1-based**, as in the paper (ρ_11
 quadrotor 1, rotor 1).  Cross-field checks live in :mod:`quadsim.scenario.checks`,
 ``--set`` and default merging in :mod:`quadsim.scenario.overrides`, reading files in
 :mod:`quadsim.scenario.load`.
+
+One job, over 400 lines: the field classes, one per section of a scenario file, each field with
+its default, bounds, unit and description (docs/scenario.md is generated from them), in the
+order a scenario file reads; most of its lines are those descriptions.
 """
 
 from __future__ import annotations
