@@ -72,7 +72,7 @@ class CompiledPhysics(NamedTuple):
 
 
 class MujocoPlant(Plant):
-    """A :class:`~quadsim.team.Team` stepped by ``mj_step``, ``nstep`` at a time (rotor actuators),
+    """A :class:`~quadsim.sim.team.Team` stepped by ``mj_step``, ``nstep`` at a time (rotor actuators),
     or one ``mj_step`` at a time with the rotor forces in ``qfrc_applied`` (a team without them).
     """
 
