@@ -168,12 +168,12 @@ def test_the_controller_is_handed_back_as_the_python_loop_leaves_it(load_paper):
     """After a run, the controller's step count, estimator count and signals are the Python loop's
     (the compiled loop flies the controller's own plan; :meth:`CompiledPlan.finish` hands back the rest)."""
     s = load_paper("controller.name=realloc", "duration=0.5", "faults=[]")
-    policies = resolve_policies(s)
+    policies, spec = resolve_policies(s), run_spec(s)
     after = []
     for compiled in (False, True):
-        controller = build.build_controller(s, policies)
+        controller = build.build_controller(spec, policies)
         result = fly_loop(
-            build.build_plant(s), controller, build.build_leader(s), build.initial_state(s), s.offsets(), s.duration,
+            build.build_plant(spec), controller, build.build_leader(spec), build.initial_state(spec), s.offsets(), s.duration,
             1.0 / s.rates.attitude, s.steps_per_attitude(), compiled=compiled,
         )  # fmt: skip
         signals = {key: np.array(value, dtype=float) for key, value in controller.signals.items()}
