@@ -60,7 +60,7 @@ def parse_scenario(data: Any, source: str = "<scenario>", base_dir: str | Path |
         msg = _unknown_key_message(err) if err["type"] == "extra_forbidden" else err["msg"]
         more = len(errors) - 1
         raise ScenarioError(source, field, msg + (f" (and {more} more problem{'s' * (more > 1)})" if more else "")) from None
-    scenario._base_dir = None if base_dir is None else Path(base_dir).resolve()
+    scenario.set_base_dir(base_dir)
     check_scenario(scenario, source)
     return scenario
 

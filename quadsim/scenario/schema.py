@@ -416,6 +416,10 @@ class Scenario(_Strict):
         """Folder of the scenario file it was loaded from (None for a scenario built from a dict)."""
         return self._base_dir
 
+    def set_base_dir(self, folder: Path | None) -> None:
+        """Record the folder of the scenario file (relative model paths are read from there)."""
+        self._base_dir = None if folder is None else Path(folder).resolve()
+
     def __eq__(self, other: object) -> bool:
         """Equal fields and the same folder: the airframe read with a scenario is not part of it."""
         if not isinstance(other, Scenario):
