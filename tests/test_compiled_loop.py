@@ -21,7 +21,7 @@ from quadsim.assembly.spec import run_spec
 from quadsim.run import resolve_policies
 from quadsim.scenario import load_scenario
 from quadsim.sim.compiled_loop import _fly, why_not_compiled
-from quadsim.sim.loop import simulate
+from quadsim.sim.loop import fly_loop
 from quadsim.sim.plants.base import screen_limits
 
 
@@ -31,7 +31,7 @@ def fly(scenario, compiled, tweak=None, policies=None):
     plant = build.build_plant(run_spec(scenario))
     if tweak is not None:
         tweak(plant, controller)
-    return simulate(
+    return fly_loop(
         plant, controller, build.build_leader(run_spec(scenario)), build.initial_state(run_spec(scenario)), scenario.offsets(),
         scenario.duration, 1.0 / scenario.rates.attitude, scenario.steps_per_attitude(), compiled=compiled,
     )  # fmt: skip
@@ -166,11 +166,11 @@ def test_the_controller_is_handed_back_as_the_python_loop_leaves_it(load_paper):
     """After a run, the controller's step count, estimator count and signals are the Python loop's
     (the compiled loop flies the controller's own plan; :meth:`CompiledPlan.finish` hands back the rest)."""
     s = load_paper("controller.name=realloc", "duration=0.5", "faults=[]")
-    policies = resolve_policies(s)
-    spec, after = run_spec(s), []
+    policies, spec = resolve_policies(s), run_spec(s)
+    after = []
     for compiled in (False, True):
         controller = build.build_controller(spec, policies)
-        result = simulate(
+        result = fly_loop(
             build.build_plant(spec), controller, build.build_leader(spec), build.initial_state(spec), s.offsets(), s.duration,
             1.0 / s.rates.attitude, s.steps_per_attitude(), compiled=compiled,
         )  # fmt: skip

@@ -57,7 +57,7 @@ class RunResult:
         return None if self.divergence is None else self.divergence.kind
 
 
-def simulate(
+def fly_loop(
     plant: Plant,
     controller: Controller,
     leader: Leader,
