@@ -76,7 +76,7 @@ def fly_loop(
 
     Parameters
     ----------
-    plant : a reset-able :class:`~quadsim.plants.base.Plant`
+    plant : a reset-able :class:`~quadsim.sim.plants.base.Plant`
     controller : any :class:`~quadsim.sim.controller.Controller`
     leader : the virtual leader (the pinned quadrotors' information)
     initial_state : state of the team at t = 0

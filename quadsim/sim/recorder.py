@@ -1,6 +1,6 @@
 """One log sample per attitude step: the loop's copies into the log, in one compiled call.
 
-The log (:data:`quadsim.output.log.LOG_FIELDS`) is one NaN-filled ``(T, width)`` buffer whose
+The log (:data:`quadsim.sim.log.LOG_FIELDS`) is one NaN-filled ``(T, width)`` buffer whose
 columns are the fields, each seen as its own ``(T, …)`` array; a sample is one row, written
 by :func:`record_row` from the measurement, the commands and the controller's ``signals``.
 Signals that are not float or bool arrays of a field's shape (or ``(N, 1)``, broadcast) — a
@@ -30,7 +30,7 @@ ROW_FIELDS = ("t", "p", "v", "euler", "euler_rate", "rotor_cmd", "leader", "effe
 class LogRecorder:
     """The log of a run of ``n_samples`` samples for ``n`` quadrotors, filled one sample at a time.
 
-    :attr:`log` maps every field of :data:`~quadsim.output.log.LOG_FIELDS` to an array
+    :attr:`log` maps every field of :data:`~quadsim.sim.log.LOG_FIELDS` to an array
     (views into one buffer for the fields of :data:`ROW_FIELDS`), NaN until recorded.
     """
 
