@@ -128,6 +128,7 @@ def test_the_loops_call_tree_is_seen():
         "controllers/allocation.py",  # allocate_into, eq. (4)
         "controllers/angles.py",  # wrap, in the measured outputs
         "controllers/kinematics.py",  # R(Θ) e3 and W(Θ) dΘ, in the measured outputs
+        "controllers/attitude_reference.py",  # the attitude references (17) and the tilt limit, in the position chain
         "quadsim/sim/measure_kernels.py",  # screened_free_joints
         "quadsim/sim/plants/rotor_forces.py",  # body_wrench_into, generalized_forces_into
         "quadsim/sim/recorder.py",  # record_row

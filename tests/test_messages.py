@@ -28,3 +28,12 @@ def test_importing_the_api_prints_nothing():
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY", "MUJOCO_GL")}
     done = subprocess.run([sys.executable, "-c", "import quadsim.api"], env=env, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0 and done.stderr == "" and done.stdout == ""
+
+
+def test_a_mistyped_plugin_class_is_answered_with_the_closest(capsys):
+    """``quadsim run`` (not only compare and envelope) names the module's closest class."""
+    from quadsim.cli import main
+
+    rc = main(["run", "paper_triangle", "--set", "controller.name=plugin_controllers:Hovr", "--quiet"])
+    assert rc == 2
+    assert "has no 'Hovr' (did you mean 'Hover'?)" in capsys.readouterr().err

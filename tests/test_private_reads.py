@@ -19,6 +19,8 @@ ROOTS = ("quadsim", "controllers")
 ALLOWED = {
     "_address",  # MuJoCo's MjModel/MjData hold their C struct's address only here; the compiled loop steps it
     "_cache",  # numba's Dispatcher takes its disk cache only here; controllers/jit.py puts the call tree in its key
+    "_load_index",  # numba's cache index has no public reader or writer: jit.py prunes stale entries through these
+    "_save_index",
 }
 
 

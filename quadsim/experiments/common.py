@@ -12,7 +12,6 @@ diverged).
 from __future__ import annotations
 
 import difflib
-import importlib
 import math
 import re
 from typing import TYPE_CHECKING, Any, get_args
@@ -55,27 +54,6 @@ def did_you_mean(name: str, choices) -> str:
     return f" (did you mean {near[0]!r}?)" if near else ""
 
 
-def _find_plugin(name: str, source: str) -> None:
-    """Load a ``module:Class`` plug-in; a missing class is named with the module's closest class.
-
-    Raises
-    ------
-    ScenarioError
-        Naming ``source`` (the option), from :func:`quadsim.sim.plugins.load_class`.
-    """
-    try:
-        load_class(name, source)
-    except ScenarioError as exc:
-        module_name, class_name = name.split(":")
-        try:
-            module = importlib.import_module(module_name)
-        except Exception:  # noqa: BLE001 - the module itself is missing: load_class's message says so
-            raise exc from None
-        classes = [k for k, v in vars(module).items() if isinstance(v, type) and not k.startswith("_")]
-        hint = did_you_mean(class_name, classes)
-        raise ScenarioError(exc.source, exc.field, exc.message + hint) from None
-
-
 def check_names(scenario: Scenario, controllers: list[str], plants: list[str]) -> tuple[list[str], list[str]]:
     """Validate controller and plant names; return them without repeats, in order.
 
@@ -89,7 +67,7 @@ def check_names(scenario: Scenario, controllers: list[str], plants: list[str]) -
     """
     for name in controllers:
         if name not in CONTROLLERS and PLUGIN_PATTERN.match(name):
-            _find_plugin(name, "--controllers")
+            load_class(name, "--controllers")  # a missing class is named with the module's closest
     for field, names, allowed in (("--controllers", controllers, CONTROLLERS), ("--plants", plants, PLANTS)):
         if not names:
             raise ScenarioError(scenario.name, field, f"give at least one of {', '.join(allowed)}")

@@ -49,18 +49,18 @@ PATH_PATTERN = r"^[A-Za-z0-9_]+(\.[A-Za-z0-9_]+)*$"
 SHIPPED_SWEEPS = "sweeps"
 
 
-class _Strict(BaseModel):
+class StrictModel(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-class GridAxis(_Strict):
+class GridAxis(StrictModel):
     """``{path: faults.1.effectiveness, values: [1.0, 0.5]}``: each value in turn."""
 
     path: StrictStr = Field(pattern=PATH_PATTERN, description="a `--set` path (`faults.1.effectiveness`)")
     values: list[Any] = Field(min_length=1, description="the values, any YAML (a number, a name, a whole list)")
 
 
-class RandomAxis(_Strict):
+class RandomAxis(StrictModel):
     """``{path: ..., uniform: [lo, hi], n: 10}``: ``n`` samples uniform in [lo, hi), from the sweep's seed."""
 
     path: StrictStr = Field(pattern=PATH_PATTERN, description="a `--set` path")
@@ -102,7 +102,7 @@ ZipMember = Annotated[
 ]
 
 
-class ZipAxis(_Strict):
+class ZipAxis(StrictModel):
     """``{zip: [{path: a, values: [...]}, {path: b, values: [...]}]}``: the i-th values together (equal lengths)."""
 
     zip: list[ZipMember] = Field(min_length=1, description="axes of equal length, advanced together")
@@ -121,7 +121,7 @@ Axis = Annotated[
 ]
 
 
-class Sweep(_Strict):
+class Sweep(StrictModel):
     """A sweep file: a base scenario, fixed overrides and axes (their Cartesian product are the points)."""
 
     name: str | None = Field(None, pattern=r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$", description="default: the file's stem")

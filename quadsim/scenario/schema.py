@@ -47,18 +47,18 @@ from quadsim.scenario.sections import (  # noqa: F401  (the sections, importable
     PracticalCompensation,
     Rates,
     Safety,
+    StrictModel,
     Subsystem,
     Team,
     Validation,
     Vec3,
     WindEffect,
-    _Strict,
     is_plugin,
 )
 from quadsim.sim.airframe import Airframe
 
 
-class Scenario(_Strict):
+class Scenario(StrictModel):
     """One experiment (see docs/scenario.md)."""
 
     _base_dir: Path | None = PrivateAttr(default=None)

@@ -27,7 +27,9 @@ def is_plugin(name: str) -> bool:
 Vec3 = tuple[float, float, float]
 
 
-class _Strict(BaseModel):
+class StrictModel(BaseModel):
+    """A section of a scenario file: unknown keys are errors, values are frozen and finite."""
+
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
@@ -35,19 +37,19 @@ NonNegative = Annotated[float, Field(ge=0)]
 Positive = Annotated[float, Field(gt=0)]
 
 
-class MotorLagEffect(_Strict):
+class MotorLagEffect(StrictModel):
     enabled: bool = Field(False, description="first-order lag of each rotor's ω² (exact discretisation per physics step)")
     time_constant: float = Field(0.05, gt=0, description="motor time constant τ [s]")
 
 
-class DragEffect(_Strict):
+class DragEffect(StrictModel):
     rotor_coefficient: float = Field(
         0.0, ge=0, description="rotor drag k_d [N s/m per rotor]: force −k_d·(in-plane airspeed at the rotor); 0 for none"
     )
     body_coefficient: float = Field(0.0, ge=0, description="parasitic body drag c_d [N/(m/s)²]: force −c_d |v_air| v_air; 0 for none")
 
 
-class WindEffect(_Strict):
+class WindEffect(StrictModel):
     mean: tuple[float, float, float] = Field((0.0, 0.0, 0.0), description="constant wind, world frame, where the air goes [m/s]")
     gusts: bool = Field(False, description="Dryden gusts (MIL-F-8785C, low altitude), seeded by `seed`")
     altitude: float = Field(10.0, gt=0, description="altitude for the Dryden length scales and intensities [m]")
@@ -56,7 +58,7 @@ class WindEffect(_Strict):
     )
 
 
-class NoiseEffect(_Strict):
+class NoiseEffect(StrictModel):
     position_std: float = Field(0.0, ge=0, description="σ of the measured position [m]")
     velocity_std: float = Field(0.0, ge=0, description="σ of the measured velocity [m/s]")
     euler_std: float = Field(0.0, ge=0, description="σ of the measured Euler angles [rad]")
@@ -64,7 +66,7 @@ class NoiseEffect(_Strict):
     delay_steps: int = Field(0, ge=0, description="measurement delay in attitude periods")
 
 
-class Effects(_Strict):
+class Effects(StrictModel):
     """Fidelity beyond the rigid body (MuJoCo plant only; all off by default)."""
 
     motor_lag: MotorLagEffect = MotorLagEffect()
@@ -86,7 +88,7 @@ class Effects(_Strict):
         return self.per_step() or self.stochastic() or self.noise.delay_steps > 0 or not self.saturation
 
 
-class Physics(_Strict):
+class Physics(StrictModel):
     timestep: float = Field(0.001, gt=0, description="physics step [s]")
     integrator: Literal["Euler", "RK4", "implicit", "implicitfast"] = Field(
         "Euler", description="MuJoCo integrator (the paper plant always uses fixed-step RK4)"
@@ -107,12 +109,12 @@ class Physics(_Strict):
     )
 
 
-class Rates(_Strict):
+class Rates(StrictModel):
     attitude: float = Field(200.0, gt=0, description="attitude loop and logging rate [Hz]")
     position: float = Field(50.0, gt=0, description="position loop and observer output rate [Hz]")
 
 
-class Leader(_Strict):
+class Leader(StrictModel):
     dynamics: list[list[float]] | None = Field(
         None, description="A_p0 (6×6) of dx_p0/dt = A_p0 x_p0; default constant velocity [[0, I3], [0, 0]]"
     )
@@ -126,18 +128,18 @@ class Leader(_Strict):
         return np.asarray(self.dynamics, dtype=float)
 
 
-class Graph(_Strict):
+class Graph(StrictModel):
     adjacency: list[list[float]] = Field(description="w_ij ≥ 0 (N×N): row i lists whom quadrotor i listens to; w_13 = 1 means 1 hears 3")
     pin_gains: list[float] = Field(description="ρ_i ≥ 0 (N): > 0 where quadrotor i hears the leader")
 
 
-class PairOffset(_Strict):
+class PairOffset(StrictModel):
     i: int = Field(ge=1, description="quadrotor i (1-based)")
     j: int = Field(ge=1, description="quadrotor j (1-based)")
     delta: Vec3 = Field(description="δ_ij = δ_i − δ_j [m]")
 
 
-class Formation(_Strict):
+class Formation(StrictModel):
     offsets: list[Vec3] | None = Field(None, description="δ_i, each quadrotor's slot relative to the leader [m]")
     pair_offsets: list[PairOffset] | None = Field(
         None,
@@ -146,26 +148,26 @@ class Formation(_Strict):
     )
 
 
-class Observer(_Strict):
+class Observer(StrictModel):
     gain: float = Field(80.0, gt=0, description="γ_i of the distributed observer (9)")
     initial_state: Literal["zero", "own_offset"] = Field(
         "zero", description="ς_i(0): zero, or the quadrotor's own offset δ̄_i (a leader assumed at rest at 0)"
     )
 
 
-class Team(_Strict):
+class Team(StrictModel):
     initial_positions: list[Vec3] = Field(description="p_i(0) [m]; the team size N is its length")
     initial_velocities: list[Vec3] | None = Field(None, description="dp_i(0) [m/s], default 0")
     initial_euler: list[Vec3] | None = Field(None, description="Θ_i(0) [rad], default 0")
 
 
-class Subsystem(_Strict):
+class Subsystem(StrictModel):
     Q: tuple[NonNegative, NonNegative, NonNegative] = Field(description="diagonal of the tracking-error weight Q ≥ 0 (cost (11)/(20))")
     R: tuple[Positive, Positive, Positive] = Field((1.0, 1.0, 1.0), description="diagonal of the input weight R > 0")
     alpha: float = Field(0.1, ge=0, description="discount α of (11)/(20) [1/s]")
 
 
-class PracticalCompensation(_Strict):
+class PracticalCompensation(StrictModel):
     """``ftc_practical``: a practical variant of the compensation (E12), per input channel."""
 
     estimator: Literal["signed", "bound"] = Field(
@@ -182,7 +184,7 @@ class PracticalCompensation(_Strict):
     u_hat_max_attitude: float = Field(50.0, gt=0, description="û_ΔΘ projected onto [−this, this] (signed) or [0, this] (bound)")
 
 
-class Compensation(_Strict):
+class Compensation(StrictModel):
     k_sigma_position: float = Field(0.1, gt=0, description="k_σ1 of (15) (Section 4: 0.1)")
     k_sigma_attitude: float = Field(0.1, gt=0, description="k_σ2 of (23) (Section 4: 0.1)")
     u_hat0_position: float = Field(0.1, ge=0, description="û_Δp(0) of (15) (Section 4: 0.1)")
@@ -191,7 +193,7 @@ class Compensation(_Strict):
     practical: PracticalCompensation = PracticalCompensation()
 
 
-class Effectiveness(_Strict):
+class Effectiveness(StrictModel):
     """``realloc``, ``ftc_realloc``: each rotor's effectiveness from flight data, fault detection, re-allocation."""
 
     forgetting_time: float = Field(0.1, gt=0, description="memory of the recursive least squares on ρ [s]: shorter tracks faster, noisier")
@@ -200,7 +202,7 @@ class Effectiveness(_Strict):
     release_ratio: float = Field(0.5, gt=0, lt=1, description="hysteresis: the flag clears when ρ̂ > 1 − threshold·release_ratio")
 
 
-class Limits(_Strict):
+class Limits(StrictModel):
     """What a flight stack lets the position loop ask for (applied to u_p before the attitude reference)."""
 
     max_tilt_deg: float | None = Field(
@@ -215,7 +217,7 @@ class Limits(_Strict):
     )
 
 
-class Controller(_Strict):
+class Controller(StrictModel):
     name: str = Field(
         "ftc",
         description="ftc | ftc_practical | nominal | model_based | realloc (learned policies, effectiveness "
@@ -254,7 +256,7 @@ class Controller(_Strict):
         raise ValueError(f"{v!r}: choose one of {', '.join(BUILTIN_CONTROLLERS)}, or a plug-in 'package.module:ClassName'")
 
 
-class Exploration(_Strict):
+class Exploration(StrictModel):
     amplitude: float = Field(gt=0, description="RMS of the exploration input on each channel (input units)")
     n_sinusoids: int = Field(40, ge=4, description="sinusoids summed per input channel")
     frequency_range: tuple[Positive, Positive] = Field((0.1, 5.0), description="their frequencies, low < high [Hz]")
@@ -267,7 +269,7 @@ class Exploration(_Strict):
         return v
 
 
-class LearnPhase(_Strict):
+class LearnPhase(StrictModel):
     """One learning flight (the defaults differ per subsystem: see the two subclasses)."""
 
     duration: float = Field(gt=0, description="length of the data-collection flight [s]")
@@ -315,7 +317,7 @@ class PositionLearning(LearnPhase):
     actor_degrees: list[int] = Field([0, 1], description="monomial degrees of the actor basis ψ (affine: gravity)")
 
 
-class Learning(_Strict):
+class Learning(StrictModel):
     interval: float = Field(0.05, gt=0, description="IRL integration interval Δt of (16)/(24) [s]")
     tolerance: float = Field(1e-6, gt=0, description="stop when the policy change is below this")
     max_iterations: int = Field(30, ge=1, description="policy-iteration limit")
@@ -334,7 +336,7 @@ class Learning(_Strict):
     position: PositionLearning = PositionLearning()
 
 
-class Validation(_Strict):
+class Validation(StrictModel):
     """Verdict tolerances of ``quadsim validate`` (docs/validation.md)."""
 
     max_rms_m: float | None = Field(
@@ -351,7 +353,7 @@ class Validation(_Strict):
     )
 
 
-class Safety(_Strict):
+class Safety(StrictModel):
     """When a flight is over though the simulation could go on: a crash, a flip, a lost vehicle (docs/decisions.md D9b)."""
 
     floor_z: float | None = Field(
@@ -373,7 +375,7 @@ class Safety(_Strict):
     max_speed_m_s: float | None = Field(20.0, gt=0, description="a quadrotor faster than this is lost [m/s]; null: no test")
 
 
-class FaultSpec(_Strict):
+class FaultSpec(StrictModel):
     quad: int = Field(ge=1, description="quadrotor (1-based)")
     rotor: int = Field(ge=1, le=4, description="rotor 1..4 (layout of docs/decisions.md E1)")
     effectiveness: float = Field(description="ρ_ij in (0, 1]: fraction of ω² the rotor still delivers")

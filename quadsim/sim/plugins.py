@@ -17,6 +17,7 @@ folder included, so ``examples.pd_controller:PDFormation`` works from a checkout
 
 from __future__ import annotations
 
+import difflib
 import importlib
 import math
 import os
@@ -180,7 +181,10 @@ def load_class(name: str, source: str = "controller.name") -> type:
         raise ScenarioError(source, "controller.name", f"cannot import {module_name!r}: {exc}") from None
     cls = getattr(module, class_name, None)
     if cls is None:
-        raise ScenarioError(source, "controller.name", f"module {module_name!r} has no {class_name!r}")
+        classes = [k for k, v in vars(module).items() if isinstance(v, type) and not k.startswith("_")]
+        near = difflib.get_close_matches(class_name, classes, n=1, cutoff=0.6)
+        hint = f" (did you mean {near[0]!r}?)" if near else ""
+        raise ScenarioError(source, "controller.name", f"module {module_name!r} has no {class_name!r}{hint}")
     return cls
 
 
