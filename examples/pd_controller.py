@@ -38,7 +38,7 @@ class PDFormation:
         self.kp, self.kd, self.att_kp, self.att_kd = p.kp, p.kd, p.att_kp, p.att_kd
         self.max_tilt = np.deg2rad(p.max_tilt_deg)
         self.n, self.dt, self.hover = context.n_quads, context.attitude_period, context.hover_command
-        self.g = 9.81  # the position gains act on accelerations: u_p = hover (a + g e3) / g
+        self.g = context.airframe.gravity  # the position gains act on accelerations: u_p = hover (a + g e3) / g
         self.rotor_range = context.rotor_range
         observer = DistributedObserver(
             context.adjacency, context.pin_gains, context.observer_gain, context.leader_dynamics, context.offsets
