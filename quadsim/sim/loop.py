@@ -117,11 +117,17 @@ def fly_loop(
     return RunResult(log=log, divergence=divergence, wall_time=wall, loop="python" if fast is None else "compiled")
 
 
+#: Steps between two readings of the safety rule, as the compiled loop's stretches (it reads the rows
+#: written since the last reading, so a stop lands on the first unsafe sample whatever the cadence).
+RULE_EVERY = 200
+
+
 def _python_loop(plant, controller, recorder, times, leader_states, steps_per_attitude, bar, controller_name, rule, extra):
     """The loop for any plant and controller; returns ``(last step logged, divergence or None)``."""
     n = plant.n_quads
     n_steps = len(times) - 1
     divergence = None
+    checked = 0  # the first log row the safety rule has not read
     for k in range(n_steps + 1):
         meas = plant.measure()
         x0 = leader_states[k]
@@ -145,17 +151,20 @@ def _python_loop(plant, controller, recorder, times, leader_states, steps_per_at
             quad = exc.quad if isinstance(exc, ControllerError) else -1
             divergence = Divergence(t, quad, failure_of(controller_name, exc, t), kind="controller_error")
             break
-        if rule is not None:
-            unsafe = rule.check_rows(k, k)
-            if unsafe is not None:
-                divergence = unsafe[1]
-                break
         if k == n_steps:
             break
         plant.step(commands, steps_per_attitude)
         divergence = plant.check()
         if divergence is not None:
             break
-        if (k + 1) % 200 == 0:
-            bar.update(200)
+        if (k + 1) % RULE_EVERY == 0:
+            bar.update(RULE_EVERY)
+            if rule is not None:
+                unsafe, checked = rule.check_rows(checked, k), k + 1
+                if unsafe is not None:
+                    return unsafe
+    if rule is not None:  # the rows since the last reading: an unsafe sample before the stop comes first
+        unsafe = rule.check_rows(checked, k)
+        if unsafe is not None:
+            return unsafe
     return k, divergence
