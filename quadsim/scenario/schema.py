@@ -18,7 +18,7 @@ from pydantic import BaseModel, Field, PrivateAttr
 
 from quadsim.resources import portable_model_name, resolve_model_path
 from quadsim.scenario.offsets import resolve_offsets
-from quadsim.scenario.sections import (  # noqa: F401  (the sections, importable from the schema as before)
+from quadsim.scenario.sections import (  # noqa: F401  (the sections, importable from the schema too)
     BUILTIN_CONTROLLERS,
     AttitudeLearning,
     Compensation,
