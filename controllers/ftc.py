@@ -51,6 +51,16 @@ def bound_rate(h, mag, sigma, k_sigma):
 # --------------------------------------------------------------------------- the team, in place
 
 
+@inlined
+def weighted_norm(u_star, r_diag, i):
+    """``‖R u*_i‖``: the 2-norm over the channels of row ``i``, each weighted by ``R``'s diagonal."""
+    norm2 = 0.0
+    for j in range(u_star.shape[1]):
+        ru = u_star[i, j] * r_diag[j]
+        norm2 += ru * ru
+    return math.sqrt(norm2)
+
+
 @compiled
 def bound_compensation(out, u_hat_next, u_star, r_diag, u_hat, sigma, k_sigma, dt, per_channel, clip_max):
     """Law (14)/(22) and one forward-Euler step of estimator (15)/(23), in place.
@@ -62,11 +72,7 @@ def bound_compensation(out, u_hat_next, u_star, r_diag, u_hat, sigma, k_sigma, d
     """
     n, m = u_star.shape
     for i in range(n):
-        norm2 = 0.0  # ‖R u*‖², over the channels
-        for j in range(m):
-            ru = u_star[i, j] * r_diag[j]
-            norm2 += ru * ru
-        norm = math.sqrt(norm2)
+        norm = weighted_norm(u_star, r_diag, i)
         for j in range(m):
             mag = abs(u_star[i, j] * r_diag[j]) if per_channel else norm
             k = j if per_channel else 0
@@ -96,11 +102,7 @@ def _bound_law_into(out, u_star, r_diag, u_hat, sigma, per_channel):
     """:func:`bound_law` for the team, ``u_hat`` (N, m) per channel or (N, 1)."""
     n, m = u_star.shape
     for i in range(n):
-        norm2 = 0.0  # ‖R u*‖², over the channels
-        for j in range(m):
-            ru = u_star[i, j] * r_diag[j]
-            norm2 += ru * ru
-        norm = math.sqrt(norm2)
+        norm = weighted_norm(u_star, r_diag, i)
         for j in range(m):
             mag = abs(u_star[i, j] * r_diag[j]) if per_channel else norm
             out[i, j] = bound_law(u_star[i, j], u_star[i, j] * r_diag[j], mag, u_hat[i, j if per_channel else 0], sigma)
@@ -110,11 +112,7 @@ def _bound_law_into(out, u_star, r_diag, u_hat, sigma, per_channel):
 def _bound_rate_into(out, u_star, r_diag, u_hat, sigma, k_sigma, per_channel):
     """:func:`bound_rate` for the team, into ``out`` shaped like ``u_hat`` ((N, m) per channel or (N, 1))."""
     for i in range(u_hat.shape[0]):
-        norm2 = 0.0
-        for j in range(u_star.shape[1]):
-            ru = u_star[i, j] * r_diag[j]
-            norm2 += ru * ru
-        norm = math.sqrt(norm2)
+        norm = weighted_norm(u_star, r_diag, i)
         for k in range(u_hat.shape[1]):
             mag = abs(u_star[i, k] * r_diag[k]) if per_channel else norm
             out[i, k] = bound_rate(u_hat[i, k], mag, sigma, k_sigma)
