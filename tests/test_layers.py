@@ -47,11 +47,12 @@ LAYERS = {
     "quadsim.experiments": 8,
     "quadsim.api": 9,
     "quadsim.cli": 9,
+    "quadsim.commands": 9,
 }
 #: third-party packages a function may import where it needs them (heavy, and optional for most runs)
 LAZY_THIRD_PARTY = {"matplotlib", "dask", "distributed", "OpenGL", "mediapy", "pyarrow"}
 #: modules that import quadsim modules inside their functions: the commands and the API load what they run
-LAZY_ENTRY_POINTS = {"quadsim", "quadsim.cli", "quadsim.api"}
+LAZY_ENTRY_POINTS = {"quadsim", "quadsim.cli", "quadsim.commands", "quadsim.api"}
 
 
 def module_files() -> dict[str, Path]:
