@@ -28,6 +28,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .actuator import decay, mean_fraction
 from .allocation import G_M_INV
 from .attitude_reference import NO_TILT_LIMIT, limit_constants
 from .effectiveness import EffectivenessEstimator, FaultDetector
@@ -77,6 +78,14 @@ class FormationController(NumpyLoops):
         self.observer = observer
         self.n = observer.n
         self.position_period = config.attitude_period * config.position_every
+        self.actuated = config.actuator_time_constant > 0
+        expected = 15 if self.actuated else 12
+        reads = getattr(config.attitude_policy, "n_states", expected)
+        if reads != expected:
+            raise ValueError(
+                f"the attitude policy reads {reads} states; with actuator_time_constant = "
+                f"{config.actuator_time_constant:g} s it must read {expected} ([Θ; dΘ; Θ_r; dΘ_r]{'; τ_d' if self.actuated else ''})"
+            )
         self._integrator = ObserverIntegrator(observer, config.attitude_period)
         self.fused = bool(
             fused
@@ -103,6 +112,9 @@ class FormationController(NumpyLoops):
         self.u_p = np.zeros((n, 3))
         self.u_p[:, 2] = self.u_z
         self.u_tau = np.zeros((n, 3))
+        self.delivered = np.zeros((n, 3))  # τ_d, the attitude input the lagging rotors deliver (actuated only)
+        # each rotor's delivered command (realloc with a lag): the rotors start at hover
+        self.rotor_delivered = np.repeat(np.asarray(c.hover_command, dtype=float)[:, None] / 4.0, 4, axis=1)
         self._hover_ff = self._gravity_feedforward()
         self.signals: dict[str, np.ndarray] = {}
         self.limited = np.zeros(n, dtype=bool)
@@ -148,9 +160,14 @@ class FormationController(NumpyLoops):
             exact=c.attitude_reference == "exact", yaw_ref=float(c.yaw_reference),
             slew=slew, slew_step=float(c.max_tilt_rate * self.position_period) if slew else 0.0, period=float(self.position_period),
         )  # fmt: skip
-        attitude = AttitudeLaw(_array(att_lin), _array(att_const), att_comp, c.effectiveness is None, _array(G_M_INV))
+        attitude = AttitudeLaw(
+            _array(att_lin), _array(att_const), att_comp, c.effectiveness is None, _array(G_M_INV),
+            actuated=self.actuated, decay=decay(c.attitude_period, c.actuator_time_constant),
+        )  # fmt: skip
         out = PositionState(self.u_p, self.u_z, self.euler_ref, self.euler_ref_rate, self.limited)
-        self._plan = StepPlan(position, attitude, int(c.position_every), pos_hat, att_hat, out, self.u_tau, np.zeros((n, 4)))
+        self._plan = StepPlan(
+            position, attitude, int(c.position_every), pos_hat, att_hat, out, self.u_tau, np.zeros((n, 4)), self.delivered
+        )
         self._entry = None  # the step kernel's overload for the plan's types, taken at the first step
         self._signals = {
             "zeta": self.zeta, "u_p": self.u_p, "u_tau": self.u_tau, "euler_ref": self.euler_ref,
@@ -167,12 +184,15 @@ class FormationController(NumpyLoops):
             rho_max=est.rho_max, p_min=est.p_min, p_max=est.p_max, confidence_sigmas=float(e.confidence_sigmas),
             raise_level=det.raise_level, clear_level=det.clear_level, dwell=det.dwell, reallocate=bool(e.reallocate),
             g_inv=_array(G_M_INV), lo=float(e.rotor_range[0]), hi=float(e.rotor_range[1]),
+            lagged=e.actuator_time_constant > 0, decay=decay(c.attitude_period, e.actuator_time_constant),
+            fraction=mean_fraction(c.attitude_period, e.actuator_time_constant),
         )  # fmt: skip
         flags, below_since, first = det.buffers
         state = EffectivenessState(
             applied=np.empty((n, 4)), y=np.empty((n, 4)), weight=np.empty(n),
             v_prev=np.empty((n, 3)), euler_prev=np.empty((n, 3)), rate_prev=np.empty((n, 3)),
             rho=est.rho, P=est.P, resid_var=est.resid_var, flags=flags, below_since=below_since, first=first,
+            delivered=self.rotor_delivered, delivered_mean=np.empty((n, 4)),
         )  # fmt: skip
         self._effectiveness = (law, state)
 

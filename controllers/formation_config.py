@@ -32,6 +32,8 @@ class EffectivenessConfig:
     threshold, dwell, release_ratio : the fault detector's (:class:`~.effectiveness.FaultDetector`)
     reallocate : invert the estimated map (True) or only estimate and detect (False, allocation (4))
     confidence_sigmas : the detector sees ``ρ̂ + this · standard error``, an upper confidence bound
+    actuator_time_constant : the rotors' lag ``T`` [s] (0: none): the estimator then pairs the
+        outputs with the mean delivered command over each interval (:mod:`.actuator`)
     rate_scale : body rate [rad/s] at which a sample's weight halves: the map ``B`` leaves out the
         gyroscopic term ``ω × I ω``, which grows as ``|ω|²`` (weight ``1 / (1 + |ω|²/rate_scale²)``)
     """
@@ -48,6 +50,7 @@ class EffectivenessConfig:
     reallocate: bool = True
     rate_scale: float = 10.0
     confidence_sigmas: float = 2.0
+    actuator_time_constant: float = 0.0
 
 
 @dataclass
@@ -59,7 +62,11 @@ class FormationConfig:
     attitude_period : attitude-loop period [s]
     position_every : attitude steps per position step
     position_policy : v*(X_p), X_p = [p; ṗ; p̂_r; dp̂_r] (12) → (3), deviation from hover
-    attitude_policy : u*_τ(X_Θ), X_Θ = [Θ; dΘ; Θ_r; dΘ_r] (12) → (3)
+    attitude_policy : u*_τ(X_Θ), X_Θ = [Θ; dΘ; Θ_r; dΘ_r] (12) → (3), or with the actuator state
+        ``[Θ; dΘ; Θ_r; dΘ_r; τ_d]`` (15) when ``actuator_time_constant > 0``
+    actuator_time_constant : the rotors' lag ``T`` identified from flight data [s]
+        (:mod:`.actuator`; 0: none).  With it the controller keeps the delivered attitude input
+        ``τ_d``, its own ``u_τ`` passed through the lag, and the attitude policy reads it
     hover_command : (N,) u_h, the Σω² of hover (measured from data, or from the model)
     r_position, r_attitude : (3,) diagonals of R_p, R_Θ
     position_compensation, attitude_compensation : None for no compensation
@@ -97,3 +104,4 @@ class FormationConfig:
     max_tilt: float | None = None
     max_tilt_rate: float | None = None
     thrust_range: tuple[float, float] | None = None
+    actuator_time_constant: float = 0.0

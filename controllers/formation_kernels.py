@@ -143,16 +143,19 @@ def position_chain(law, state, hat, p, v, zeta, euler, sigma, first):
 
 
 @compiled
-def attitude_chain(law, hat, u_tau, commands, euler, rate, euler_ref, euler_ref_rate, u_z, sigma):
+def attitude_chain(law, hat, u_tau, commands, delivered, euler, rate, euler_ref, euler_ref_rate, u_z, sigma):
     """One attitude-loop step for the team, in place: ``u_τ`` (N, 3), and ``ω̄²`` (N, 4) by (4) if ``law.allocate``.
 
     ``law`` is an :class:`.formation_plan.AttitudeLaw`, ``hat`` the compensator's
     :class:`.formation_plan.Estimate` and ``sigma`` its σ(t).  ``Θ`` is taken within ±π of
     ``Θ_r`` (:func:`.tracking.angles_near`); the policy is :func:`.kernels.affine_policy` on
-    ``X_Θ = [Θ; dΘ; Θ_r; dΘ_r]``.
+    ``X_Θ = [Θ; dΘ; Θ_r; dΘ_r]``, or with ``law.actuated`` on ``[Θ; dΘ; Θ_r; dΘ_r; τ_d]``: the
+    delivered input ``τ_d`` first takes its step through the lag with the ``u_τ`` held since the
+    last step (the buffer's value on entry), ``τ_d ← u_τ + (τ_d − u_τ) e^{−period/T}``.
     """
     n = euler.shape[0]
-    X = np.empty((n, 12))
+    width = 15 if law.actuated else 12
+    X = np.empty((n, width))
     for i in range(n):
         for j in range(3):
             r = euler_ref[i, j]
@@ -160,6 +163,11 @@ def attitude_chain(law, hat, u_tau, commands, euler, rate, euler_ref, euler_ref_
             X[i, 3 + j] = rate[i, j]
             X[i, 6 + j] = r
             X[i, 9 + j] = euler_ref_rate[i, j]
+    if law.actuated:
+        for i in range(n):
+            for j in range(3):
+                delivered[i, j] = u_tau[i, j] + (delivered[i, j] - u_tau[i, j]) * law.decay
+                X[i, 12 + j] = delivered[i, j]
     u_star = np.empty((n, 3))
     affine_policy(u_star, X, law.lin, law.const)
     _compensate(u_tau, u_star, law.compensation, hat, sigma)
@@ -174,7 +182,8 @@ def effectiveness_chain(law, state, commands, v, euler, rate, u_tau, u_z, have_p
     ``law`` is an :class:`.formation_plan.EffectivenessLaw`, ``state`` an
     :class:`.formation_plan.EffectivenessState`.  With the interval since the last step
     (``have_previous``): outputs ``y`` and weights (:func:`.kernels.measured_outputs_into`), one
-    RLS sample with the commands ``applied`` over it (:func:`.kernels.rls_update`, ``samples`` the
+    RLS sample with the commands ``applied`` over it (with ``law.lagged``, their mean delivered value
+    through the identified lag, ``delivered_mean``) (:func:`.kernels.rls_update`, ``samples`` the
     count after it), and the detector (:func:`.kernels.detector_update`) at time ``t`` on
     ``ρ̂ + confidence_sigmas · sqrt(max(σ̂², 1) P_jj / (1 + λ))``
     (:attr:`.effectiveness.EffectivenessEstimator.confidence`).  The measurement is then kept
@@ -188,8 +197,16 @@ def effectiveness_chain(law, state, commands, v, euler, rate, u_tau, u_z, have_p
     rho, P, lo, hi = s.rho, s.P, law.lo, law.hi
     if have_previous:
         measured_outputs_into(s.y, s.weight, s.v_prev, v, s.euler_prev, euler, s.rate_prev, rate, law.dt, law.gravity, law.rate_scale)
+        used = s.applied
+        if law.lagged:  # what the lagging rotors delivered over the interval, on average
+            used = s.delivered_mean
+            for i in range(n):
+                for j in range(4):
+                    u = s.applied[i, j]
+                    used[i, j] = u + (s.delivered[i, j] - u) * law.fraction
+                    s.delivered[i, j] = u + (s.delivered[i, j] - u) * law.decay
         rls_update(
-            rho, P, s.resid_var, law.Bw, law.cw, law.sigma, s.y, s.applied, s.weight, samples, law.lam, law.rho_min,
+            rho, P, s.resid_var, law.Bw, law.cw, law.sigma, s.y, used, s.weight, samples, law.lam, law.rho_min,
             law.rho_max, law.p_min, law.p_max,
         )  # fmt: skip
         level = np.empty((n, 4))
@@ -236,8 +253,8 @@ def position_attitude_step(plan, p, v, euler, rate, zeta, k, sigma_position, sig
     if k % plan.position_every == 0:
         position_chain(plan.position, out, plan.position_hat, p, v, zeta, euler, sigma_position, k == 0)
     attitude_chain(
-        plan.attitude, plan.attitude_hat, plan.u_tau, plan.commands, euler, rate, out.euler_ref, out.euler_ref_rate, out.u_z,
-        sigma_attitude,
+        plan.attitude, plan.attitude_hat, plan.u_tau, plan.commands, plan.delivered, euler, rate, out.euler_ref,
+        out.euler_ref_rate, out.u_z, sigma_attitude,
     )  # fmt: skip
 
 

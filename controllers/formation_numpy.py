@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .actuator import decay, mean_fraction
 from .allocation import allocate
 from .attitude_reference import NO_TILT_LIMIT, exact_attitude_reference, limit_thrust_vector, paper_attitude_reference
 from .fault_allocation import allocate_with_effectiveness
@@ -71,6 +72,10 @@ class NumpyLoops:
         c = self.config
         euler = angles_near(meas.euler, self.euler_ref)
         X_att = np.concatenate([euler, meas.euler_rate, self.euler_ref, self.euler_ref_rate], axis=1)
+        if self.actuated:  # τ_d through the lag with the u_τ held since the last step (attitude_chain)
+            a = decay(c.attitude_period, c.actuator_time_constant)
+            self.delivered = self.u_tau + (self.delivered - self.u_tau) * a
+            X_att = np.concatenate([X_att, self.delivered], axis=1)
         u_star = c.attitude_policy(X_att)
         u_tau = u_star if self.att_comp is None else self.att_comp.step(t, u_star, c.attitude_period)
         self.u_tau = u_tau
@@ -89,7 +94,12 @@ class NumpyLoops:
                 y, weight, v0, as_float64(meas.v), euler0, as_float64(meas.euler), rate0, as_float64(meas.euler_rate),
                 self.config.attitude_period, e.gravity, e.rate_scale,
             )  # fmt: skip
-            rho = self.estimator.update(y, self._applied, weight)
+            used = self._applied
+            if e.actuator_time_constant > 0:  # the mean delivered command over the interval (effectiveness_chain)
+                dt, T = self.config.attitude_period, e.actuator_time_constant
+                used = self._applied + (self.rotor_delivered - self._applied) * mean_fraction(dt, T)
+                self.rotor_delivered = self._applied + (self.rotor_delivered - self._applied) * decay(dt, T)
+            rho = self.estimator.update(y, used, weight)
             # flag on an upper confidence bound: a dip the data do not yet support raises nothing
             self.detector.update(t, rho + e.confidence_sigmas * self.estimator.confidence)
         self._previous = (np.array(meas.v, dtype=float), np.array(meas.euler, dtype=float), np.array(meas.euler_rate, dtype=float))

@@ -104,13 +104,17 @@ class PositionState(NamedTuple):
 
 class AttitudeLaw(NamedTuple):
     """Constants of :func:`.formation_kernels.attitude_chain`: the affine attitude policy, the
-    attitude compensator (22)/(23), whether the chain allocates by (4), and ``G_m⁻¹``."""
+    attitude compensator (22)/(23), whether the chain allocates by (4), ``G_m⁻¹``, and the
+    actuator state: ``actuated`` (the policy reads the delivered input ``τ_d``) and ``decay``
+    ``e^{−period/T}`` of the identified lag (:func:`.actuator.decay`)."""
 
     lin: np.ndarray
     const: np.ndarray
     compensation: Compensation
     allocate: bool
     g_inv: np.ndarray
+    actuated: bool
+    decay: float
 
 
 class EffectivenessLaw(NamedTuple):
@@ -125,6 +129,8 @@ class EffectivenessLaw(NamedTuple):
     reallocate : invert ``G_m diag(ρ̂)`` (True) or allocate by (4)
     g_inv : ``G_m⁻¹``
     lo, hi : the rotor range
+    lagged, decay, fraction : pair the outputs with the mean delivered command over each interval
+        (the identified lag: :func:`.actuator.decay`, :func:`.actuator.mean_fraction`), not the command
     """
 
     dt: float
@@ -146,12 +152,16 @@ class EffectivenessLaw(NamedTuple):
     g_inv: np.ndarray
     lo: float
     hi: float
+    lagged: bool
+    decay: float
+    fraction: float
 
 
 class EffectivenessState(NamedTuple):
     """The buffers of the ``realloc`` chain: the commands applied since the last step (clipped),
     the outputs and weights of an interval, the last measurement, the estimator (``rho``, ``P``,
-    ``resid_var``) and the detector (``flags``, ``below_since``, ``first``)."""
+    ``resid_var``), the detector (``flags``, ``below_since``, ``first``), and with a lag the delivered
+    command per rotor at the last step (``delivered``) and its mean over the interval (``delivered_mean``)."""
 
     applied: np.ndarray
     y: np.ndarray
@@ -165,12 +175,14 @@ class EffectivenessState(NamedTuple):
     flags: np.ndarray
     below_since: np.ndarray
     first: np.ndarray
+    delivered: np.ndarray
+    delivered_mean: np.ndarray
 
 
 class StepPlan(NamedTuple):
     """A whole step of the controller (:func:`.formation_kernels.position_attitude_step`): both laws,
     the position loop's rate, both estimates, and the buffers that hold the controller's state
-    (``u_tau`` (N, 3), ``commands`` (N, 4))."""
+    (``u_tau`` (N, 3), ``commands`` (N, 4), ``delivered`` (N, 3) the delivered attitude input ``τ_d``)."""
 
     position: PositionLaw
     attitude: AttitudeLaw
@@ -180,6 +192,7 @@ class StepPlan(NamedTuple):
     out: PositionState
     u_tau: np.ndarray
     commands: np.ndarray
+    delivered: np.ndarray
 
 
 class DenseTransition(NamedTuple):
@@ -222,11 +235,11 @@ def no_effectiveness() -> tuple[EffectivenessLaw, EffectivenessState]:
     empty, none = np.zeros((0, 4)), np.zeros((0, 3))
     law = EffectivenessLaw(
         0.0, 0.0, 0.0, np.zeros((0, 4, 4)), empty, empty, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False,
-        np.zeros((4, 4)), 0.0, 0.0,
+        np.zeros((4, 4)), 0.0, 0.0, False, 0.0, 0.0,
     )  # fmt: skip
     state = EffectivenessState(
         empty, empty, np.zeros(0), none, none, none, empty, np.zeros((0, 4, 4)), np.zeros(0),
-        np.zeros((0, 4), dtype=bool), empty, empty,
+        np.zeros((0, 4), dtype=bool), empty, empty, empty, empty,
     )  # fmt: skip
     return law, state
 

@@ -55,7 +55,9 @@ learning:
     reference_amplitude: 0.0025     # rad: Euler coupling into yaw (phi theta'' + phi' theta') is quadratic in roll/pitch,
                                     # yaw's own response linear and b_psi = 0.44 is 24x weaker than b_phi; that share (80 % at
                                     # 0.05 rad, 4 % here) and the learned gains' error scale with the amplitude
-    exploration: {amplitude: 0.004} # N (0.08 before): scaled with the reference amplitude, for the same reason
+    exploration: {amplitude: [0.004, 0.004, 0.04]}  # N: scaled with the reference amplitude, for the same reason;
+                                    # yaw 10x, so that its own response stands out of the roll/pitch coupling
+    structure: per_axis             # one IRL per axis on [e; de; tau_d]: 9 unknowns each (docs/learning.md)
     reference_hold: 0.24            # s, a whole number of intervals
   position:
     reference_hold: 0.48            # s

@@ -134,6 +134,7 @@ def build_controller(spec: RunSpec, policies: PolicySet) -> FormationController:
         max_tilt=None if c.limits.max_tilt_deg is None else float(np.deg2rad(c.limits.max_tilt_deg)),
         max_tilt_rate=None if c.limits.max_tilt_rate_deg is None else float(np.deg2rad(c.limits.max_tilt_rate_deg)),
         thrust_range=thrust_range(spec),
+        actuator_time_constant=policies.actuator_time_constant,
     )
     return FormationController(config, build_observer(spec))
 
@@ -177,6 +178,7 @@ def effectiveness_config(spec: RunSpec, policies: PolicySet) -> EffectivenessCon
         threshold=e.threshold,
         dwell=e.dwell,
         release_ratio=e.release_ratio,
+        actuator_time_constant=policies.actuator_time_constant,
     )
 
 

@@ -64,3 +64,5 @@ class PolicySet:
     hover_command: np.ndarray
     source: str
     input_map: InputMap | None = None
+    #: the rotors' lag identified from the learning flights [s] (0: none; quadsim.controllers.actuator)
+    actuator_time_constant: float = 0.0

@@ -23,6 +23,7 @@ import numpy as np
 
 from quadsim.assembly import build
 from quadsim.assembly.spec import RunSpec
+from quadsim.controllers.actuator import decay
 from quadsim.controllers.allocation import allocate, virtual_inputs
 from quadsim.controllers.exploration import SumOfSinusoids
 from quadsim.controllers.formation import FormationConfig, FormationController
@@ -221,7 +222,7 @@ def attitude_flight(
     plant.reset(start)
     ref = PiecewiseLinearReference(n, ph.duration, ph.reference_hold, ph.reference_amplitude, rng, 0.0, "angle")
     ex = ph.exploration
-    explore = SumOfSinusoids((n, 3), ex.n_sinusoids, ex.frequency_range, ex.amplitude, rng)
+    explore = SumOfSinusoids((n, 3), ex.n_sinusoids, ex.frequency_range, np.asarray(ex.amplitude, dtype=float), rng)
     kp, kd = ph.behaviour_gains
     kpz, kdz, kiz = scenario.learning.altitude_gains
     z_ref = start.p[:, 2].copy()
@@ -256,9 +257,19 @@ def attitude_flight(
 
 
 def position_flight(
-    scenario: Scenario, spec: RunSpec, team: Team | None, attitude: PolynomialPolicy, hover: np.ndarray, rng: np.random.Generator, bar
+    scenario: Scenario,
+    spec: RunSpec,
+    team: Team | None,
+    attitude: PolynomialPolicy,
+    hover: np.ndarray,
+    rng: np.random.Generator,
+    bar,
+    lag: float = 0.0,
 ) -> tuple[FlightData, ControlSamples]:
-    """Behaviour flight for Algorithm 3.2 with the learned attitude loop in place: its data and control-rate samples."""
+    """Behaviour flight for Algorithm 3.2 with the learned attitude loop in place: its data and control-rate samples.
+
+    ``lag``: the rotors' identified lag, which the learned attitude policy reads the delivered input through.
+    """
     ph = scenario.learning.position
     K, S, per_interval = _phase_timing(scenario, ph, "position")
     n, t_att, spc = scenario.n_quads, 1.0 / scenario.rates.attitude, scenario.steps_per_attitude()
@@ -269,7 +280,7 @@ def position_flight(
     plant.reset(start)
     ref = PiecewiseLinearReference(n, ph.duration, ph.reference_hold, ph.reference_amplitude, rng, start.p, "velocity")
     ex = ph.exploration
-    explore = SumOfSinusoids((n, 3), ex.n_sinusoids, ex.frequency_range, ex.amplitude, rng)
+    explore = SumOfSinusoids((n, 3), ex.n_sinusoids, ex.frequency_range, np.asarray(ex.amplitude, dtype=float), rng)
     hold_start = np.concatenate([start.p, np.zeros((n, 3))], axis=1)
     kp, kd = ph.behaviour_gains
     config = FormationConfig(
@@ -282,12 +293,14 @@ def position_flight(
         yaw_reference=scenario.controller.yaw_reference,
         reference_override=lambda t: ref.at(t - t_warm) if t >= t_warm - 1e-12 else hold_start,
         position_exploration=lambda t: explore(t - t_warm) if t >= t_warm - 1e-12 else np.zeros((n, 3)),
+        actuator_time_constant=lag,
     )
     observer = DistributedObserver(np.zeros((n, n)), np.ones(n), 1.0, np.zeros((6, 6)), np.zeros((n, 3)))
     controller = FormationController(config, observer)
     leader = np.zeros(6)
     bounds = spec.clip_range
-    u_z = {"applied": hover.copy()}
+    u_z = {"applied": hover.copy(), "delivered": hover.copy()}
+    lag_decay = decay(scenario.physics.timestep, lag)
     recorder = _SampleRecorder(t_att)
 
     def control(k, meas):
@@ -298,8 +311,13 @@ def position_flight(
         return commands
 
     def probe(meas):
-        applied = thrust_direction(meas.euler) * u_z["applied"][:, None]  # u_p = R(Θ) e3 u_z, eq. (5)
+        # u_p = R(Θ) e3 u_z, eq. (5), with the collective the lagging rotors deliver at this sample (the
+        # command itself with no lag); the delivered collective then takes its physics step
+        collective = u_z["delivered"] if lag > 0 else u_z["applied"]
+        applied = thrust_direction(meas.euler) * collective[:, None]
         applied[:, 2] -= hover
+        if lag > 0:
+            u_z["delivered"] = u_z["applied"] + (u_z["delivered"] - u_z["applied"]) * lag_decay
         return np.concatenate([meas.p, meas.v, applied], axis=1)
 
     samples = np.asarray(_fly_recording(plant, warm + K * per_interval, spc, warm, control, probe, bar))

@@ -16,6 +16,7 @@ import numpy as np
 from quadsim.assembly.build import build_run_team
 from quadsim.assembly.policy_set import InputMap, PolicySet
 from quadsim.assembly.spec import run_spec
+from quadsim.controllers.actuator import delivered_inputs
 from quadsim.controllers.bases import PolynomialBasis
 from quadsim.controllers.effectiveness import STANDARD_GRAVITY, identify_input_map, measured_outputs
 from quadsim.controllers.irl import (
@@ -28,6 +29,7 @@ from quadsim.controllers.irl import (
 )
 from quadsim.controllers.policy import PolynomialPolicy
 from quadsim.controllers.tracking import error_state_weight, pd_gain, tracking_state_weight
+from quadsim.learning.actuated import actuated_map, actuated_states, delivered_samples, identify_lag, solve_per_axis
 from quadsim.learning.flights import WARMUP_S, ControlSamples, FlightData, LearningError, attitude_flight, position_flight
 from quadsim.learning.key import learning_key
 from quadsim.learning.policy_npz import coordinate_map
@@ -52,8 +54,13 @@ class SubsystemResult:
         return PolynomialPolicy(self.actor_basis, self.actor_weights, self.input_map)
 
 
-def learn_subsystem(scenario: Scenario, name: str, data: FlightData) -> SubsystemResult:
-    """Off-policy IRL (16)/(24) for every quadrotor of one subsystem."""
+def learn_subsystem(scenario: Scenario, name: str, data: FlightData, lag: float = 0.0) -> SubsystemResult:
+    """Off-policy IRL (16)/(24) for every quadrotor of one subsystem.
+
+    With ``lag > 0`` (the attitude subsystem, the rotors' identified lag) the state gains the
+    delivered input ``τ_d`` (:mod:`.actuated`), weighed zero by the cost.  ``learning.<name>.structure``
+    ``per_axis`` learns each axis on its own (:func:`.actuated.solve_per_axis`).
+    """
     phase: LearnPhase = getattr(scenario.learning, name)
     sub = getattr(scenario.controller, name)
     T = coordinate_map(phase.coordinates)
@@ -62,26 +69,53 @@ def learn_subsystem(scenario: Scenario, name: str, data: FlightData) -> Subsyste
         X_all, Q_X, K0 = data.X, tracking_state_weight(np.diag(sub.Q)), behaviour
     else:
         X_all, Q_X, K0 = data.X @ T.T, error_state_weight(np.diag(sub.Q)), behaviour[:, :6]
+    U = data.U
+    if lag > 0:
+        X_all = actuated_states(X_all, delivered_samples(U, data.sample_time, lag))
+        # τ_d starts at the first recorded input, not the unrecorded one before it: drop the
+        # intervals until that start-up error has decayed by e^{-SETTLE_LAGS}
+        skip = int(np.ceil(SETTLE_LAGS * lag / scenario.learning.interval))
+        X_all, U = X_all[:, skip:], U[:, skip:]
+        T = actuated_map(T, data.X.shape[-1])
+        Q_X = np.pad(Q_X, ((0, 3), (0, 3)))
+        K0 = np.pad(K0, ((0, 0), (0, 3)))
     n_states = X_all.shape[-1]
     critic = PolynomialBasis(n_states, phase.critic_degrees)
     actor = PolynomialBasis(n_states, phase.actor_degrees)
     R = np.diag(sub.R)
     W0 = np.zeros((actor.n_features, 3))
     W0[actor.linear_indices()] = -K0.T
+    lr = scenario.learning
     actors, critics, reports = [], [], []
     for i in range(data.X.shape[0]):
-        intervals = integrate_intervals(X_all[i], data.U[i], data.sample_time, sub.alpha, Q_X, critic, actor)
-        lr = scenario.learning
-        try:
-            res = solve_off_policy_irl(intervals, R, W0, lr.tolerance, lr.max_iterations, lr.max_condition)
-        except ExcitationError as exc:
-            raise LearningError(scenario.name, f"learning.{name} (quadrotor {i + 1}, {name} subsystem)", str(exc)) from None
-        actors.append(res.actor_weights[-1])
-        critics.append(res.critic_weights[-1])
-        gain = actor_gain(actor, res.actor_weights[-1])
-        checks = self_checks(intervals, R, W0, res, critic, lr)
-        reports.append(dict(res.report, gain=gain if T is None else gain @ T, checks=checks))
+        where = f"learning.{name} (quadrotor {i + 1}, {name} subsystem)"
+
+        def solve(intervals, R_, W0_):
+            try:
+                return solve_off_policy_irl(intervals, R_, W0_, lr.tolerance, lr.max_iterations, lr.max_condition)
+            except ExcitationError as exc:
+                raise LearningError(scenario.name, where, str(exc)) from None
+
+        if phase.structure == "per_axis":
+            W_a, W_c, report = solve_per_axis(
+                X_all[i], U[i], data.sample_time, sub.alpha, Q_X, R, K0, solve,
+                lambda iv, R_, W0_, res, basis: self_checks(iv, R_, W0_, res, basis, lr),
+            )  # fmt: skip
+            gain = actor_gain(actor, W_a)
+        else:
+            intervals = integrate_intervals(X_all[i], U[i], data.sample_time, sub.alpha, Q_X, critic, actor)
+            res = solve(intervals, R, W0)
+            W_a, W_c = res.actor_weights[-1], res.critic_weights[-1]
+            gain = actor_gain(actor, W_a)
+            report = dict(res.report, checks=self_checks(intervals, R, W0, res, critic, lr))
+        actors.append(W_a)
+        critics.append(W_c)
+        reports.append(dict(report, gain=gain if T is None else gain @ T))
     return SubsystemResult(actor, critic, np.array(actors), np.array(critics), T, reports)
+
+
+#: lags of start-up before the delivered input's reconstruction is trusted (its error is then e^-10 of the first)
+SETTLE_LAGS = 10.0
 
 
 class LearningFailure(LearningError):
@@ -103,6 +137,17 @@ ADVICE = {
 }
 
 
+def value_tolerance(checks: dict[str, Any]) -> float:
+    """How far below zero the learned value's smallest eigenvalue may lie and still count as positive.
+
+    The data resolve the value only to their held-back Bellman residual (relative): an eigenvalue
+    within ``holdout_residual · largest eigenvalue`` of zero is zero at that resolution.  A direction
+    the cost does not weigh and the plant forgets fast (the rotors' delivered input, which the lag
+    pulls to the command within 50 ms) has a true eigenvalue 10⁻⁵–10⁻⁸ of the largest, below it.
+    """
+    return max(float(checks["holdout_residual"]), 0.0) * max(float(checks["value_max_eigenvalue"]), 0.0)
+
+
 def check_failures(results: dict[str, SubsystemResult]) -> list[dict[str, Any]]:
     """Every failed self-check, as ``{quad, subsystem, check, value, limit, advice}`` (1-based quad)."""
     out = []
@@ -114,8 +159,8 @@ def check_failures(results: dict[str, SubsystemResult]) -> list[dict[str, Any]]:
                 failed.append(("converged", rep["iterations"], rep["iterations"]))
             if not c["holdout_residual"] <= c["max_holdout_residual"]:
                 failed.append(("holdout_residual", c["holdout_residual"], c["max_holdout_residual"]))
-            if not c["value_min_eigenvalue"] > 0:
-                failed.append(("value", c["value_min_eigenvalue"], "> 0"))
+            if not c["value_min_eigenvalue"] > -value_tolerance(c):
+                failed.append(("value", c["value_min_eigenvalue"], f"> {-value_tolerance(c):.3g}"))
             for check, value, limit in failed:
                 out.append(
                     {
@@ -182,12 +227,13 @@ def self_checks(intervals, R, W0, res, critic: PolynomialBasis, lr) -> dict[str,
     }
 
 
-def learn_input_map(scenario: Scenario, flights: list[ControlSamples]) -> InputMap:
+def learn_input_map(scenario: Scenario, flights: list[ControlSamples], lag: float = 0.0) -> InputMap:
     """The healthy input map ``y = B ω² + c`` of every quadrotor, identified from the learning flights.
 
     ``y = [f, ω̇_x, ω̇_y, ω̇_z]`` (specific force along the thrust axis, body angular
     accelerations) from finite differences of the control-rate measurements, against the
-    rotor commands the rotors received; least squares per quadrotor over both flights
+    rotor commands the rotors received (with the identified ``lag``, their mean delivered value over each
+    period, :func:`quadsim.controllers.actuator.delivered_inputs`); least squares per quadrotor over both flights
     (``quadsim.controllers.effectiveness.identify_input_map``, model-free).
     """
     Y, U = [], []
@@ -204,7 +250,7 @@ def learn_input_map(scenario: Scenario, flights: list[ControlSamples]) -> InputM
                 STANDARD_GRAVITY,
             )
         )
-        U.append(s.commands)
+        U.append(s.commands if lag <= 0 else delivered_inputs(s.commands, s.sample_time, lag)[1])
     try:
         fit = identify_input_map(np.concatenate(Y, axis=1), np.concatenate(U, axis=1))
     except ValueError as exc:
@@ -225,15 +271,17 @@ def learn(scenario: Scenario, progress: bool = False) -> tuple[PolicySet, dict[s
     with Progress(total, f"learning [{scenario.plant}]", "step", enabled=progress) as bar:
         att_data, hover, att_samples = attitude_flight(scenario, spec, team, rng, bar)
         t_fly_att = time.perf_counter() - started
-        attitude = learn_subsystem(scenario, "attitude", att_data)
+        lag_fit = identify_lag(att_samples.commands, att_samples.euler_rate, att_samples.sample_time) if lr.actuator == "identify" else None
+        lag = 0.0 if lag_fit is None else lag_fit.time_constant
+        attitude = learn_subsystem(scenario, "attitude", att_data, lag)
         raise_if_failed(scenario, {"attitude": attitude})
         attitude_policy = attitude.policy()
         t_mid = time.perf_counter()
-        pos_data, pos_samples = position_flight(scenario, spec, team, attitude_policy, hover, rng, bar)
+        pos_data, pos_samples = position_flight(scenario, spec, team, attitude_policy, hover, rng, bar, lag)
         t_fly_pos = time.perf_counter() - t_mid
         position = learn_subsystem(scenario, "position", pos_data)
         raise_if_failed(scenario, {"attitude": attitude, "position": position})
-        input_map = learn_input_map(scenario, [att_samples, pos_samples])
+        input_map = learn_input_map(scenario, [att_samples, pos_samples], lag)
     wall = time.perf_counter() - started
     policies = PolicySet(
         position=position.policy(),
@@ -241,9 +289,10 @@ def learn(scenario: Scenario, progress: bool = False) -> tuple[PolicySet, dict[s
         hover_command=hover,
         source="learned",
         input_map=input_map,
+        actuator_time_constant=lag,
     )
     report = learning_report(
-        scenario, {"position": position, "attitude": attitude}, {"position": pos_data, "attitude": att_data}, hover, input_map
+        scenario, {"position": position, "attitude": attitude}, {"position": pos_data, "attitude": att_data}, hover, input_map, lag_fit
     )
     # what the learned position loop really feeds forward at zero error: u_h + v*(0)_z
     feedforward = hover + policies.position.at_zero()[:, 2]
@@ -274,6 +323,7 @@ def learn(scenario: Scenario, progress: bool = False) -> tuple[PolicySet, dict[s
                     "attitude_critic_basis": attitude.critic_basis.describe(),
                     "position_coordinates": scenario.learning.position.coordinates,
                     "attitude_coordinates": scenario.learning.attitude.coordinates,
+                    "actuator_time_constant": lag,
                     "learned_on": scenario.resolved(),
                 }
             )

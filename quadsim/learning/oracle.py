@@ -25,11 +25,27 @@ def augmented_double_integrator(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return A, B
 
 
-def oracle_gain(b: np.ndarray, Q: np.ndarray, R: np.ndarray, alpha: float) -> np.ndarray:
-    """Optimal ``3×12`` gain (``u* = −K X``) of the discounted tracking problem (11)/(20)."""
+def with_lag(A: np.ndarray, B: np.ndarray, lag: float) -> tuple[np.ndarray, np.ndarray]:
+    """``[X; τ_d]`` with ``dτ_d/dt = (u − τ_d)/lag``: the input reaches ``X`` through the first-order lag."""
+    n, m = B.shape
+    A2 = np.zeros((n + m, n + m))
+    A2[:n, :n] = A
+    A2[:n, n:] = B
+    A2[n:, n:] = -np.eye(m) / lag
+    B2 = np.zeros((n + m, m))
+    B2[n:] = np.eye(m) / lag
+    return A2, B2
+
+
+def oracle_gain(b: np.ndarray, Q: np.ndarray, R: np.ndarray, alpha: float, lag: float = 0.0) -> np.ndarray:
+    """Optimal gain (``u* = −K X``) of the discounted tracking problem (11)/(20): ``3×12``, or with
+    the rotors' lag ``3×15`` on ``[X; τ_d]`` (:func:`with_lag`)."""
     A, B = augmented_double_integrator(b)
     C = np.hstack([np.eye(3), np.zeros((3, 3)), -np.eye(3), np.zeros((3, 3))])
-    P = solve_continuous_are(A - 0.5 * alpha * np.eye(12), B, C.T @ Q @ C, R)
+    if lag > 0:
+        A, B = with_lag(A, B, lag)
+        C = np.hstack([C, np.zeros((3, 3))])
+    P = solve_continuous_are(A - 0.5 * alpha * np.eye(A.shape[0]), B, C.T @ Q @ C, R)
     return np.linalg.solve(R, B.T @ P)
 
 

@@ -12,12 +12,15 @@ from quadsim.controllers.bases import PolynomialBasis
 from quadsim.controllers.policy import PolynomialPolicy
 from quadsim.controllers.tracking import error_coordinates
 from quadsim.errors import ScenarioError
+from quadsim.learning.actuated import actuated_map
 from quadsim.scenario import Scenario
 
 
-def coordinate_map(coordinates: str) -> np.ndarray | None:
-    """``T`` of the learning coordinates: tracking error (6×12) or None (the full X)."""
-    return error_coordinates() if coordinates == "error" else None
+def coordinate_map(coordinates: str, actuated: bool = False) -> np.ndarray | None:
+    """``T`` of the learning coordinates: tracking error (6×12) or None (the full X); with the
+    actuator state, ``blkdiag(T, I_3)`` on ``[X; τ_d]`` (:func:`.actuated.actuated_map`)."""
+    T = error_coordinates() if coordinates == "error" else None
+    return actuated_map(T, 12) if actuated else T
 
 
 def load_policy_file(path: Path) -> PolicySet:
@@ -32,10 +35,17 @@ def load_policy_file(path: Path) -> PolicySet:
         att = PolynomialPolicy(
             PolynomialBasis.from_description(meta["attitude_actor_basis"]),
             z["attitude_actor_weights"],
-            coordinate_map(meta["attitude_coordinates"]),
+            coordinate_map(meta["attitude_coordinates"], meta.get("actuator_time_constant", 0.0) > 0),
         )
         input_map = InputMap.from_arrays(z) if "input_map_B" in z.files else None
-        return PolicySet(position=pos, attitude=att, hover_command=z["hover_command"].copy(), source=f"learned:{path}", input_map=input_map)
+        return PolicySet(
+            position=pos,
+            attitude=att,
+            hover_command=z["hover_command"].copy(),
+            source=f"learned:{path}",
+            input_map=input_map,
+            actuator_time_constant=float(meta.get("actuator_time_constant", 0.0)),
+        )
 
 
 def load_policy(path: str | Path, scenario: Scenario) -> PolicySet:

@@ -15,13 +15,17 @@ from quadsim.learning.oracle import oracle_gain, relative_error, subsystem_gains
 
 
 def learning_report(
-    scenario, results: dict[str, Any], data: dict[str, FlightData], hover, input_map: InputMap | None = None
+    scenario, results: dict[str, Any], data: dict[str, FlightData], hover, input_map: InputMap | None = None, lag_fit=None
 ) -> dict[str, Any]:
     """``learning_report.json``: per quadrotor and subsystem the learned gain beside the oracle's
     (the ARE on the airframe's known linearised model, :mod:`.oracle`), and the solver's diagnostics.
 
-    ``results`` maps each subsystem to its :class:`~quadsim.learning.learn.SubsystemResult`.
+    ``results`` maps each subsystem to its :class:`~quadsim.learning.learn.SubsystemResult`;
+    ``lag_fit`` the identified rotor lag (:class:`quadsim.controllers.actuator.LagFit`), graded against
+    the scenario's motor lag.  With a lag the attitude oracle is the model with the lag.
     """
+    lag = 0.0 if lag_fit is None else lag_fit.time_constant
+    true_lag = scenario.physics.effects.motor_lag.time_constant if scenario.physics.effects.motor_lag.enabled else 0.0
     airframe = scenario.read_airframe()
     b = subsystem_gains(airframe)
     oracle_map = model_input_map(airframe, 1).B[0]
@@ -31,7 +35,7 @@ def learning_report(
         for name, res in results.items():
             sub = getattr(scenario.controller, name)
             rep = res.reports[i]
-            oracle = oracle_gain(b[name], np.diag(sub.Q), np.diag(sub.R), sub.alpha)
+            oracle = oracle_gain(b[name], np.diag(sub.Q), np.diag(sub.R), sub.alpha, true_lag if name == "attitude" and lag > 0 else 0.0)
             entry[name] = {
                 "Q": list(sub.Q),
                 "R": list(sub.R),
@@ -43,7 +47,11 @@ def learning_report(
                 "n_intervals": rep["n_equations"],
                 "condition_number": rep["condition_number"],
                 "residual_rms": rep["residual_rms"][-1],
-                "state_order": list(POSITION_STATE if name == "position" else ATTITUDE_STATE),
+                "state_order": list(
+                    POSITION_STATE
+                    if name == "position"
+                    else ATTITUDE_STATE + (("tau_d_phi", "tau_d_theta", "tau_d_psi") if lag > 0 else ())
+                ),
                 "learning_coordinates": getattr(scenario.learning, name).coordinates,
                 "gain": rep["gain"],
                 "oracle_gain": oracle,
@@ -68,6 +76,12 @@ def learning_report(
             for name, d in data.items()
         },
         "quads": quads,
+        "actuator": {
+            "identified_time_constant_s": lag,
+            "unexplained_share": None if lag_fit is None else lag_fit.residual,
+            "unexplained_share_without_lag": None if lag_fit is None else lag_fit.residual_without_lag,
+            "scenario_motor_lag_s": true_lag,
+        },
     }
 
 

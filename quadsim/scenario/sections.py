@@ -12,7 +12,7 @@ import typing
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 ControllerName = Literal["ftc", "ftc_practical", "nominal", "model_based", "realloc", "ftc_realloc"]
 BUILTIN_CONTROLLERS: tuple[str, ...] = typing.get_args(ControllerName)
@@ -257,7 +257,10 @@ class Controller(StrictModel):
 
 
 class Exploration(StrictModel):
-    amplitude: float = Field(gt=0, description="RMS of the exploration input on each channel (input units)")
+    amplitude: Positive | tuple[Positive, Positive, Positive] = Field(
+        description="RMS of the exploration input on each channel, or one per channel (input units): a weak axis "
+        "(the F450's yaw) needs more to stand out of the others' coupling"
+    )
     n_sinusoids: int = Field(40, ge=4, description="sinusoids summed per input channel")
     frequency_range: tuple[Positive, Positive] = Field((0.1, 5.0), description="their frequencies, low < high [Hz]")
 
@@ -284,6 +287,11 @@ class LearnPhase(StrictModel):
         description="bases on the tracking error [e; ė] (translation invariant) or on the paper's full "
         "augmented state X = [x; dx; x_r; dx_r]",
     )
+    structure: Literal["coupled", "per_axis"] = Field(
+        "coupled",
+        description="one policy iteration on all three axes (coupled), or one per axis, each on its own "
+        "error, rate (and delivered input): fewer unknowns, no coupling learned from noise (docs/learning.md)",
+    )
 
     @field_validator("critic_degrees", "actor_degrees")
     @classmethod
@@ -295,6 +303,15 @@ class LearnPhase(StrictModel):
         if info.field_name == "critic_degrees" and 2 not in v:
             raise ValueError("the critic basis needs degree 2 (a quadratic value)")
         return v
+
+    @model_validator(mode="after")
+    def _per_axis_is_linear_quadratic(self):
+        if self.structure == "per_axis" and (self.critic_degrees != [2] or self.actor_degrees != [1]):
+            raise ValueError(
+                f"structure: per_axis learns a linear policy and a quadratic value: it needs critic_degrees [2] and "
+                f"actor_degrees [1], got {self.critic_degrees} and {self.actor_degrees}"
+            )
+        return self
 
 
 class AttitudeLearning(LearnPhase):
@@ -331,6 +348,12 @@ class Learning(StrictModel):
     altitude: float = Field(2.0, description="height of the learning flights above the start [m]")
     altitude_gains: tuple[float, float, float] = Field(
         (6.0, 5.0, 4.0), description="(k_p, k_d, k_i) of the behaviour altitude hold of the attitude flight"
+    )
+    actuator: Literal["identify", "none"] = Field(
+        "identify",
+        description="identify the rotors' first-order lag from the attitude flight's data and learn with the "
+        "delivered input in the attitude state (identify; an ideal actuator is found to have none), or take the "
+        "command as delivered (none)",
     )
     attitude: AttitudeLearning = AttitudeLearning()
     position: PositionLearning = PositionLearning()

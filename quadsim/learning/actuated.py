@@ -1,0 +1,154 @@
+"""The actuator in what is learned: the identified rotor lag, the delivered input as a state, and per-axis learning.
+
+The rotors deliver a command through a first-order lag (``quadsim.controllers.actuator``).  A
+learner that takes the command as delivered fits data that obey no control-affine law: on the
+F450 with its 50 ms lag, a third of the attitude flight's angular acceleration is not explained
+by the command of the same period (docs/learning.md).  Here:
+
+* :func:`identify_lag` finds the lag ``T`` from the attitude flight's control-rate data (the
+  commands and the measured rates), model-free;
+* :func:`delivered_samples` turns the held inputs of the physics-rate data into the delivered
+  input ``τ_d`` at every sample, which :func:`actuated_states` appends to the attitude state:
+  ``X_Θ = [Θ; dΘ; Θ_r; dΘ_r; τ_d]`` with ``dτ_d/dt = (u − τ_d)/T``, so the lag is inside what is
+  learned (the oracle: the Riccati solution of the double integrator with the lag,
+  :func:`quadsim.learning.oracle.oracle_gain`);
+* :func:`solve_per_axis` runs the off-policy IRL of (24) once per axis, on that axis's own error,
+  rate (and delivered input), and assembles the team's policy and value: 9 unknowns per axis
+  instead of 72 for the coupled problem, so the weak yaw axis is not swamped by the others.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import numpy as np
+
+from quadsim.controllers.actuator import LagFit, delivered_inputs, identify_time_constant
+from quadsim.controllers.allocation import virtual_inputs
+from quadsim.controllers.bases import PolynomialBasis
+from quadsim.controllers.irl import actor_gain, critic_quadratic_form, integrate_intervals
+
+__all__ = ["identify_lag", "delivered_samples", "actuated_states", "actuated_map", "axis_indices", "solve_per_axis", "weights_of_form"]
+
+
+def identify_lag(commands: np.ndarray, euler_rate: np.ndarray, period: float) -> LagFit:
+    """The rotors' lag from a flight's control-rate samples: held rotor commands (N, K, 4) and the
+    measured Euler rates (N, K+1, 3); the response is the angular acceleration over each period."""
+    u_tau = virtual_inputs(commands)[..., :3]
+    response = np.diff(euler_rate, axis=1) / period
+    return identify_time_constant(u_tau, response, period)
+
+
+def delivered_samples(U: np.ndarray, sample_time: float, time_constant: float) -> np.ndarray:
+    """``τ_d`` (N, K, S+1, m) at the samples of interval blocks, from inputs ``U`` (N, K, S, m) held per sample.
+
+    The blocks are consecutive in time (an interval's last sample is the next one's first), so the
+    lag runs through them without a break; it starts at the first input.
+    """
+    n, K, S, m = U.shape
+    start, _ = delivered_inputs(U.reshape(n, K * S, m), sample_time, time_constant)
+    idx = np.arange(K)[:, None] * S + np.arange(S + 1)[None, :]
+    return start[:, idx]
+
+
+def actuated_states(X: np.ndarray, delivered: np.ndarray) -> np.ndarray:
+    """``[X; τ_d]`` along the last axis."""
+    return np.concatenate([X, delivered], axis=-1)
+
+
+def actuated_map(T: np.ndarray | None, n_states: int) -> np.ndarray:
+    """The learning coordinates of ``[X; τ_d]``: ``blkdiag(T, I_3)`` (``T`` None: the identity on X)."""
+    T = np.eye(n_states) if T is None else T
+    out = np.zeros((T.shape[0] + 3, T.shape[1] + 3))
+    out[: T.shape[0], : T.shape[1]] = T
+    out[T.shape[0] :, T.shape[1] :] = np.eye(3)
+    return out
+
+
+def axis_indices(n_coordinates: int, axis: int) -> np.ndarray:
+    """Positions of one axis in learning coordinates made of blocks of three (``[e; ė; τ_d]``, ``[x; dx; x_r; dx_r]``)."""
+    return np.arange(axis, n_coordinates, 3)
+
+
+def weights_of_form(basis: PolynomialBasis, P: np.ndarray) -> np.ndarray:
+    """Critic weights ``W`` of a purely quadratic basis with ``φ(z)ᵀ W = zᵀ P z`` (exact for monomials)."""
+    n = basis.n_states
+    W = np.zeros(basis.n_features)
+    for f, exponent in enumerate(basis.exponents):
+        idx = np.flatnonzero(exponent)
+        if exponent.sum() != 2:
+            continue
+        W[f] = P[idx[0], idx[0]] if idx.size == 1 else 2.0 * P[idx[0], idx[1]]
+    assert P.shape == (n, n)
+    return W
+
+
+def solve_per_axis(
+    Z: np.ndarray,
+    U: np.ndarray,
+    sample_time: float,
+    alpha: float,
+    Q: np.ndarray,
+    R: np.ndarray,
+    K0: np.ndarray,
+    solve: Callable[..., Any],
+    checks: Callable[..., dict[str, Any]],
+) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    """Off-policy IRL of one quadrotor, one axis at a time; the team policy and value assembled.
+
+    Parameters
+    ----------
+    Z : (K, S+1, n) learning coordinates, blocks of three (:func:`axis_indices`)
+    U : (K, S, 3) applied inputs
+    Q, R, K0 : (n, n), (3, 3) diagonal, (3, n) the cost and the behaviour gain in learning coordinates
+    solve : ``solve(intervals, R, W0) -> IRLResult`` (:func:`~quadsim.controllers.irl.solve_off_policy_irl` with the scenario's limits)
+    checks : ``checks(intervals, R, W0, result, critic) -> dict`` (the learner's self-checks)
+
+    Returns
+    -------
+    actor_weights : (n + ..., 3) of the linear basis on ``n`` states (degree 1)
+    critic_weights : of the quadratic basis on ``n`` states
+    report : the solver's report merged over the axes (worst case of each figure), with each axis's own
+    """
+    n = Z.shape[-1]
+    actor, critic = PolynomialBasis(n, [1]), PolynomialBasis(n, [2])
+    W = np.zeros((actor.n_features, 3))
+    P = np.zeros((n, n))
+    axes = []
+    for a in range(3):
+        idx = axis_indices(n, a)
+        c_a, a_a = PolynomialBasis(idx.size, [2]), PolynomialBasis(idx.size, [1])
+        intervals = integrate_intervals(Z[..., idx], U[..., a : a + 1], sample_time, alpha, Q[np.ix_(idx, idx)], c_a, a_a)
+        R_a = R[a : a + 1, a : a + 1]
+        W0 = np.zeros((a_a.n_features, 1))
+        W0[a_a.linear_indices(), 0] = -K0[a, idx]
+        res = solve(intervals, R_a, W0)
+        W[actor.linear_indices()[idx], a] = -actor_gain(a_a, res.actor_weights[-1])[0]
+        P[np.ix_(idx, idx)] = critic_quadratic_form(c_a, res.critic_weights[-1])
+        axes.append(dict(res.report, checks=checks(intervals, R_a, W0, res, c_a)))
+    report = _merged(axes)
+    return W, weights_of_form(critic, P), report
+
+
+def _merged(axes: list[dict[str, Any]]) -> dict[str, Any]:
+    """One quadrotor's report from its three axes': all converged, the worst of every figure."""
+    checks = [a["checks"] for a in axes]
+    # the value check of the axis whose value is least positive for its own scale
+    worst = min(checks, key=lambda c: c["value_min_eigenvalue"] / max(abs(c["value_max_eigenvalue"]), 1e-300))
+    return {
+        "iterations": max(a["iterations"] for a in axes),
+        "converged": all(a["converged"] for a in axes),
+        "rank": sum(a["rank"] for a in axes),
+        "n_unknowns": sum(a["n_unknowns"] for a in axes),
+        "n_equations": axes[0]["n_equations"],
+        "condition_number": max(a["condition_number"] for a in axes),
+        "residual_rms": [max(a["residual_rms"][-1] for a in axes)],
+        "per_axis": [{k: a[k] for k in ("iterations", "converged", "condition_number")} | {"checks": a["checks"]} for a in axes],
+        "checks": {
+            "converged": all(c["converged"] for c in checks),
+            "holdout_residual": max(c["holdout_residual"] for c in checks),
+            "max_holdout_residual": checks[0]["max_holdout_residual"],
+            "value_min_eigenvalue": worst["value_min_eigenvalue"],
+            "value_max_eigenvalue": worst["value_max_eigenvalue"],
+        },
+    }

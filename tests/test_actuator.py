@@ -1,0 +1,123 @@
+"""The rotors' lag in what is learned, against answers no one here wrote.
+
+* :mod:`quadsim.controllers.actuator`: the held command's delivered value and its period mean
+  against ``scipy.signal`` (the exact zero-order-hold discretisation of ``1/(T s + 1)``) and
+  ``scipy.integrate.quad``; the identified lag of data made by that discretisation.
+* :func:`quadsim.learning.actuated.solve_per_axis`: off-policy IRL on a double integrator
+  behind a first-order lag, simulated exactly (``scipy.linalg.expm``), against
+  ``scipy.linalg.solve_continuous_are`` of the model with the lag.
+* The controller's delivered input ``τ_d``: the compiled chain against the numpy path.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from quadsim.controllers.actuator import decay, delivered_inputs, identify_time_constant, mean_fraction
+from quadsim.controllers.irl import solve_off_policy_irl
+from scipy.integrate import quad
+from scipy.linalg import expm, solve_continuous_are
+from scipy.signal import cont2discrete
+
+from quadsim.learning.actuated import axis_indices, delivered_samples, solve_per_axis
+
+PERIOD = 0.004  # s, a 250 Hz attitude loop
+LAG = 0.05  # s, the F450's motor lag
+
+
+def test_delivered_input_is_the_exact_discretisation_of_the_lag():
+    rng = np.random.default_rng(0)
+    u = rng.normal(size=(2, 200, 3))
+    start, mean = delivered_inputs(u, PERIOD, LAG, initial=np.zeros((2, 3)))
+    Ad, Bd, *_ = cont2discrete((np.array([[-1 / LAG]]), np.array([[1 / LAG]]), np.eye(1), np.zeros((1, 1))), PERIOD, "zoh")
+    y = np.zeros((2, 3))
+    for k in range(200):
+        np.testing.assert_allclose(start[:, k], y, rtol=0, atol=1e-12)
+        y = Ad[0, 0] * y + Bd[0, 0] * u[:, k]
+    # the period's mean: (1/dt) ∫ u + (y_k − u) e^{−s/T} ds
+    integral, _ = quad(lambda s: np.exp(-s / LAG), 0.0, PERIOD)
+    assert mean_fraction(PERIOD, LAG) == pytest.approx(integral / PERIOD, rel=1e-12)
+    assert decay(PERIOD, LAG) == pytest.approx(Ad[0, 0], rel=1e-14)
+    np.testing.assert_array_equal(delivered_inputs(u, PERIOD, 0.0)[1], u)  # no lag: the command itself
+
+
+@pytest.mark.parametrize("true_lag", [0.02, 0.05, 0.1])
+def test_identified_lag_of_a_lagged_response(true_lag):
+    """A response ``a = b · (delivered input) + noise``: the fit finds the lag within the
+    search's tolerance (``xatol`` 1e-3 on log T: 0.1 %) plus what the noise (0.1 % of the signal) moves it."""
+    rng = np.random.default_rng(1)
+    u = rng.normal(size=(3, 3000, 3))
+    _, mean = delivered_inputs(u, PERIOD, true_lag)
+    response = mean @ np.diag([10.5, 10.5, 0.44]) + 1e-3 * rng.normal(size=mean.shape) * np.array([10.5, 10.5, 0.44])
+    fit = identify_time_constant(u, response, PERIOD)
+    assert fit.time_constant == pytest.approx(true_lag, rel=0.01)
+    assert fit.residual < 1e-3 < fit.residual_without_lag
+    none = identify_time_constant(u, u @ np.diag([10.5, 10.5, 0.44]), PERIOD)
+    assert none.time_constant == 0.0  # an ideal actuator has no state
+
+
+def _lagged_double_integrator(b: float) -> tuple[np.ndarray, np.ndarray]:
+    """``[e; ė; τ_d]`` with ``ë = b τ_d``, ``dτ_d/dt = (u − τ_d)/T``."""
+    A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, b], [0.0, 0.0, -1.0 / LAG]])
+    B = np.array([[0.0], [0.0], [1.0 / LAG]])
+    return A, B
+
+
+def test_per_axis_irl_with_the_lag_matches_the_riccati_solution():
+    """Three decoupled axes (the F450's roll, pitch and weak yaw), each behind the lag, flown with a PD
+    behaviour policy plus exploration, sampled at 1 kHz: the learned gain of each axis is the ARE's
+    within 2 % (the tolerance of the interval quadrature at this sample rate, as in test_irl_oracle)."""
+    h, S, K, alpha = 1e-3, 40, 300, 0.1
+    b = np.array([10.5, 10.5, 0.44])
+    kp, kd = 2.0, 0.3
+    rng = np.random.default_rng(2)
+    omega = rng.uniform(0.1, 5.0, (3, 40)) * 2 * np.pi
+    phase = rng.uniform(0, 2 * np.pi, (3, 40))
+    amplitude = np.array([0.004, 0.004, 0.04]) * np.sqrt(2 / 40)
+    steps = [expm(np.block([[A, Bm], [np.zeros((1, 4))]]) * h) for A, Bm in map(_lagged_double_integrator, b)]
+    x = np.zeros((3, 3))  # per axis [e, ė, τ_d]
+    X = np.empty((K * S + 1, 9))
+    U = np.empty((K * S, 3))
+    for j in range(K * S):
+        X[j] = x.T.ravel()  # learning coordinates [e (3); ė (3); τ_d (3)]
+        t = j * h
+        u = -kp * x[:, 0] - kd * x[:, 1] + amplitude * np.sin(omega * t + phase).sum(axis=1)
+        U[j] = u
+        for a in range(3):
+            x[a] = (steps[a] @ np.append(x[a], u[a]))[:3]
+    X[-1] = x.T.ravel()
+    idx = np.arange(K)[:, None] * S + np.arange(S + 1)[None, :]
+    Q = np.zeros((9, 9))
+    Q[:3, :3] = 100.0 * np.eye(3)
+    K0 = np.zeros((3, 9))
+    K0[:, :6] = np.hstack([kp * np.eye(3), kd * np.eye(3)])
+
+    def solve(intervals, R_, W0_):
+        return solve_off_policy_irl(intervals, R_, W0_, 1e-8, 30, 1e10)
+
+    def checks(*_):
+        return {
+            "converged": True,
+            "holdout_residual": 0.0,
+            "max_holdout_residual": 1.0,
+            "value_min_eigenvalue": 1.0,
+            "value_max_eigenvalue": 1.0,
+        }
+
+    W, _, report = solve_per_axis(X[idx], U.reshape(K, S, 3), h, alpha, Q, np.eye(3), K0, solve, checks)
+    assert report["converged"]
+    for a in range(3):
+        A, Bm = _lagged_double_integrator(b[a])
+        P = solve_continuous_are(A - 0.5 * alpha * np.eye(3), Bm, np.diag([100.0, 0.0, 0.0]), np.eye(1))
+        oracle = (Bm.T @ P)[0]
+        learned = -W[axis_indices(9, a), a]  # the linear features come first in state order
+        np.testing.assert_allclose(learned, oracle, rtol=0.02, atol=0.02 * np.abs(oracle).max())
+
+
+def test_delivered_samples_run_through_interval_blocks():
+    rng = np.random.default_rng(3)
+    U = rng.normal(size=(2, 5, 4, 3))
+    blocks = delivered_samples(U, 1e-3, LAG)
+    flat, _ = delivered_inputs(U.reshape(2, 20, 3), 1e-3, LAG)
+    np.testing.assert_array_equal(blocks[:, 1, 0], blocks[:, 0, -1])  # shared ends
+    np.testing.assert_array_equal(blocks[:, 4, -1], flat[:, -1])
