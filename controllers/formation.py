@@ -30,7 +30,7 @@ import numpy as np
 
 from .allocation import G_M_INV
 from .attitude_reference import NO_TILT_LIMIT, limit_constants
-from .effectiveness import EffectivenessEstimator, FaultDetector
+from .effectiveness import STANDARD_GRAVITY, EffectivenessEstimator, FaultDetector
 from .entry import c_float64, call_and_bind
 from .fault_allocation import allocate_with_effectiveness
 from .formation_config import EffectivenessConfig, FormationConfig
@@ -52,6 +52,7 @@ from .formation_plan import (
 )
 from .ftc import Compensator
 from .observer import DistributedObserver, ObserverIntegrator
+from .reference_feedforward import no_reference_feedforward, reference_feedforward
 
 __all__ = ["EffectivenessConfig", "FormationConfig", "FormationController", "CompiledController", "CompiledPlan"]
 
@@ -104,6 +105,7 @@ class FormationController(NumpyLoops):
         self.u_p[:, 2] = self.u_z
         self.u_tau = np.zeros((n, 3))
         self._hover_ff = self._gravity_feedforward()
+        self._reference_ff = self._leader_feedforward()
         self.signals: dict[str, np.ndarray] = {}
         self.limited = np.zeros(n, dtype=bool)
         self.allocation_level = np.zeros(n)
@@ -130,6 +132,13 @@ class FormationController(NumpyLoops):
         ff[:, 2] += self.config.hover_command
         return ff
 
+    def _leader_feedforward(self):
+        """The leader's acceleration fed forward (:mod:`.reference_feedforward`), or one that is off."""
+        if not self.config.reference_feedforward:
+            return no_reference_feedforward(self.n)
+        ob = self.observer
+        return reference_feedforward(ob.A0, ob.delta_bar, self._hover_ff[:, 2], STANDARD_GRAVITY)
+
     # --- the plan of the compiled step: constants, and the buffers that hold the state -------
     def _prepare_plan(self) -> None:
         """The :class:`.formation_plan.StepPlan` (and the ``realloc`` chain's law and state) of this controller."""
@@ -147,6 +156,7 @@ class FormationController(NumpyLoops):
             limit=c.max_tilt is not None or c.thrust_range is not None, z_low=z_low, z_high=z_high, tan_tilt=tan_tilt, u_max=u_max,
             exact=c.attitude_reference == "exact", yaw_ref=float(c.yaw_reference),
             slew=slew, slew_step=float(c.max_tilt_rate * self.position_period) if slew else 0.0, period=float(self.position_period),
+            reference=self._reference_ff,
         )  # fmt: skip
         attitude = AttitudeLaw(_array(att_lin), _array(att_const), att_comp, c.effectiveness is None, _array(G_M_INV))
         out = PositionState(self.u_p, self.u_z, self.euler_ref, self.euler_ref_rate, self.limited)

@@ -76,6 +76,8 @@ class FormationConfig:
     max_tilt : largest tilt of the thrust axis the position loop may ask for [rad] (None: no limit)
     max_tilt_rate : largest rate of change of the roll and pitch references [rad/s] (None: no limit)
     thrust_range : ``(low, high)`` collective the position loop may ask for (None: no limit)
+    reference_feedforward : feed the leader's acceleration ``[A_p0 (ς_i − δ̄_i)]_{3:6}`` forward into
+        ``u*_p``, scaled by the input gain identified from the hover thrust (:mod:`.reference_feedforward`)
     """
 
     attitude_period: float
@@ -97,3 +99,4 @@ class FormationConfig:
     max_tilt: float | None = None
     max_tilt_rate: float | None = None
     thrust_range: tuple[float, float] | None = None
+    reference_feedforward: bool = False

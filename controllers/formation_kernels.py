@@ -48,6 +48,7 @@ from .kernels import (
     rls_update,
     signed_compensation,
 )
+from .reference_feedforward import add_reference_feedforward
 
 __all__ = [
     "NO_COMPENSATION", "BOUND", "SIGNED", "position_chain", "attitude_chain", "effectiveness_chain", "formation_step",
@@ -77,6 +78,9 @@ def _compensate(out, u_star, comp, hat, sigma):
 def position_chain(law, state, hat, p, v, zeta, euler, sigma, first):
     """One position-loop step for the team, in place.
 
+    ``u*_p`` is the affine policy plus hover, plus the leader's acceleration fed forward where
+    ``law.reference`` is on (:func:`.reference_feedforward.add_reference_feedforward`).
+
     Parameters
     ----------
     law : :class:`.formation_plan.PositionLaw`
@@ -103,6 +107,7 @@ def position_chain(law, state, hat, p, v, zeta, euler, sigma, first):
     hover_ff = law.hover_ff
     for i in range(n):
         u_star[i, 2] += law.hover[i]
+    add_reference_feedforward(u_star, zeta, law.reference)
     if law.feedforward and compensated:
         for i in range(n):
             for j in range(3):

@@ -16,6 +16,7 @@ from .allocation import allocate
 from .attitude_reference import NO_TILT_LIMIT, exact_attitude_reference, limit_thrust_vector, paper_attitude_reference
 from .fault_allocation import allocate_with_effectiveness
 from .kernels import as_float64, measured_outputs_into
+from .reference_feedforward import add_reference_feedforward
 from .tracking import angles_near
 
 
@@ -30,12 +31,15 @@ class NumpyLoops:
             self._outputs, self._weight = np.empty((self.n, 4)), np.empty(self.n)
 
     def _position_step_numpy(self, t: float, meas) -> None:
-        """Position state (10), policy plus hover (E11), compensation (14)/(15), exploration, the
+        """Position state (10), policy plus hover (E11) and the leader's acceleration fed forward
+        (:func:`.reference_feedforward.add_reference_feedforward`), compensation (14)/(15), exploration, the
         thrust-vector limit, attitude references (17), their slew limit and rate."""
         c = self.config
         X_p = np.concatenate([meas.p, meas.v, self.zeta], axis=1)
         u_star = c.position_policy(X_p)
         u_star[:, 2] += c.hover_command
+        if self._reference_ff.on:
+            add_reference_feedforward(u_star, as_float64(self.zeta), self._reference_ff)
         if self.pos_comp is None:
             u_p = u_star
         elif c.gravity == "feedforward":

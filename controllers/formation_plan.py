@@ -6,7 +6,8 @@ field by field, as it unpacks separate arguments: a chain pays the same per-arra
 counting whichever way its arrays arrive, so every structure holds only what its chain reads.
 
 * :class:`Compensation` and :class:`Estimate` — a compensator's constants and its estimate ``û``;
-* :class:`PositionLaw`, :class:`PositionState` — the position chain (10), (14)/(15), (17);
+* :class:`PositionLaw`, :class:`PositionState` — the position chain (10), the leader's acceleration
+  fed forward (:mod:`.reference_feedforward`), (14)/(15), (17);
 * :class:`AttitudeLaw` — the attitude chain (18), (22)/(23), (4);
 * :class:`EffectivenessLaw`, :class:`EffectivenessState` — the ``realloc`` chain;
 * :class:`StepPlan` — a whole controller step: both laws and the controller's buffers;
@@ -23,6 +24,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .formation_kernels import NO_COMPENSATION
+from .reference_feedforward import ReferenceFeedforward, no_reference_feedforward
 
 
 class Compensation(NamedTuple):
@@ -70,6 +72,8 @@ class PositionLaw(NamedTuple):
     yaw_ref : ψ_r
     slew, slew_step : limit the roll/pitch reference's change to ``slew_step`` per step (along a line)
     period : the position period [s]
+    reference : the leader's acceleration fed forward into ``u*_p``
+        (:class:`.reference_feedforward.ReferenceFeedforward`; off by default)
     """
 
     lin: np.ndarray
@@ -88,6 +92,7 @@ class PositionLaw(NamedTuple):
     slew: bool
     slew_step: float
     period: float
+    reference: ReferenceFeedforward = no_reference_feedforward(0)
 
 
 class PositionState(NamedTuple):

@@ -18,6 +18,8 @@ from quadsim.sim.loop import RunResult
 
 #: The post-fault RMS window starts this long after the first fault and runs to the end [s].
 RMS_DELAY_S = 2.0
+#: The steady-state RMS window: the last this many seconds of the run [s] (all of it if shorter).
+STEADY_WINDOW_S = 10.0
 
 
 def formation_error(log: dict[str, np.ndarray]) -> np.ndarray:
@@ -72,6 +74,9 @@ def run_metrics(spec: RunSpec, result: RunResult) -> dict[str, Any]:
         window = t >= t_s - 1e-9
         if window.any():
             max_post = err[window].max(axis=0)
+    steady = None
+    if t.size and div is None:  # a diverged run has no steady state: it did not finish
+        steady = np.sqrt(np.mean(err[t >= t_end - STEADY_WINDOW_S - 1e-9] ** 2, axis=0))
     k4 = _sample_at(t, 4.0)
     obs = np.linalg.norm(log["observer_error"][-1], axis=1) if t.size else None
     return {
@@ -91,6 +96,7 @@ def run_metrics(spec: RunSpec, result: RunResult) -> dict[str, Any]:
         "formation_error_at_fault_m": _per_quad(at_fault),
         "rms_error_post_fault_m": _per_quad(rms_post),
         "max_error_post_fault_m": _per_quad(max_post),
+        "steady_rms_error_m": _per_quad(steady),
         "formation_error_at_4s_m": _per_quad(err[k4] if k4 is not None else None),
         "formation_error_final_m": _per_quad(err[-1] if t.size else None),
         "observer_error_final": _per_quad(obs),

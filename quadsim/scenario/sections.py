@@ -247,6 +247,11 @@ class Controller(StrictModel):
         "exact", description="E13: exact inversion of u_p = R(Θ)e3 u_z, or the paper's (17)"
     )
     yaw_reference: float = Field(0.0, description="desired yaw ψ_r [rad]")
+    reference_feedforward: bool = Field(
+        False,
+        description="feed the leader's acceleration [A_p0 (ς_i − δ̄_i)]_3:6 forward into u*_p, scaled by the input gain "
+        'g / u_hover identified from the hover thrust (a turning or climbing leader; docs/scenario.md, "A manoeuvring leader")',
+    )
 
     @field_validator("name")
     @classmethod
