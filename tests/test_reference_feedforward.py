@@ -214,6 +214,9 @@ def test_circle_leader_on_mujoco_holds_the_team_within_a_centimetre():
         s = load_scenario("circle_leader", [f"controller.reference_feedforward={str(on).lower()}"])
         result = fly(s, policies)
         steady[on] = np.array(run_metrics(result.spec, result)["steady_rms_error_m"])
+        log = result.log  # the metric is the RMS of ‖p − p_0 − δ‖ over [T − 10 s, T], read off the log here
+        late = log["t"] >= s.duration - 10.0 - 1e-9
+        np.testing.assert_allclose(steady[on], np.sqrt((np.linalg.norm(log["p"] - log["p_ref"], axis=2)[late] ** 2).mean(0)), rtol=1e-12)
     assert steady[True].max() <= 0.01, steady[True]
     K = policies.position.gains()
     b = G / (policies.hover_command + policies.position.at_zero()[:, 2])
