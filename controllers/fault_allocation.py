@@ -10,7 +10,8 @@ direction) of the roll/pitch demand.  :func:`hover_margin` says in closed form h
 attitude authority is left at hover.
 
 Model-free: numpy only; every function is batched over the team (``(N, …)``).  ``G`` defaults
-to ``G_M``; another ``G`` must keep the row order (roll, pitch, yaw, collective) and be invertible.
+to ``G_M``; another ``G`` (the airframe's mixer, e.g. an X frame's) must keep the row order (roll,
+pitch, yaw, collective) and be invertible.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .allocation import G_M, G_M_INV
+from .allocation import G_M, mixer_inverse
 
 __all__ = [
     "EXACT",
@@ -62,13 +63,6 @@ class FaultAllocation(NamedTuple):
     commands: np.ndarray
     level: np.ndarray
     achieved: np.ndarray
-
-
-def _inverse(G) -> np.ndarray:
-    G = np.asarray(G, dtype=float)
-    if G.shape != (4, 4):
-        raise ValueError(f"G must be 4 x 4, got {G.shape}")
-    return G_M_INV if np.array_equal(G, G_M) else np.linalg.inv(G)
 
 
 def _team(x, n: int, name: str) -> np.ndarray:
@@ -155,10 +149,10 @@ def _collective_then_yaw(a, n_s, n_c, c_star, s_star, lo, hi, fallback=None):
 
 
 def _attainable_fast(v, rho, lo, hi, G) -> FaultAllocation | None:
-    """The common case in a few operations: scalar bounds, G_m, and every demand attainable (else None)."""
-    if G is not G_M or not (np.isscalar(lo) and np.isscalar(hi)) or not isinstance(rho, np.ndarray) or rho.shape != v.shape:
+    """The common case in a few operations: scalar bounds and every demand attainable (else None)."""
+    if not (np.isscalar(lo) and np.isscalar(hi)) or not isinstance(rho, np.ndarray) or rho.shape != v.shape:
         return None
-    w = (v @ G_M_INV.T) / rho
+    w = (v @ mixer_inverse(G).T) / rho
     if rho.min() > 0 and w.min() >= lo and w.max() <= hi:  # NaN fails every comparison: the full path then
         return FaultAllocation(w, np.zeros(v.shape[0], dtype=int), v.copy())
     return None
@@ -211,7 +205,7 @@ def allocate_with_effectiveness(v, rho, lo, hi, G=G_M) -> FaultAllocation:
     if np.any(lo > hi):
         raise ValueError("need lo <= hi")
     G = np.asarray(G, dtype=float)
-    G_inv = _inverse(G)
+    G_inv = mixer_inverse(G)
     # columns of A⁻¹ = diag(ρ)⁻¹ G⁻¹: the rotor-space direction of each virtual input
     n_s = G_inv[:, _YAW] / rho
     n_c = G_inv[:, _Z] / rho
@@ -341,7 +335,7 @@ def hover_margin(rho, lo, hi, hover_collective: float, G=G_M) -> HoverMargin:
         raise ValueError("rho must be > 0")
     lo = np.broadcast_to(np.asarray(lo, dtype=float), rho.shape)
     hi = np.broadcast_to(np.asarray(hi, dtype=float), rho.shape)
-    G_inv = _inverse(G)
+    G_inv = mixer_inverse(G)
     w_h, margin, limiting, attainable = _margin(rho, lo, hi, float(hover_collective), G_inv)
     _, healthy, _, _ = _margin(np.ones_like(rho), lo, hi, float(hover_collective), G_inv)
     if rho.ndim == 1:

@@ -28,7 +28,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .allocation import G_M_INV
+from .allocation import mixer_inverse
 from .attitude_reference import NO_TILT_LIMIT, limit_constants
 from .effectiveness import EffectivenessEstimator, FaultDetector
 from .entry import c_float64, call_and_bind
@@ -148,7 +148,8 @@ class FormationController(NumpyLoops):
             exact=c.attitude_reference == "exact", yaw_ref=float(c.yaw_reference),
             slew=slew, slew_step=float(c.max_tilt_rate * self.position_period) if slew else 0.0, period=float(self.position_period),
         )  # fmt: skip
-        attitude = AttitudeLaw(_array(att_lin), _array(att_const), att_comp, c.effectiveness is None, _array(G_M_INV))
+        g_inv = _array(mixer_inverse(c.mixer))
+        attitude = AttitudeLaw(_array(att_lin), _array(att_const), att_comp, c.effectiveness is None, g_inv)
         out = PositionState(self.u_p, self.u_z, self.euler_ref, self.euler_ref_rate, self.limited)
         self._plan = StepPlan(position, attitude, int(c.position_every), pos_hat, att_hat, out, self.u_tau, np.zeros((n, 4)))
         self._entry = None  # the step kernel's overload for the plan's types, taken at the first step
@@ -166,7 +167,7 @@ class FormationController(NumpyLoops):
             Bw=_array(est.whitened_map), cw=_array(est.whitened_offset), sigma=_array(est.sigma), lam=est.lam, rho_min=est.rho_min,
             rho_max=est.rho_max, p_min=est.p_min, p_max=est.p_max, confidence_sigmas=float(e.confidence_sigmas),
             raise_level=det.raise_level, clear_level=det.clear_level, dwell=det.dwell, reallocate=bool(e.reallocate),
-            g_inv=_array(G_M_INV), lo=float(e.rotor_range[0]), hi=float(e.rotor_range[1]),
+            g_inv=g_inv.copy(), lo=float(e.rotor_range[0]), hi=float(e.rotor_range[1]),
         )  # fmt: skip
         flags, below_since, first = det.buffers
         state = EffectivenessState(
@@ -220,7 +221,7 @@ class FormationController(NumpyLoops):
         estimator takes as applied, in place; returns the allocation level (N,)."""
         plan, (law, state) = self._plan, self._effectiveness
         v = np.concatenate([plan.u_tau, plan.out.u_z[:, None]], axis=1)
-        commands, level, _ = allocate_with_effectiveness(v, self.estimator.rho, law.lo, law.hi)
+        commands, level, _ = allocate_with_effectiveness(v, self.estimator.rho, law.lo, law.hi, G=self.config.mixer)
         plan.commands[:] = commands
         state.applied[:] = np.clip(commands, law.lo, law.hi)
         return level

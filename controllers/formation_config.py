@@ -12,6 +12,7 @@ from typing import Callable
 
 import numpy as np
 
+from .allocation import G_M
 from .effectiveness import STANDARD_GRAVITY
 from .ftc import CompensatorConfig
 from .policy import PolynomialPolicy
@@ -72,10 +73,12 @@ class FormationConfig:
     position_exploration : for learning flights: ``t -> (N, 3)`` added to ``u_p``
         (the behaviour input of Algorithm 3.2)
     effectiveness : rotor effectiveness estimation, fault detection and fault-aware allocation
-        (None: allocation (4) with ``G_m``)
+        (None: allocation (4) with :attr:`mixer`)
     max_tilt : largest tilt of the thrust axis the position loop may ask for [rad] (None: no limit)
     max_tilt_rate : largest rate of change of the roll and pitch references [rad/s] (None: no limit)
     thrust_range : ``(low, high)`` collective the position loop may ask for (None: no limit)
+    mixer : (4, 4) the airframe's ``G`` of eq. (4), rows roll, pitch, yaw, collective (default the
+        paper's ``G_M``): what the flight computer is configured with, as the paper gives ``G_m``
     """
 
     attitude_period: float
@@ -97,3 +100,4 @@ class FormationConfig:
     max_tilt: float | None = None
     max_tilt_rate: float | None = None
     thrust_range: tuple[float, float] | None = None
+    mixer: np.ndarray = field(default_factory=lambda: G_M)

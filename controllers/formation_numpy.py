@@ -75,11 +75,11 @@ class NumpyLoops:
         u_tau = u_star if self.att_comp is None else self.att_comp.step(t, u_star, c.attitude_period)
         self.u_tau = u_tau
         if c.effectiveness is None:
-            return allocate(u_tau, self.u_z)
+            return allocate(u_tau, self.u_z, c.mixer)
         return self._allocate_with_estimate(t, meas, u_tau)
 
     def _allocate_with_estimate(self, t: float, meas, u_tau: np.ndarray) -> np.ndarray:
-        """Update ρ̂ from the last interval, detect, and invert ``G_m diag(ρ̂)`` within the rotor range."""
+        """Update ρ̂ from the last interval, detect, and invert ``G diag(ρ̂)`` (``G`` the mixer) within the rotor range."""
         e = self.config.effectiveness
         if self._previous is not None:
             v0, euler0, rate0 = self._previous
@@ -96,9 +96,9 @@ class NumpyLoops:
         lo, hi = e.rotor_range
         if e.reallocate:
             v = np.concatenate([u_tau, self.u_z[:, None]], axis=1)
-            commands, self.allocation_level, _ = allocate_with_effectiveness(v, self.estimator.rho, lo, hi)
+            commands, self.allocation_level, _ = allocate_with_effectiveness(v, self.estimator.rho, lo, hi, G=self.config.mixer)
         else:
-            commands = allocate(u_tau, self.u_z)
+            commands = allocate(u_tau, self.u_z, self.config.mixer)
         self._applied = np.clip(commands, lo, hi)
         return commands
 

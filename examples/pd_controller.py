@@ -40,6 +40,7 @@ class PDFormation:
         self.n, self.dt, self.hover = context.n_quads, context.attitude_period, context.hover_command
         self.g = context.airframe.gravity  # the position gains act on accelerations: u_p = hover (a + g e3) / g
         self.rotor_range = context.rotor_range
+        self.mixer = context.airframe.mixer  # eq. (4) for this airframe's layout ("+" or X)
         observer = DistributedObserver(
             context.adjacency, context.pin_gains, context.observer_gain, context.leader_dynamics, context.offsets
         )
@@ -60,4 +61,4 @@ class PDFormation:
         u_tau = self.att_kp * (euler_ref - meas.euler) - self.att_kd * meas.euler_rate
         self.signals = {"zeta": self.zeta, "u_p": u_p, "u_tau": u_tau, "euler_ref": euler_ref}
         self.zeta = self.integrator.step(self.zeta, leader_state)  # only pinned quadrotors use it (eq. (9))
-        return allocate(u_tau, u_z)
+        return allocate(u_tau, u_z, self.mixer)

@@ -27,7 +27,8 @@ from quadsim.sim.effects import (
 
 REPO = Path(__file__).resolve().parent.parent
 F450 = REPO / "models" / "f450" / "f450.xml"
-ROTORS = np.array([[-0.225, 0, 0.03], [0, 0.225, 0.03], [0.225, 0, 0.03], [0, -0.225, 0.03]])  # f450.xml sites
+A = 0.225 / np.sqrt(2)  # the X frame: arm 0.225 m at ±45° from the nose
+ROTORS = np.array([[A, -A, 0.03], [-A, A, 0.03], [A, A, 0.03], [-A, -A, 0.03]])  # f450.xml sites (PX4 quad X order)
 
 
 # --- motor lag ----------------------------------------------------------------------------------
@@ -119,8 +120,8 @@ def test_rotor_drag_scale_and_rotation():
     np.testing.assert_allclose(scale, [[1, 1, 1, 1], [1, 1, 2, 1]], rtol=1e-15)
     f, t = rotor_drag(R, v, ROTORS, k_d, scale=scale)
     np.testing.assert_allclose(f[:, 0], [-4 * k_d, -5 * k_d], rtol=1e-15)
-    # the extra drag of rotor 3 (on +x, 3 cm up) pitches: (0.225, 0, 0.03) × (−k_d, 0, 0) = (0, −0.03 k_d, 0)
-    np.testing.assert_allclose(t[1] - t[0], [0, -0.03 * k_d, 0], atol=1e-15)
+    # the extra drag of rotor 3 (front left, 3 cm up) pitches and yaws: (A, A, 0.03) × (−k_d, 0, 0) = (0, −0.03 k_d, A k_d)
+    np.testing.assert_allclose(t[1] - t[0], [0, -0.03 * k_d, A * k_d], atol=1e-15)
     # a pure yaw rate r, no wind: each rotor moves at r l tangentially; the drags cancel as forces
     # and damp the yaw: τ_z = −4 k_d l² r
     r = 2.0

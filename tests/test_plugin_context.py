@@ -24,7 +24,15 @@ def test_the_airframe_parameters_are_mujocos(airframe, units):
     a = context_of(spec).airframe
     model = mujoco.MjModel.from_xml_path(str(spec.airframe_path))
     body = model.body("quad").id
-    assert a.mass == model.body_subtreemass[body] and np.array_equal(a.inertia, model.body_inertia[body])
+    assert a.mass == model.body_subtreemass[body]
+    # the inertia about the body axes: the rotational block of MuJoCo's mass matrix at rest (the free
+    # joint at the centre of mass), products included; MuJoCo's principal form round-trips to ~1e-16 kg m²
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    M = np.zeros((model.nv, model.nv))
+    mujoco.mj_fullM(model, data, M)
+    np.testing.assert_allclose(a.inertia_tensor, M[3:6, 3:6], rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(a.inertia, np.diag(a.inertia_tensor))
     assert a.gravity == -model.opt.gravity[2] and a.command_units == units
     ids = [model.actuator(f"thrust{k + 1}").id for k in range(4)]
     gain, gear = model.actuator_gainprm[ids, 0], model.actuator_gear[ids]
@@ -40,7 +48,7 @@ def test_the_airframe_parameters_are_mujocos(airframe, units):
     assert (
         a.rotor_range == tuple(model.actuator_ctrlrange[ids[0]])
         and a.thrust_coeff == gain[0]
-        and a.drag_torque_coeff == gear[0, 5] * gain[0]
+        and a.drag_torque_coeff == abs(gear[0, 5]) * gain[0]
     )
     assert context_of(spec).hover_command == pytest.approx(4 * a.hover_command_per_rotor, rel=1e-15)
     assert context_of(spec).observer_initial_state == "zero"

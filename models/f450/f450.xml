@@ -2,14 +2,16 @@
      the identified parameter set of Quan Quan, "Introduction to Multicopter Design and Control",
      Springer 2017, the one RflySim ships for its F450.  README.md here gives the source of every
      number.  Body frame: x forward, y left, z up.
-     Rotor layout: the "+" layout of docs/decisions.md E1 that Airframe.from_mjcf requires
-     (rotor 1 on -x, 2 on +y, 3 on +x, 4 on -y).  Physically this is the same X frame rotated
-     45 degrees in yaw: body x points along an arm instead of between two.
+     Rotor layout: the X frame as it flies, the nose (+x) between the two front arms, arms at
+     +-45 degrees, numbered and spun as PX4's quad X (src/lib/mixer/MultirotorMixer/geometries/quad_x.toml):
+     rotor 1 front right and 2 rear left counter-clockwise seen from above, 3 front left and
+     4 rear right clockwise.  Airframe.from_mjcf builds the mixer from these sites and gears
+     (quadsim/sim/mixer.py).
      ctrl = c_T w^2, the squared rotor speed in units of 1/c_T, which is the rotor's thrust in
      newtons (c_T = 1.105e-5 N/(rad/s)^2): the actuator gain is then 1, and the controllers'
      input units are newtons, the same order as the paper airframe's.  The gear's yaw entry
-     c_M/c_T = 0.0161 m gives the rotor drag torque [N m per N of thrust]: +z for rotors 1 and 3
-     (clockwise seen from above), -z for 2 and 4. -->
+     c_M/c_T = 0.0161 m gives the rotor drag torque [N m per N of thrust]: -z for rotors 1 and 2
+     (counter-clockwise), +z for 3 and 4 (clockwise). -->
 <mujoco model="f450">
   <compiler angle="radian"/>
   <default>
@@ -39,39 +41,43 @@
   <worldbody>
     <body name="quad" pos="0 0 0" childclass="f450">
       <freejoint name="root"/>
-      <!-- m = 1.4 kg; J = diag(0.0215, 0.0215, 0.0366) kg m^2: the identified
-           J_xx = 0.0211, J_yy = 0.0219 averaged (README: the 45 degree rotation of the "+" layout).
+      <!-- m = 1.4 kg; J = [Q17]'s diag(0.0211, 0.0219, 0.0366) kg m^2 in these (X frame) axes, with the
+           products of inertia of the battery's estimated offset (README): J_xy = -3.3e-6, J_xz = 8.2e-5,
+           J_yz = 1.6e-5 kg m^2.  MuJoCo keeps the principal moments and axes (body_inertia, body_iquat).
            Geoms carry no mass. -->
-      <inertial pos="0 0 0" mass="1.4" diaginertia="0.0215 0.0215 0.0366"/>
+      <inertial pos="0 0 0" mass="1.4" fullinertia="0.0211 0.0219 0.0366 -3.3e-6 8.2e-5 1.6e-5"/>
       <geom name="hull" class="visual" type="box" size="0.07 0.07 0.012" material="frame"/>
       <geom name="battery" class="visual" type="box" size="0.07 0.022 0.018" pos="0 0 -0.032" material="battery"/>
-      <!-- arms out to the motors at 0.225 m (450 mm motor-to-motor diagonal); the +x arm is red -->
-      <geom name="arm1" class="visual" type="box" size="0.0785 0.014 0.008" pos="-0.1465 0 0" material="arm"/>
-      <geom name="arm2" class="visual" type="box" size="0.014 0.0785 0.008" pos="0 0.1465 0" material="arm"/>
-      <geom name="arm3" class="visual" type="box" size="0.0785 0.014 0.008" pos="0.1465 0 0" material="arm_front"/>
-      <geom name="arm4" class="visual" type="box" size="0.014 0.0785 0.008" pos="0 -0.1465 0" material="arm"/>
-      <geom name="motor1" class="visual" type="cylinder" size="0.014 0.013" pos="-0.225 0 0.018" material="motor"/>
-      <geom name="motor2" class="visual" type="cylinder" size="0.014 0.013" pos="0 0.225 0.018" material="motor"/>
-      <geom name="motor3" class="visual" type="cylinder" size="0.014 0.013" pos="0.225 0 0.018" material="motor"/>
-      <geom name="motor4" class="visual" type="cylinder" size="0.014 0.013" pos="0 -0.225 0.018" material="motor"/>
+      <!-- arms out to the motors at 0.225 m from the centre (450 mm motor-to-motor diagonal), at +-45 degrees
+           from the nose: rotor k at (+-0.225/sqrt 2, +-0.225/sqrt 2) = (+-0.1590990257669732, ...); the two front arms are red -->
+      <geom name="arm1" class="visual" type="box" size="0.0785 0.014 0.008" pos="0.1035911434438292 -0.1035911434438292 0" euler="0 0 -0.7853981633974483" material="arm_front"/>
+      <geom name="arm2" class="visual" type="box" size="0.0785 0.014 0.008" pos="-0.1035911434438292 0.1035911434438292 0" euler="0 0 -0.7853981633974483" material="arm"/>
+      <geom name="arm3" class="visual" type="box" size="0.0785 0.014 0.008" pos="0.1035911434438292 0.1035911434438292 0" euler="0 0 0.7853981633974483" material="arm_front"/>
+      <geom name="arm4" class="visual" type="box" size="0.0785 0.014 0.008" pos="-0.1035911434438292 -0.1035911434438292 0" euler="0 0 0.7853981633974483" material="arm"/>
+      <geom name="motor1" class="visual" type="cylinder" size="0.014 0.013" pos="0.1590990257669732 -0.1590990257669732 0.018" material="motor"/>
+      <geom name="motor2" class="visual" type="cylinder" size="0.014 0.013" pos="-0.1590990257669732 0.1590990257669732 0.018" material="motor"/>
+      <geom name="motor3" class="visual" type="cylinder" size="0.014 0.013" pos="0.1590990257669732 0.1590990257669732 0.018" material="motor"/>
+      <geom name="motor4" class="visual" type="cylinder" size="0.014 0.013" pos="-0.1590990257669732 -0.1590990257669732 0.018" material="motor"/>
       <geom name="bumper" class="collision" type="box" size="0.35 0.35 0.045"/>
       <!-- 10 inch propellers: disc radius 0.127 m, 0.03 m above the centre of mass -->
-      <geom name="rotor1_disc" class="visual" type="cylinder" size="0.127 0.002" pos="-0.225 0 0.03" material="rotor"/>
-      <geom name="rotor2_disc" class="visual" type="cylinder" size="0.127 0.002" pos="0 0.225 0.03" material="rotor"/>
-      <geom name="rotor3_disc" class="visual" type="cylinder" size="0.127 0.002" pos="0.225 0 0.03" material="rotor"/>
-      <geom name="rotor4_disc" class="visual" type="cylinder" size="0.127 0.002" pos="0 -0.225 0.03" material="rotor"/>
-      <site name="rotor1" pos="-0.225 0 0.03" size="0.01"/>
-      <site name="rotor2" pos="0 0.225 0.03" size="0.01"/>
-      <site name="rotor3" pos="0.225 0 0.03" size="0.01"/>
-      <site name="rotor4" pos="0 -0.225 0.03" size="0.01"/>
+      <geom name="rotor1_disc" class="visual" type="cylinder" size="0.127 0.002" pos="0.1590990257669732 -0.1590990257669732 0.03" material="rotor"/>
+      <geom name="rotor2_disc" class="visual" type="cylinder" size="0.127 0.002" pos="-0.1590990257669732 0.1590990257669732 0.03" material="rotor"/>
+      <geom name="rotor3_disc" class="visual" type="cylinder" size="0.127 0.002" pos="0.1590990257669732 0.1590990257669732 0.03" material="rotor"/>
+      <geom name="rotor4_disc" class="visual" type="cylinder" size="0.127 0.002" pos="-0.1590990257669732 -0.1590990257669732 0.03" material="rotor"/>
+      <!-- PX4 quad X: 1 front right, 2 rear left, 3 front left, 4 rear right -->
+      <site name="rotor1" pos="0.1590990257669732 -0.1590990257669732 0.03" size="0.01"/>
+      <site name="rotor2" pos="-0.1590990257669732 0.1590990257669732 0.03" size="0.01"/>
+      <site name="rotor3" pos="0.1590990257669732 0.1590990257669732 0.03" size="0.01"/>
+      <site name="rotor4" pos="-0.1590990257669732 -0.1590990257669732 0.03" size="0.01"/>
       <site name="imu" pos="0 0 0" size="0.005"/>
     </body>
   </worldbody>
   <actuator>
-    <!-- yaw entry c = c_M / c_T = 1.779e-7 / 1.105e-5 = 0.016099547511312 m -->
-    <general name="thrust1" class="rotor" site="rotor1" gear="0 0 1 0 0 0.016099547511312"/>
+    <!-- yaw entry c = c_M / c_T = 1.779e-7 / 1.105e-5 = 0.016099547511312 m: the drag torque on the body,
+         -z for the counter-clockwise rotors 1 and 2, +z for the clockwise 3 and 4 -->
+    <general name="thrust1" class="rotor" site="rotor1" gear="0 0 1 0 0 -0.016099547511312"/>
     <general name="thrust2" class="rotor" site="rotor2" gear="0 0 1 0 0 -0.016099547511312"/>
     <general name="thrust3" class="rotor" site="rotor3" gear="0 0 1 0 0 0.016099547511312"/>
-    <general name="thrust4" class="rotor" site="rotor4" gear="0 0 1 0 0 -0.016099547511312"/>
+    <general name="thrust4" class="rotor" site="rotor4" gear="0 0 1 0 0 0.016099547511312"/>
   </actuator>
 </mujoco>

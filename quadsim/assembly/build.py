@@ -134,6 +134,7 @@ def build_controller(spec: RunSpec, policies: PolicySet) -> FormationController:
         max_tilt=None if c.limits.max_tilt_deg is None else float(np.deg2rad(c.limits.max_tilt_deg)),
         max_tilt_rate=None if c.limits.max_tilt_rate_deg is None else float(np.deg2rad(c.limits.max_tilt_rate_deg)),
         thrust_range=thrust_range(spec),
+        mixer=spec.mixer,
     )
     return FormationController(config, build_observer(spec))
 

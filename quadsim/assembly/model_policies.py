@@ -10,7 +10,6 @@ import numpy as np
 
 from quadsim.assembly.policy_set import InputMap, PolicySet
 from quadsim.assembly.spec import RunSpec
-from quadsim.controllers.allocation import G_M
 from quadsim.controllers.lqr import tracking_gain
 from quadsim.controllers.policy import PolynomialPolicy
 from quadsim.sim.airframe import Airframe
@@ -18,15 +17,16 @@ from quadsim.sim.blas_threads import one_blas_thread
 
 
 def model_input_map(airframe: Airframe, n: int) -> InputMap:
-    """``B = diag(b_p, b_τ) [G_m row 4; rows 1–3]`` of the known model (eq. (4), (6)), for the model-based baseline.
+    """``B = diag(b_p, b_τ) [G row 4; rows 1–3]`` of the known model (eq. (4), (6)), for the model-based baseline.
 
-    The outputs are ordered ``[f, ω̇_x, ω̇_y, ω̇_z]``, so the collective row of ``G_m`` comes first.
+    ``G`` is the airframe's mixer (:attr:`Airframe.mixer`, the paper's ``G_m`` for its layout).  The
+    outputs are ordered ``[f, ω̇_x, ω̇_y, ω̇_z]``, so the collective row of ``G`` comes first.
 
     The residual level is a nominal 1 % of hover's specific force and of a unit torque
     command's angular acceleration (the model has no noise to measure).
     """
     scale = np.concatenate([[airframe.b_p], np.asarray(airframe.b_tau, dtype=float)])
-    B = scale[:, None] * G_M[[3, 0, 1, 2]]
+    B = scale[:, None] * airframe.mixer[[3, 0, 1, 2]]
     std = 0.01 * np.concatenate([[airframe.gravity], np.asarray(airframe.b_tau, dtype=float)])
     return InputMap(np.broadcast_to(B, (n, 4, 4)).copy(), np.zeros((n, 4)), np.broadcast_to(std, (n, 4)).copy(), np.full(n, np.nan))
 

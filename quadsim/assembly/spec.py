@@ -46,6 +46,8 @@ class RunSpec:
     duration : simulated time [s]
     airframe_path : the airframe's MJCF file
     airframe : its parameters (:class:`~quadsim.sim.airframe.Airframe`)
+    mixer : (4, 4) the airframe's mixer ``G`` of eq. (4) (:attr:`Airframe.mixer`), which the flight
+        computer is configured with: the controller's allocation and the learning flights use it
     rotor_range : ``(low, high)`` a rotor command ω² can mean (:attr:`Airframe.command_range`)
     clip_range : ``(low, high)`` the plant clips rotor commands to (:attr:`Airframe.clip_range`)
     timestep, integrator, contacts, paper_attitude_model : ``physics``
@@ -70,6 +72,7 @@ class RunSpec:
     duration: float
     airframe_path: Path
     airframe: Airframe
+    mixer: np.ndarray
     rotor_range: tuple[float, float]
     clip_range: tuple[float, float]
     timestep: float
@@ -137,6 +140,7 @@ def run_spec(scenario: Scenario) -> RunSpec:
         duration=float(scenario.duration),
         airframe_path=scenario.airframe_path,
         airframe=airframe,
+        mixer=_frozen(airframe.mixer),
         rotor_range=airframe.command_range,
         clip_range=airframe.clip_range,
         timestep=ph.timestep,
@@ -180,7 +184,7 @@ def fault_feasibility(scenario: Scenario) -> list[dict[str, Any]]:
     """:func:`quadsim.sim.feasibility.feasibility` of the scenario's faults on its airframe."""
     airframe = scenario.read_airframe()
     faults = [(f.quad, f.rotor, f.effectiveness, f.time) for f in scenario.faults]
-    return feasibility(faults, airframe.command_range, airframe.hover_command)
+    return feasibility(faults, airframe.command_range, airframe.hover_command, airframe.mixer)
 
 
 @dataclass

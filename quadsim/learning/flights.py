@@ -179,14 +179,14 @@ def _fly_recording(plant: Plant, n_control: int, steps_per_control: int, record_
     return samples
 
 
-def applied_inputs(commands: np.ndarray, bounds: tuple[float, float]) -> np.ndarray:
-    """``[u_φ, u_θ, u_ψ, u_z]`` (N, 4) the rotors really received: eq. (4) on the clipped commands.
+def applied_inputs(commands: np.ndarray, bounds: tuple[float, float], G: np.ndarray) -> np.ndarray:
+    """``[u_φ, u_θ, u_ψ, u_z]`` (N, 4) the rotors really received: eq. (4) with the mixer ``G`` on the clipped commands.
 
     A flight computer knows its commands and its actuators' limits; using the
     commanded rather than the applied input would corrupt the data whenever a
     rotor saturates.
     """
-    return virtual_inputs(np.clip(commands, *bounds))
+    return virtual_inputs(np.clip(commands, *bounds), G)
 
 
 def _split_intervals(samples: np.ndarray, K: int, S: int) -> np.ndarray:
@@ -241,8 +241,8 @@ def attitude_flight(
         u_z = (state["u_int"] + kpz * ez - kdz * meas.v[:, 2]) / tilt
         if k >= warm:
             state["trim"].append(state["u_int"])
-        commands = allocate(u_tau, u_z)
-        state["applied"] = applied_inputs(commands, bounds)
+        commands = allocate(u_tau, u_z, spec.mixer)
+        state["applied"] = applied_inputs(commands, bounds, spec.mixer)
         if k >= warm:
             recorder.add(meas, np.clip(commands, *bounds))
         return commands
@@ -282,6 +282,7 @@ def position_flight(
         yaw_reference=scenario.controller.yaw_reference,
         reference_override=lambda t: ref.at(t - t_warm) if t >= t_warm - 1e-12 else hold_start,
         position_exploration=lambda t: explore(t - t_warm) if t >= t_warm - 1e-12 else np.zeros((n, 3)),
+        mixer=spec.mixer,
     )
     observer = DistributedObserver(np.zeros((n, n)), np.ones(n), 1.0, np.zeros((6, 6)), np.zeros((n, 3)))
     controller = FormationController(config, observer)
@@ -292,7 +293,7 @@ def position_flight(
 
     def control(k, meas):
         commands = controller.step(k * t_att, meas, leader)
-        u_z["applied"] = applied_inputs(commands, bounds)[:, 3]
+        u_z["applied"] = applied_inputs(commands, bounds, spec.mixer)[:, 3]
         if k >= warm:
             recorder.add(meas, np.clip(commands, *bounds))
         return commands

@@ -98,7 +98,7 @@ def run_metrics(spec: RunSpec, result: RunResult) -> dict[str, Any]:
         "rotor_command_clipped_span_s": clipped_span(log, spec.clip_range),
         "max_rotor_command": _finite_extreme(log["rotor_cmd"], np.max),
         "min_rotor_command": _finite_extreme(log["rotor_cmd"], np.min),
-        "fault_feasibility": feasibility(list(spec.faults), spec.rotor_range, spec.airframe.hover_command),
+        "fault_feasibility": feasibility(list(spec.faults), spec.rotor_range, spec.airframe.hover_command, spec.mixer),
         "fault_detection": detection_metrics(log, spec.faults),
         "wall_time_s": float(result.wall_time),
         "real_time_factor": float(t_end / result.wall_time) if result.wall_time > 0 else None,

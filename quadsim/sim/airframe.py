@@ -14,6 +14,7 @@ import numpy as np
 
 from quadsim.controllers.allocation import G_M  # noqa: F401  (eq. (4), re-exported for the plants)
 from quadsim.sim import names
+from quadsim.sim.mixer import rotor_layout
 
 
 @dataclass(frozen=True)
@@ -25,12 +26,16 @@ class Airframe:
     name : model name
     path : MJCF file it was read from
     mass : m [kg]
-    inertia : principal moments (I_xx, I_yy, I_zz) [kg m²], the paper's J_Θ diagonal
+    inertia : the moments (I_xx, I_yy, I_zz) about the body axes [kg m²], the paper's J_Θ diagonal
+        (the diagonal of :attr:`inertia_tensor`; the paper's model leaves the products out)
     thrust_coeff : k_w [N per unit ω²]
-    arm : k_t, distance from the centre to each rotor [m]
+    arm : k_t, distance from the centre of mass to the rotor axes [m] (:mod:`quadsim.sim.mixer`)
     yaw_coeff : l_τ [N m per unit ω²] (drag torque)
     gravity : g [m/s²]
     rotor_limit : largest ω² a rotor accepts, or None for no saturation
+    mixer_rows : the rows of the mixer ``G`` of eq. (4) (:attr:`mixer`)
+    rotor_positions : the four rotor sites about the centre of mass, body axes [m]
+    inertia_rows : the rows of :attr:`inertia_tensor`
     rotor_min : smallest ω² a rotor accepts (the lower end of ``ctrlrange``), or None
     rotor_z : height of the rotors' sites above the body's origin [m]
     """
@@ -44,8 +49,22 @@ class Airframe:
     yaw_coeff: float
     gravity: float
     rotor_limit: float | None
+    mixer_rows: tuple[tuple[float, ...], ...]
+    rotor_positions: tuple[tuple[float, ...], ...]
+    inertia_rows: tuple[tuple[float, ...], ...]
     rotor_min: float | None = None
     rotor_z: float = 0.0
+
+    @property
+    def mixer(self) -> np.ndarray:
+        """The mixer ``G`` (4, 4) of eq. (4), rows roll, pitch, yaw, collective: the paper's ``G_M`` for the
+        "+" layout of docs/decisions.md E1, the X frame's for models/f450 (:mod:`quadsim.sim.mixer`)."""
+        return np.array(self.mixer_rows, dtype=float)
+
+    @property
+    def inertia_tensor(self) -> np.ndarray:
+        """The inertia tensor about the centre of mass in the body axes (3, 3) [kg m²], products included."""
+        return np.array(self.inertia_rows, dtype=float)
 
     @property
     def rotor_range(self) -> tuple[float, float] | None:
@@ -77,7 +96,8 @@ class Airframe:
 
     @property
     def b_tau(self) -> np.ndarray:
-        """Attitude input gains b_τ = J⁻¹ diag(k_t k_w, k_t k_w, l_τ) of eq. (6), shape (3,)."""
+        """Attitude input gains b_τ = J⁻¹ diag(k_t k_w, k_t k_w, l_τ) of eq. (6), shape (3,): the gains on the
+        virtual inputs ``u_τ = G ω̄²`` of :attr:`mixer`, whatever the layout."""
         I = np.asarray(self.inertia)
         return np.array([self.arm * self.thrust_coeff, self.arm * self.thrust_coeff, self.yaw_coeff]) / I
 
@@ -90,40 +110,45 @@ class Airframe:
     def from_mjcf(cls, path: str | Path) -> "Airframe":
         """Read an airframe file (the quadrotor alone, body ``quad``, actuators ``thrust1..4``).
 
+        Any four-rotor layout whose thrusts are along body z: the mixer comes from the rotor sites
+        and the gears (:func:`quadsim.sim.mixer.rotor_layout`).
+
         Raises
         ------
         ValueError
-            If the rotor layout is not the one of docs/decisions.md E1 or the rotors differ.
+            If the rotors differ in thrust or drag torque, do not push along body z, or cannot give
+            the four inputs independently.
         """
         path = Path(path)
         model = mujoco.MjModel.from_xml_path(str(path))
         body = model.body(names.AIRFRAME_BODY)
         mass = float(model.body_subtreemass[body.id])
-        inertia = tuple(float(x) for x in model.body_inertia[body.id])
         ids = [model.actuator(names.thrust_actuator(k)).id for k in range(4)]
-        gains = model.actuator_gainprm[ids, 0]
-        gears = model.actuator_gear[ids]
-        if not np.allclose(gains, gains[0]):
-            raise ValueError(f"{path}: rotors with different thrust gains {gains}")
+        layout = rotor_layout(model, ids, str(path))
+        # MuJoCo keeps the principal moments and axes (it diagonalises a full inertia): back to the body axes
+        axes = np.zeros(9)
+        mujoco.mju_quat2Mat(axes, model.body_iquat[body.id])
+        axes = axes.reshape(3, 3)
+        tensor = axes @ np.diag(model.body_inertia[body.id]) @ axes.T
         sites = np.array([model.site_pos[model.site(names.rotor_site(k)).id] for k in range(4)])
-        expected_dirs = np.array([[-1, 0], [0, 1], [1, 0], [0, -1]], dtype=float)
-        arms = np.linalg.norm(sites[:, :2], axis=1)
-        if not np.allclose(sites[:, :2] / arms[:, None], expected_dirs, atol=1e-9) or not np.allclose(arms, arms[0]):
-            raise ValueError(f"{path}: rotor sites are not in the layout of docs/decisions.md E1: {sites[:, :2]}")
-        yaw = gears[:, 5] * gains
-        if not (np.allclose(yaw, yaw[0] * np.array([1, -1, 1, -1])) and yaw[0] > 0):
-            raise ValueError(f"{path}: yaw gears must be +c, -c, +c, -c with c > 0, got {gears[:, 5]}")
         limited = bool(model.actuator_ctrllimited[ids[0]])
         return cls(
             name=model.names[: model.names.index(b"\0")].decode() if model.nnames else path.stem,
             path=path,
             mass=mass,
-            inertia=inertia,
-            thrust_coeff=float(gains[0]),
-            arm=float(arms[0]),
-            yaw_coeff=float(yaw[0]),
+            inertia=tuple(float(x) for x in np.diag(tensor)),
+            thrust_coeff=layout.thrust_coeff,
+            arm=layout.arm,
+            yaw_coeff=layout.yaw_coeff,
             gravity=float(-model.opt.gravity[2]),
             rotor_limit=float(model.actuator_ctrlrange[ids[0], 1]) if limited else None,
+            mixer_rows=_rows(layout.mixer),
+            rotor_positions=_rows(layout.positions),
+            inertia_rows=_rows(tensor),
             rotor_min=float(model.actuator_ctrlrange[ids[0], 0]) if limited else None,
             rotor_z=float(sites[0, 2]),
         )
+
+
+def _rows(a: np.ndarray) -> tuple[tuple[float, ...], ...]:
+    return tuple(tuple(float(x) for x in row) for row in np.asarray(a, dtype=float))

@@ -2,7 +2,7 @@
 
 For each fault, the team member's effectiveness once that fault is in force (every earlier
 fault on the same quadrotor included) is checked against the rotors' command range: hover
-needs ``G_m diag(ρ) ω² = (0, 0, 0, u_h)`` with every ``ω²`` inside the range, and full
+needs ``G diag(ρ) ω² = (0, 0, 0, u_h)`` (``G`` the airframe's mixer) with every ``ω²`` inside the range, and full
 attitude control needs a margin of torque around it in every direction.  The attainable set
 of the allocation is convex, so the check and its margin are closed-form
 (:func:`quadsim.controllers.fault_allocation.hover_margin`).  This uses the airframe's true
@@ -20,12 +20,12 @@ from quadsim.sim.airframe import Airframe
 
 
 def feasibility(
-    faults: list[tuple[int, int, float, float]], rotor_range: tuple[float, float], hover_command: float
+    faults: list[tuple[int, int, float, float]], rotor_range: tuple[float, float], hover_command: float, mixer: np.ndarray
 ) -> list[dict[str, Any]]:
     """One entry per fault ``(quad, rotor, effectiveness, time)`` (1-based, in the given order): the
-    quadrotor's effectiveness then, attainable, margin.
+    quadrotor's effectiveness then, attainable, margin, on the airframe's ``mixer`` (4, 4).
 
-    ``margin`` is the largest torque input r (G_m units) such that every roll, pitch and yaw
+    ``margin`` is the largest torque input r (units of the mixer's virtual inputs) such that every roll, pitch and yaw
     demand with ``|u| ≤ r`` is attainable at hover; ``healthy_margin`` the same with no
     fault; ``margin_fraction`` their ratio.  A negative margin means hover is not attainable.
     """
@@ -36,7 +36,7 @@ def feasibility(
         for g_quad, g_rotor, g_effectiveness, g_time in sorted(faults, key=lambda g: g[3]):
             if g_quad == quad and g_time <= time:
                 rho[g_rotor - 1] = g_effectiveness
-        m = hover_margin(rho, lo, hi, hover_command)
+        m = hover_margin(rho, lo, hi, hover_command, G=mixer)
         entries.append(
             {
                 "quad": quad,
@@ -60,11 +60,12 @@ def lowest_attainable_effectiveness(airframe: Airframe, rotor: int, tol: float =
     Bisection on the closed-form margin, which is monotone in one rotor's effectiveness.
     """
     lo, hi = airframe.command_range
+    mixer = airframe.mixer
 
     def margin(level: float) -> float:
         rho = np.ones(4)
         rho[rotor - 1] = level
-        return float(hover_margin(rho, lo, hi, airframe.hover_command).margin)
+        return float(hover_margin(rho, lo, hi, airframe.hover_command, G=mixer).margin)
 
     if margin(1.0) <= 0:
         return 1.0

@@ -29,7 +29,6 @@ from typing import Any
 
 import numpy as np
 
-from quadsim.controllers.allocation import G_M
 from quadsim.errors import ScenarioError
 from quadsim.sim.airframe import Airframe
 
@@ -51,24 +50,28 @@ def _frozen(values) -> np.ndarray:
 class AirframeParameters:
     """The nominal parameters a flight computer is configured with (PX4's airframe file), read from the MJCF.
 
-    Built-in controllers are model-free and never read these; a plug-in may.  The rotor layout is
-    the one of docs/decisions.md E1: rotor 1 on −x, 2 on +y, 3 on +x, 4 on −y (body frame: x
-    forward, y left, z up).
+    Built-in controllers are model-free and never read these, except the mixer, which a flight
+    computer is configured with (eq. (4)); a plug-in may read them all.  The rotor layout is the
+    airframe's own (body frame: x forward, y left, z up): the paper's "+" layout of
+    docs/decisions.md E1 (rotor 1 on −x, 2 on +y, 3 on +x, 4 on −y), or the F450's X (PX4's quad X,
+    models/f450/README.md).
 
     Attributes
     ----------
     name : the airframe's model name
     mass : m [kg]
-    inertia : (3,) principal moments (I_xx, I_yy, I_zz) about the body axes [kg m²]
+    inertia : (3,) moments (I_xx, I_yy, I_zz) about the body axes [kg m²]
+    inertia_tensor : (3, 3) the inertia tensor about the centre of mass, body axes, products included [kg m²]
     gravity : g [m/s²]
-    arm : distance from the centre to each rotor [m]
-    rotor_positions : (4, 3) rotor centres in the body frame [m]
+    arm : distance from the centre of mass to the rotor axes [m] (:mod:`quadsim.sim.mixer`)
+    rotor_positions : (4, 3) rotor centres about the centre of mass, body frame [m]
     spin_directions : (4,) each rotor's spin about the body z axis, +1 counter-clockwise seen from
         above, −1 clockwise (its drag torque on the body is the opposite way)
-    mixer : (4, 4) the layout's allocation matrix G_M of eq. (4), dimensionless: rows
-        ``[u_φ, u_θ, u_ψ, u_z]`` = G_M · commands
+    mixer : (4, 4) the layout's allocation matrix G of eq. (4), dimensionless: rows
+        ``[u_φ, u_θ, u_ψ, u_z]`` = G · commands (the paper's G_M for the "+" layout; its
+        normalisation in :mod:`quadsim.sim.mixer`)
     allocation : (4, 4) commands → ``[τ_x, τ_y, τ_z] [N m], thrust [N]`` in the body frame:
-        ``diag(k l, k l, l_τ, k) · G_M`` with ``k`` = :attr:`thrust_coeff`, ``l`` = :attr:`arm`,
+        ``diag(k l, k l, l_τ, k) · G`` with ``k`` = :attr:`thrust_coeff`, ``l`` = :attr:`arm`,
         ``l_τ`` = :attr:`drag_torque_coeff`
     thrust_coeff : a rotor's thrust per command unit [N / command unit]
     drag_torque_coeff : a rotor's drag torque on the body per command unit [N m / command unit]
@@ -83,6 +86,7 @@ class AirframeParameters:
     name: str
     mass: float
     inertia: np.ndarray
+    inertia_tensor: np.ndarray
     gravity: float
     arm: float
     rotor_positions: np.ndarray
@@ -98,19 +102,18 @@ class AirframeParameters:
 
 def airframe_parameters(airframe: Airframe) -> AirframeParameters:
     """The :class:`AirframeParameters` of an airframe read from its MJCF."""
-    k, arm = airframe.thrust_coeff, airframe.arm
-    directions = np.array([[-1.0, 0.0], [0.0, 1.0], [1.0, 0.0], [0.0, -1.0]])  # E1
-    positions = np.column_stack([arm * directions, np.full(4, airframe.rotor_z)])
+    k, arm, G = airframe.thrust_coeff, airframe.arm, airframe.mixer
     return AirframeParameters(
         name=airframe.name,
         mass=float(airframe.mass),
         inertia=_frozen(airframe.inertia),
+        inertia_tensor=_frozen(airframe.inertia_tensor),
         gravity=float(airframe.gravity),
         arm=float(arm),
-        rotor_positions=_frozen(positions),
-        spin_directions=_frozen([-1.0, 1.0, -1.0, 1.0]),  # the yaw gears +c, −c, +c, −c: drag torques +z, −z, +z, −z
-        mixer=_frozen(G_M),
-        allocation=_frozen(np.diag([k * arm, k * arm, airframe.yaw_coeff, k]) @ G_M),
+        rotor_positions=_frozen(airframe.rotor_positions),
+        spin_directions=_frozen(-np.sign(G[2])),  # a rotor's drag torque on the body is against its spin
+        mixer=_frozen(G),
+        allocation=_frozen(np.diag([k * arm, k * arm, airframe.yaw_coeff, k]) @ G),
         thrust_coeff=float(k),
         drag_torque_coeff=float(airframe.yaw_coeff),
         command_units=COMMAND_UNITS.get(airframe.name, "ctrl"),

@@ -4,9 +4,13 @@ State per quadrotor: ``x = [p, ṗ, Θ, dΘ]`` (12 numbers), the team's kept as 
 ``(N, 12)`` array.  Inputs are the rotor commands ``ω̄²`` ``(N, 4)``; a fault scales
 rotor ``k`` by its effectiveness ``ρ_k``, so the delivered inputs are
 
-    u_z = Σ_k ρ_k ω_k²,   u_τ = [I3 0] G_m K_ρ ω̄²,
+    u_z = Σ_k ρ_k ω_k²,   u_τ = [I3 0] G K_ρ ω̄²,
 
-which is eqs (7)-(8) with the uncertainties ``u_Δ`` substituted.  The dynamics are
+which is eqs (7)-(8) with the uncertainties ``u_Δ`` substituted.  ``G`` is the airframe's mixer
+(:attr:`Airframe.mixer`): the paper's ``G_m`` for its "+" layout; for another layout (the F450's X)
+the same equations hold on its virtual inputs, since (1)–(8) see the rotors only through (4)
+(:mod:`quadsim.sim.mixer`).  The model keeps ``J_Θ`` diagonal: an airframe's products of inertia
+(the F450's) are left out here and flown by MuJoCo.  The dynamics are
 
     p̈ = b_p R(Θ) e3 u_z − g e3                           (6) with (5); (7), erratum E2
     Θ̈ = −J_Θ⁻¹ C(Θ, dΘ) dΘ + b_τ ⊙ u_τ                   (6), constant J_Θ (E15)
@@ -22,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from quadsim.sim.airframe import G_M, Airframe
+from quadsim.sim.airframe import Airframe
 from quadsim.sim.faults import FaultSchedule
 from quadsim.sim.plants import paper_kernels
 from quadsim.sim.plants.base import PITCH_LIMIT, SANE_BOUNDS, Divergence, Plant, TeamState, first_bad_quad
@@ -61,6 +65,7 @@ class PaperPlant(Plant):
     ):
         if attitude_model not in ATTITUDE_MODELS:
             raise ValueError(f"attitude_model must be one of {ATTITUDE_MODELS}, got {attitude_model!r}")
+        self._mixer = airframe.mixer
         super().__init__(n_quads, timestep, faults)
         self.airframe = airframe
         self.attitude_model = attitude_model
@@ -84,8 +89,8 @@ class PaperPlant(Plant):
         self._x = np.ascontiguousarray(np.concatenate([state.p, state.v, state.euler, state.euler_rate], axis=1), dtype=float)
 
     def _set_effectiveness(self, eff: np.ndarray) -> None:
-        """Store ``K_ρ`` (eq. (8)) as the effective allocation ``G_m K_ρ``, ``(N, 4, 4)``."""
-        self._allocation = G_M * np.asarray(eff, dtype=float)[:, None, :]
+        """Store ``K_ρ`` (eq. (8)) as the effective allocation ``G K_ρ``, ``(N, 4, 4)``, ``G`` the airframe's mixer."""
+        self._allocation = self._mixer * np.asarray(eff, dtype=float)[:, None, :]
 
     def _advance(self, commands: np.ndarray, n_steps: int) -> None:
         """Integrate ``n_steps`` RK4 steps with the rotor commands held."""
