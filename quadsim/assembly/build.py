@@ -136,6 +136,7 @@ def build_controller(spec: RunSpec, policies: PolicySet) -> FormationController:
         thrust_range=thrust_range(spec),
         actuator_time_constant=policies.actuator_time_constant,
         reference_feedforward=c.reference_feedforward,
+        mixer=spec.mixer,
     )
     return FormationController(config, build_observer(spec))
 

@@ -31,10 +31,11 @@ from quadsim.controllers.irl import actor_gain, critic_quadratic_form, integrate
 __all__ = ["identify_lag", "delivered_samples", "actuated_states", "actuated_map", "axis_indices", "solve_per_axis", "weights_of_form"]
 
 
-def identify_lag(commands: np.ndarray, euler_rate: np.ndarray, period: float) -> LagFit:
-    """The rotors' lag from a flight's control-rate samples: held rotor commands (N, K, 4) and the
-    measured Euler rates (N, K+1, 3); the response is the angular acceleration over each period."""
-    u_tau = virtual_inputs(commands)[..., :3]
+def identify_lag(commands: np.ndarray, euler_rate: np.ndarray, period: float, mixer: np.ndarray) -> LagFit:
+    """The rotors' lag from a flight's control-rate samples: held rotor commands (N, K, 4), the
+    measured Euler rates (N, K+1, 3) and the airframe's mixer ``G`` of (4); the response is the
+    angular acceleration over each period."""
+    u_tau = virtual_inputs(commands, mixer)[..., :3]
     response = np.diff(euler_rate, axis=1) / period
     return identify_time_constant(u_tau, response, period)
 

@@ -271,7 +271,9 @@ def learn(scenario: Scenario, progress: bool = False) -> tuple[PolicySet, dict[s
     with Progress(total, f"learning [{scenario.plant}]", "step", enabled=progress) as bar:
         att_data, hover, att_samples = attitude_flight(scenario, spec, team, rng, bar)
         t_fly_att = time.perf_counter() - started
-        lag_fit = identify_lag(att_samples.commands, att_samples.euler_rate, att_samples.sample_time) if lr.actuator == "identify" else None
+        lag_fit = None
+        if lr.actuator == "identify":
+            lag_fit = identify_lag(att_samples.commands, att_samples.euler_rate, att_samples.sample_time, spec.mixer)
         lag = 0.0 if lag_fit is None else lag_fit.time_constant
         attitude = learn_subsystem(scenario, "attitude", att_data, lag)
         raise_if_failed(scenario, {"attitude": attitude})
