@@ -192,13 +192,13 @@ class Cascade:
         rate_err = rate_sp - rate
         alpha = g["kp_rate"] * rate_err + self.rate_int - g["kd_rate"] * self.rate_d
         torque = self.inertia * alpha + np.cross(rate, self.inertia * rate)
-        # thrust: the thrust vector's size, tilted away from the body axis as the attitude lags
+        # thrust: the thrust vector along the body z axis, R e3 · u_p (less of it while the attitude still lags)
         axis = thrust_axis(meas.euler)
         thrust = self.k * np.maximum(np.einsum("ni,ni->n", self.u_p, axis), 0.0)
         commands, self.saturated = mix(self.mixer, torque, thrust, self.low, self.high)
         self.rate_int = np.clip(self.rate_int + g["ki_rate"] * rate_err * self.dt, -self.rate_i_limit, self.rate_i_limit)
         self.signals = {
-            "zeta": self.zeta, "u_p": self.u_p, "u_tau": torque, "euler_ref": self.euler_ref,
+            "zeta": self.zeta, "u_p": self.u_p, "u_tau": torque, "euler_ref": self.euler_ref,  # u_tau: body torques [N m]
             "rate_sp": rate_sp, "rate_int": self.rate_int, "vel_int": self.vel_int,
         }  # fmt: skip
         self.zeta = self.integrator.step(self.zeta, leader_state)  # only pinned quadrotors use it (eq. (9))
