@@ -123,6 +123,7 @@ def test_the_loops_call_tree_is_seen():
         "quadsim/sim/compiled_loop.py",  # _call_mj_step, the intrinsic
         "controllers/formation_kernels.py",  # formation_step, advance_observer
         "controllers/kernels.py",  # the estimators' kernels, called from formation_kernels
+        "controllers/reference_feedforward.py",  # the leader's acceleration, called from position_chain
         "controllers/ftc.py",  # compensation (14)/(15), (22)/(23)
         "controllers/policy.py",  # affine_policy
         "controllers/allocation.py",  # allocate_into, eq. (4)
