@@ -51,6 +51,7 @@ from .formation_plan import (
     observer_plan,
 )
 from .ftc import Compensator
+from .network_observer import NetworkedObserver
 from .observer import DistributedObserver, ObserverIntegrator
 
 __all__ = ["EffectivenessConfig", "FormationConfig", "FormationController", "CompiledController", "CompiledPlan"]
@@ -68,7 +69,9 @@ class FormationController(NumpyLoops):
     round-off (``tests/test_formation_kernels.py``).
     """
 
-    def __init__(self, config: FormationConfig, observer: DistributedObserver, fused: bool = True):
+    def __init__(
+        self, config: FormationConfig, observer: DistributedObserver, fused: bool = True, network: NetworkedObserver | None = None
+    ):
         if config.gravity not in ("feedforward", "literal"):
             raise ValueError(f"gravity must be 'feedforward' or 'literal', got {config.gravity!r}")
         if config.attitude_reference not in ("exact", "paper"):
@@ -77,7 +80,8 @@ class FormationController(NumpyLoops):
         self.observer = observer
         self.n = observer.n
         self.position_period = config.attitude_period * config.position_every
-        self._integrator = ObserverIntegrator(observer, config.attitude_period)
+        # over a network the observer hears its neighbours only through their messages (.network_observer)
+        self._integrator = ObserverIntegrator(observer, config.attitude_period) if network is None else network
         self.fused = bool(
             fused
             and getattr(config.position_policy, "affine", False)
@@ -94,6 +98,8 @@ class FormationController(NumpyLoops):
             zeta0 = c.observer_initial if c.observer_initial is not None else np.zeros((n, 6))
         self.zeta = np.array(zeta0, dtype=float)
         self.k = 0
+        if isinstance(self._integrator, NetworkedObserver):
+            self._integrator.reset()
         self.pos_comp = Compensator(n, c.r_position, c.position_compensation) if c.position_compensation else None
         self.att_comp = Compensator(n, c.r_attitude, c.attitude_compensation) if c.attitude_compensation else None
         self.euler_ref = np.zeros((n, 3))
@@ -246,7 +252,7 @@ class FormationController(NumpyLoops):
             return (
                 "the controller's step is not its compiled chains (a policy that is not affine, an exploration input, a reference override)"
             )
-        if self._integrator.method != "exact":
+        if self._integrator.method == "rk4":
             return "the observer steps by RK4"
         return None
 
@@ -265,7 +271,8 @@ class FormationController(NumpyLoops):
         # the log's realloc signals: NaN where the controller has none, as for an absent signal
         estimate = self.estimator.rho if has_eff else np.full((n, 4), np.nan)
         sigma_position, sigma_attitude = (_sigmas(comp, times) for comp in (self.pos_comp, self.att_comp))
-        observer = observer_plan(self._integrator.transition, np.ones(6 * n + 7))  # [ς; x_p0; 1], filled each period
+        network = self._integrator.plan if isinstance(self._integrator, NetworkedObserver) else None
+        observer = observer_plan(self._integrator.transition, np.ones(6 * n + 7), network)  # [ς; x_p0; 1], filled each period
         kernel = CompiledController(
             self._plan, law, state, has_eff, sigma_position, sigma_attitude, int(self.estimator.samples if has_eff else 0), observer,
             np.array(self.zeta, dtype=float), estimate, np.full((n, 4), np.nan), np.full(n, np.nan),

@@ -48,6 +48,7 @@ from .kernels import (
     rls_update,
     signed_compensation,
 )
+from .network_observer import network_advance
 
 __all__ = [
     "NO_COMPENSATION", "BOUND", "SIGNED", "position_chain", "attitude_chain", "effectiveness_chain", "formation_step",
@@ -255,9 +256,12 @@ def formation_step(plan, law, state, p, v, euler, rate, zeta, k, t, sigma_positi
 
 @compiled
 def advance_observer(zeta, observer, leader):
-    """One exact period of observer (9) in place, as :class:`.formation_plan.ObserverPlan` ``observer``
-    holds it: :func:`.kernels.observer_factored_advance` or :func:`.kernels.observer_dense_step`."""
-    if observer.is_factored:
+    """One period of observer (9) in place, as :class:`.formation_plan.ObserverPlan` ``observer``
+    holds it: :func:`.network_observer.network_advance` over a network, else exact,
+    :func:`.kernels.observer_factored_advance` or :func:`.kernels.observer_dense_step`."""
+    if observer.is_networked:
+        network_advance(zeta, observer.network, leader)
+    elif observer.is_factored:
         f = observer.factored
         observer_factored_advance(f.indptr, f.indices, f.data, f.leader, f.constant, zeta, leader)
     else:

@@ -23,6 +23,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .formation_kernels import NO_COMPENSATION
+from .network_observer import NetworkPlan, no_network
 
 
 class Compensation(NamedTuple):
@@ -203,12 +204,15 @@ class FactoredTransition(NamedTuple):
 
 
 class ObserverPlan(NamedTuple):
-    """One exact period of observer (9) (:func:`.formation_kernels.advance_observer`): ``factored`` if
-    ``is_factored``, else ``dense``; the form not used holds empty arrays of the same types."""
+    """One period of observer (9) (:func:`.formation_kernels.advance_observer`): over the ``network`` if
+    ``is_networked`` (:mod:`.network_observer`), else exact, ``factored`` if ``is_factored``, else ``dense``;
+    the forms not used hold empty arrays of the same types."""
 
     is_factored: bool
     dense: DenseTransition
     factored: FactoredTransition
+    is_networked: bool
+    network: NetworkPlan
 
 
 def no_compensation(n: int, dt: float) -> tuple[Compensation, Estimate]:
@@ -231,11 +235,14 @@ def no_effectiveness() -> tuple[EffectivenessLaw, EffectivenessState]:
     return law, state
 
 
-def observer_plan(transition, stacked) -> ObserverPlan:
+def observer_plan(transition, stacked, network: NetworkPlan | None = None) -> ObserverPlan:
     """The :class:`ObserverPlan` of an exact observer: ``transition`` a :class:`.observer.FactoredTransition`
-    (``stacked`` unused) or the dense matrix, with ``stacked`` (6N + 7,) ones, the buffer of its input."""
+    (``stacked`` unused) or the dense matrix, with ``stacked`` (6N + 7,) ones, the buffer of its input;
+    or, given ``network`` (:class:`.network_observer.NetworkPlan`), of the observer over it."""
     dense = DenseTransition(np.zeros((0, 0)), np.zeros(0))
     factored = FactoredTransition(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros((0, 0)), np.zeros((0, 0)))
+    if network is not None:
+        return ObserverPlan(False, dense, factored, True, network)
     if isinstance(transition, np.ndarray):
-        return ObserverPlan(False, DenseTransition(transition, stacked), factored)
-    return ObserverPlan(True, dense, FactoredTransition(*transition.rows, transition.leader, transition.constant))
+        return ObserverPlan(False, DenseTransition(transition, stacked), factored, False, no_network())
+    return ObserverPlan(True, dense, FactoredTransition(*transition.rows, transition.leader, transition.constant), False, no_network())

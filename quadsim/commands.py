@@ -39,13 +39,16 @@ def _out_dir(args, scenario, default_leaf: str | None = None) -> Path:
 
 
 def cmd_run(args) -> int:
-    from quadsim.assembly.spec import fault_feasibility
+    from quadsim.assembly.network_build import cut_off_lines
+    from quadsim.assembly.spec import fault_feasibility, run_spec
     from quadsim.run import fly, summary_table, write_outputs
     from quadsim.sim.feasibility import feasibility_lines
 
     scenario = _load(args)
     out = _out_dir(args, scenario)
     for line in feasibility_lines(fault_feasibility(scenario)):
+        print(line)
+    for line in cut_off_lines(run_spec(scenario)):
         print(line)
     result = fly(scenario, progress=not args.quiet, cache=_cache(args))
     metrics = write_outputs(scenario, result, out, figures=not args.no_figures)

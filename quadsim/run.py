@@ -13,6 +13,7 @@ from typing import Any
 
 from quadsim.assembly import build
 from quadsim.assembly.model_policies import model_policies
+from quadsim.assembly.network_build import network_log
 from quadsim.assembly.plugin_context import build_plugin
 from quadsim.assembly.policy_set import PolicySet
 from quadsim.assembly.spec import FlownRun, RunSpec, run_spec
@@ -20,6 +21,7 @@ from quadsim.atomic import write_json, write_npz, write_text, write_yaml
 from quadsim.learning.cache import CacheSettings, learned_policies
 from quadsim.output.figures import write_run_figures
 from quadsim.output.metrics import compute_metrics
+from quadsim.output.network_report import network_figure
 from quadsim.scenario import Scenario
 from quadsim.scenario.schema import is_plugin
 from quadsim.sim.loop import fly_loop
@@ -83,6 +85,7 @@ def fly(
         compiled=compiled,
         safety=spec.safety,
     )
+    result.log.update(network_log(spec, result.log["t"].size))
     return FlownRun.of(result, spec, None if team is None else team.xml)
 
 
@@ -105,6 +108,8 @@ def write_outputs(scenario: Scenario, result, out_dir: Path, figures: bool = Tru
     write_json(out_dir / "metrics.json", metrics)
     if figures and flown.log["t"].size > 1:
         write_run_figures(flown.log, out_dir / "figures", spec.fault_times, spec.controller_name, list(spec.faults), spec.rotor_range)
+        if "message_age" in flown.log:
+            network_figure(flown.log, out_dir / "figures" / "network.png", spec.fault_times)
     return metrics
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from quadsim.assembly.network_build import networked_observer
 from quadsim.assembly.policy_set import PolicySet
 from quadsim.assembly.spec import RunSpec
 from quadsim.controllers.effectiveness import STANDARD_GRAVITY
@@ -135,7 +136,8 @@ def build_controller(spec: RunSpec, policies: PolicySet) -> FormationController:
         max_tilt_rate=None if c.limits.max_tilt_rate_deg is None else float(np.deg2rad(c.limits.max_tilt_rate_deg)),
         thrust_range=thrust_range(spec),
     )
-    return FormationController(config, build_observer(spec))
+    observer = build_observer(spec)
+    return FormationController(config, observer, network=networked_observer(spec, observer))
 
 
 def thrust_range(spec: RunSpec) -> tuple[float, float]:

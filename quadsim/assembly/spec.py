@@ -17,6 +17,7 @@ import numpy as np
 
 from quadsim.errors import ScenarioError
 from quadsim.scenario import Scenario
+from quadsim.scenario.network_section import Network
 from quadsim.scenario.schema import Controller, Effects, is_plugin
 from quadsim.sim.airframe import Airframe
 from quadsim.sim.feasibility import feasibility
@@ -59,6 +60,7 @@ class RunSpec:
     adjacency, pin_gains : the communication graph; ``observer_gain`` γ; ``observer_own_offset``: ς(0) = δ̄_i
     controller : the scenario's ``controller`` section (gains, compensation, limits, params)
     safety : the bounds of the safety rule (``safety``; :mod:`quadsim.sim.safety`)
+    network : the ``network`` section (None: perfect links); ``observer_stale`` ``observer.stale``
     """
 
     name: str
@@ -94,6 +96,8 @@ class RunSpec:
     observer_own_offset: bool
     controller: Controller
     safety: SafetyLimits
+    network: Network | None = None
+    observer_stale: str = "predict"
 
     @property
     def fault_times(self) -> list[float]:
@@ -161,6 +165,8 @@ def run_spec(scenario: Scenario) -> RunSpec:
         observer_own_offset=scenario.observer.initial_state == "own_offset",
         controller=scenario.controller,
         safety=safety_limits(scenario),
+        network=scenario.network,
+        observer_stale=scenario.observer.stale,
     )
 
 

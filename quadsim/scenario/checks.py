@@ -10,6 +10,7 @@ import numpy as np
 from pydantic import ValidationError
 
 from quadsim.errors import ScenarioError
+from quadsim.scenario.network_section import check_network
 from quadsim.scenario.offsets import resolve_offsets
 from quadsim.scenario.schema import BUILTIN_CONTROLLERS, Scenario
 from quadsim.sim.graph import CommunicationGraph, GraphError
@@ -84,6 +85,7 @@ def check_scenario(s: Scenario, source: str) -> None:
     if s.duration * s.rates.attitude < 2:
         raise ScenarioError(source, "duration", "shorter than two attitude periods")
     check_controller_name(s, source)
+    check_network(s.network, W, pins, s.duration, source)
     if s.plant == "paper" and s.physics.effects.any():
         raise ScenarioError(source, "physics.effects", "fidelity effects exist on the MuJoCo plant only (set plant: mujoco)")
     for k, f in enumerate(s.faults):

@@ -17,6 +17,7 @@ import numpy as np
 from pydantic import BaseModel, Field, PrivateAttr
 
 from quadsim.resources import portable_model_name, resolve_model_path
+from quadsim.scenario.network_section import Network
 from quadsim.scenario.offsets import resolve_offsets
 from quadsim.scenario.sections import (  # noqa: F401  (the sections, importable from the schema too)
     BUILTIN_CONTROLLERS,
@@ -88,6 +89,9 @@ class Scenario(StrictModel):
     validation: Validation = Validation()
     safety: Safety = Safety()
     faults: list[FaultSpec] = Field([], description="rotor loss-of-effectiveness events")
+    network: Network | None = Field(
+        None, description="the team's messages: rate, latency, loss, link events (docs/network.md); none: perfect links"
+    )
 
     # --- derived, validated quantities ------------------------------------------------
     @property

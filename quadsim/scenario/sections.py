@@ -153,6 +153,9 @@ class Observer(StrictModel):
     initial_state: Literal["zero", "own_offset"] = Field(
         "zero", description="ς_i(0): zero, or the quadrotor's own offset δ̄_i (a leader assumed at rest at 0)"
     )
+    stale: Literal["hold", "predict"] = Field(
+        "predict", description="with a `network`: a neighbour's last message held, or predicted forward by its age with A_p0"
+    )
 
 
 class Team(StrictModel):
