@@ -24,10 +24,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.optimize import brentq
-
 from quadsim.controllers.network_observer import NetworkedObserver, network_advance
 from quadsim.controllers.observer import DistributedObserver
+from scipy.optimize import brentq
+
 from quadsim.sim.network import LinkModel, message_schedule
 
 RING = np.array([[0, 0, 1], [1, 0, 0], [0, 1, 0]], dtype=float)  # row i: whom i hears (the paper's graph)
