@@ -122,6 +122,7 @@ def test_the_loops_call_tree_is_seen():
     assert names == {
         "quadsim/sim/compiled_loop.py",  # _call_mj_step, the intrinsic
         "controllers/formation_kernels.py",  # formation_step, advance_observer
+        "controllers/network_observer.py",  # network_advance, the observer over a network
         "controllers/kernels.py",  # the estimators' kernels, called from formation_kernels
         "controllers/ftc.py",  # compensation (14)/(15), (22)/(23)
         "controllers/policy.py",  # affine_policy
