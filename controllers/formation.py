@@ -28,9 +28,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .allocation import G_M_INV
+from .actuator import decay, mean_fraction
+from .allocation import mixer_inverse
 from .attitude_reference import NO_TILT_LIMIT, limit_constants
-from .effectiveness import EffectivenessEstimator, FaultDetector
+from .effectiveness import STANDARD_GRAVITY, EffectivenessEstimator, FaultDetector
 from .entry import c_float64, call_and_bind
 from .fault_allocation import allocate_with_effectiveness
 from .formation_config import EffectivenessConfig, FormationConfig
@@ -53,6 +54,7 @@ from .formation_plan import (
 from .ftc import Compensator
 from .network_observer import NetworkedObserver
 from .observer import DistributedObserver, ObserverIntegrator
+from .reference_feedforward import no_reference_feedforward, reference_feedforward
 
 __all__ = ["EffectivenessConfig", "FormationConfig", "FormationController", "CompiledController", "CompiledPlan"]
 
@@ -80,6 +82,14 @@ class FormationController(NumpyLoops):
         self.observer = observer
         self.n = observer.n
         self.position_period = config.attitude_period * config.position_every
+        self.actuated = config.actuator_time_constant > 0
+        expected = 15 if self.actuated else 12
+        reads = getattr(config.attitude_policy, "n_states", expected)
+        if reads != expected:
+            raise ValueError(
+                f"the attitude policy reads {reads} states; with actuator_time_constant = "
+                f"{config.actuator_time_constant:g} s it must read {expected} ([Θ; dΘ; Θ_r; dΘ_r]{'; τ_d' if self.actuated else ''})"
+            )
         # over a network the observer hears its neighbours only through their messages (.network_observer)
         self._integrator = ObserverIntegrator(observer, config.attitude_period) if network is None else network
         self.fused = bool(
@@ -109,7 +119,11 @@ class FormationController(NumpyLoops):
         self.u_p = np.zeros((n, 3))
         self.u_p[:, 2] = self.u_z
         self.u_tau = np.zeros((n, 3))
+        self.delivered = np.zeros((n, 3))  # τ_d, the attitude input the lagging rotors deliver (actuated only)
+        # each rotor's delivered command (realloc with a lag): the rotors start at hover
+        self.rotor_delivered = np.repeat(np.asarray(c.hover_command, dtype=float)[:, None] / 4.0, 4, axis=1)
         self._hover_ff = self._gravity_feedforward()
+        self._reference_ff = self._leader_feedforward()
         self.signals: dict[str, np.ndarray] = {}
         self.limited = np.zeros(n, dtype=bool)
         self.allocation_level = np.zeros(n)
@@ -136,6 +150,13 @@ class FormationController(NumpyLoops):
         ff[:, 2] += self.config.hover_command
         return ff
 
+    def _leader_feedforward(self):
+        """The leader's acceleration fed forward (:mod:`.reference_feedforward`), or one that is off."""
+        if not self.config.reference_feedforward:
+            return no_reference_feedforward(self.n)
+        ob = self.observer
+        return reference_feedforward(ob.A0, ob.delta_bar, self._hover_ff[:, 2], STANDARD_GRAVITY)
+
     # --- the plan of the compiled step: constants, and the buffers that hold the state -------
     def _prepare_plan(self) -> None:
         """The :class:`.formation_plan.StepPlan` (and the ``realloc`` chain's law and state) of this controller."""
@@ -153,10 +174,17 @@ class FormationController(NumpyLoops):
             limit=c.max_tilt is not None or c.thrust_range is not None, z_low=z_low, z_high=z_high, tan_tilt=tan_tilt, u_max=u_max,
             exact=c.attitude_reference == "exact", yaw_ref=float(c.yaw_reference),
             slew=slew, slew_step=float(c.max_tilt_rate * self.position_period) if slew else 0.0, period=float(self.position_period),
+            reference=self._reference_ff,
         )  # fmt: skip
-        attitude = AttitudeLaw(_array(att_lin), _array(att_const), att_comp, c.effectiveness is None, _array(G_M_INV))
+        g_inv = _array(mixer_inverse(c.mixer))
+        attitude = AttitudeLaw(
+            _array(att_lin), _array(att_const), att_comp, c.effectiveness is None, g_inv,
+            actuated=self.actuated, decay=decay(c.attitude_period, c.actuator_time_constant),
+        )  # fmt: skip
         out = PositionState(self.u_p, self.u_z, self.euler_ref, self.euler_ref_rate, self.limited)
-        self._plan = StepPlan(position, attitude, int(c.position_every), pos_hat, att_hat, out, self.u_tau, np.zeros((n, 4)))
+        self._plan = StepPlan(
+            position, attitude, int(c.position_every), pos_hat, att_hat, out, self.u_tau, np.zeros((n, 4)), self.delivered
+        )
         self._entry = None  # the step kernel's overload for the plan's types, taken at the first step
         self._signals = {
             "zeta": self.zeta, "u_p": self.u_p, "u_tau": self.u_tau, "euler_ref": self.euler_ref,
@@ -172,13 +200,16 @@ class FormationController(NumpyLoops):
             Bw=_array(est.whitened_map), cw=_array(est.whitened_offset), sigma=_array(est.sigma), lam=est.lam, rho_min=est.rho_min,
             rho_max=est.rho_max, p_min=est.p_min, p_max=est.p_max, confidence_sigmas=float(e.confidence_sigmas),
             raise_level=det.raise_level, clear_level=det.clear_level, dwell=det.dwell, reallocate=bool(e.reallocate),
-            g_inv=_array(G_M_INV), lo=float(e.rotor_range[0]), hi=float(e.rotor_range[1]),
+            g_inv=g_inv.copy(), lo=float(e.rotor_range[0]), hi=float(e.rotor_range[1]),
+            lagged=e.actuator_time_constant > 0, decay=decay(c.attitude_period, e.actuator_time_constant),
+            fraction=mean_fraction(c.attitude_period, e.actuator_time_constant),
         )  # fmt: skip
         flags, below_since, first = det.buffers
         state = EffectivenessState(
             applied=np.empty((n, 4)), y=np.empty((n, 4)), weight=np.empty(n),
             v_prev=np.empty((n, 3)), euler_prev=np.empty((n, 3)), rate_prev=np.empty((n, 3)),
             rho=est.rho, P=est.P, resid_var=est.resid_var, flags=flags, below_since=below_since, first=first,
+            delivered=self.rotor_delivered, delivered_mean=np.empty((n, 4)),
         )  # fmt: skip
         self._effectiveness = (law, state)
 
@@ -226,7 +257,7 @@ class FormationController(NumpyLoops):
         estimator takes as applied, in place; returns the allocation level (N,)."""
         plan, (law, state) = self._plan, self._effectiveness
         v = np.concatenate([plan.u_tau, plan.out.u_z[:, None]], axis=1)
-        commands, level, _ = allocate_with_effectiveness(v, self.estimator.rho, law.lo, law.hi)
+        commands, level, _ = allocate_with_effectiveness(v, self.estimator.rho, law.lo, law.hi, G=self.config.mixer)
         plan.commands[:] = commands
         state.applied[:] = np.clip(commands, law.lo, law.hi)
         return level

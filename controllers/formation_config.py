@@ -12,6 +12,7 @@ from typing import Callable
 
 import numpy as np
 
+from .allocation import G_M
 from .effectiveness import STANDARD_GRAVITY
 from .ftc import CompensatorConfig
 from .policy import PolynomialPolicy
@@ -32,6 +33,8 @@ class EffectivenessConfig:
     threshold, dwell, release_ratio : the fault detector's (:class:`~.effectiveness.FaultDetector`)
     reallocate : invert the estimated map (True) or only estimate and detect (False, allocation (4))
     confidence_sigmas : the detector sees ``ρ̂ + this · standard error``, an upper confidence bound
+    actuator_time_constant : the rotors' lag ``T`` [s] (0: none): the estimator then pairs the
+        outputs with the mean delivered command over each interval (:mod:`.actuator`)
     rate_scale : body rate [rad/s] at which a sample's weight halves: the map ``B`` leaves out the
         gyroscopic term ``ω × I ω``, which grows as ``|ω|²`` (weight ``1 / (1 + |ω|²/rate_scale²)``)
     """
@@ -48,6 +51,7 @@ class EffectivenessConfig:
     reallocate: bool = True
     rate_scale: float = 10.0
     confidence_sigmas: float = 2.0
+    actuator_time_constant: float = 0.0
 
 
 @dataclass
@@ -59,7 +63,11 @@ class FormationConfig:
     attitude_period : attitude-loop period [s]
     position_every : attitude steps per position step
     position_policy : v*(X_p), X_p = [p; ṗ; p̂_r; dp̂_r] (12) → (3), deviation from hover
-    attitude_policy : u*_τ(X_Θ), X_Θ = [Θ; dΘ; Θ_r; dΘ_r] (12) → (3)
+    attitude_policy : u*_τ(X_Θ), X_Θ = [Θ; dΘ; Θ_r; dΘ_r] (12) → (3), or with the actuator state
+        ``[Θ; dΘ; Θ_r; dΘ_r; τ_d]`` (15) when ``actuator_time_constant > 0``
+    actuator_time_constant : the rotors' lag ``T`` identified from flight data [s]
+        (:mod:`.actuator`; 0: none).  With it the controller keeps the delivered attitude input
+        ``τ_d``, its own ``u_τ`` passed through the lag, and the attitude policy reads it
     hover_command : (N,) u_h, the Σω² of hover (measured from data, or from the model)
     r_position, r_attitude : (3,) diagonals of R_p, R_Θ
     position_compensation, attitude_compensation : None for no compensation
@@ -72,10 +80,14 @@ class FormationConfig:
     position_exploration : for learning flights: ``t -> (N, 3)`` added to ``u_p``
         (the behaviour input of Algorithm 3.2)
     effectiveness : rotor effectiveness estimation, fault detection and fault-aware allocation
-        (None: allocation (4) with ``G_m``)
+        (None: allocation (4) with :attr:`mixer`)
     max_tilt : largest tilt of the thrust axis the position loop may ask for [rad] (None: no limit)
     max_tilt_rate : largest rate of change of the roll and pitch references [rad/s] (None: no limit)
     thrust_range : ``(low, high)`` collective the position loop may ask for (None: no limit)
+    reference_feedforward : feed the leader's acceleration ``[A_p0 (ς_i − δ̄_i)]_{3:6}`` forward into
+        ``u*_p``, scaled by the input gain identified from the hover thrust (:mod:`.reference_feedforward`)
+    mixer : (4, 4) the airframe's ``G`` of eq. (4), rows roll, pitch, yaw, collective (default the
+        paper's ``G_M``): what the flight computer is configured with, as the paper gives ``G_m``
     """
 
     attitude_period: float
@@ -97,3 +109,6 @@ class FormationConfig:
     max_tilt: float | None = None
     max_tilt_rate: float | None = None
     thrust_range: tuple[float, float] | None = None
+    actuator_time_constant: float = 0.0
+    reference_feedforward: bool = False
+    mixer: np.ndarray = field(default_factory=lambda: G_M)

@@ -12,10 +12,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from .actuator import decay, mean_fraction
 from .allocation import allocate
 from .attitude_reference import NO_TILT_LIMIT, exact_attitude_reference, limit_thrust_vector, paper_attitude_reference
 from .fault_allocation import allocate_with_effectiveness
 from .kernels import as_float64, measured_outputs_into
+from .reference_feedforward import add_reference_feedforward
 from .tracking import angles_near
 
 
@@ -30,12 +32,15 @@ class NumpyLoops:
             self._outputs, self._weight = np.empty((self.n, 4)), np.empty(self.n)
 
     def _position_step_numpy(self, t: float, meas) -> None:
-        """Position state (10), policy plus hover (E11), compensation (14)/(15), exploration, the
+        """Position state (10), policy plus hover (E11) and the leader's acceleration fed forward
+        (:func:`.reference_feedforward.add_reference_feedforward`), compensation (14)/(15), exploration, the
         thrust-vector limit, attitude references (17), their slew limit and rate."""
         c = self.config
         X_p = np.concatenate([meas.p, meas.v, self.zeta], axis=1)
         u_star = c.position_policy(X_p)
         u_star[:, 2] += c.hover_command
+        if self._reference_ff.on:
+            add_reference_feedforward(u_star, as_float64(self.zeta), self._reference_ff)
         if self.pos_comp is None:
             u_p = u_star
         elif c.gravity == "feedforward":
@@ -71,15 +76,19 @@ class NumpyLoops:
         c = self.config
         euler = angles_near(meas.euler, self.euler_ref)
         X_att = np.concatenate([euler, meas.euler_rate, self.euler_ref, self.euler_ref_rate], axis=1)
+        if self.actuated:  # τ_d through the lag with the u_τ held since the last step (attitude_chain)
+            a = decay(c.attitude_period, c.actuator_time_constant)
+            self.delivered = self.u_tau + (self.delivered - self.u_tau) * a
+            X_att = np.concatenate([X_att, self.delivered], axis=1)
         u_star = c.attitude_policy(X_att)
         u_tau = u_star if self.att_comp is None else self.att_comp.step(t, u_star, c.attitude_period)
         self.u_tau = u_tau
         if c.effectiveness is None:
-            return allocate(u_tau, self.u_z)
+            return allocate(u_tau, self.u_z, c.mixer)
         return self._allocate_with_estimate(t, meas, u_tau)
 
     def _allocate_with_estimate(self, t: float, meas, u_tau: np.ndarray) -> np.ndarray:
-        """Update ρ̂ from the last interval, detect, and invert ``G_m diag(ρ̂)`` within the rotor range."""
+        """Update ρ̂ from the last interval, detect, and invert ``G diag(ρ̂)`` (``G`` the mixer) within the rotor range."""
         e = self.config.effectiveness
         if self._previous is not None:
             v0, euler0, rate0 = self._previous
@@ -89,16 +98,21 @@ class NumpyLoops:
                 y, weight, v0, as_float64(meas.v), euler0, as_float64(meas.euler), rate0, as_float64(meas.euler_rate),
                 self.config.attitude_period, e.gravity, e.rate_scale,
             )  # fmt: skip
-            rho = self.estimator.update(y, self._applied, weight)
+            used = self._applied
+            if e.actuator_time_constant > 0:  # the mean delivered command over the interval (effectiveness_chain)
+                dt, T = self.config.attitude_period, e.actuator_time_constant
+                used = self._applied + (self.rotor_delivered - self._applied) * mean_fraction(dt, T)
+                self.rotor_delivered = self._applied + (self.rotor_delivered - self._applied) * decay(dt, T)
+            rho = self.estimator.update(y, used, weight)
             # flag on an upper confidence bound: a dip the data do not yet support raises nothing
             self.detector.update(t, rho + e.confidence_sigmas * self.estimator.confidence)
         self._previous = (np.array(meas.v, dtype=float), np.array(meas.euler, dtype=float), np.array(meas.euler_rate, dtype=float))
         lo, hi = e.rotor_range
         if e.reallocate:
             v = np.concatenate([u_tau, self.u_z[:, None]], axis=1)
-            commands, self.allocation_level, _ = allocate_with_effectiveness(v, self.estimator.rho, lo, hi)
+            commands, self.allocation_level, _ = allocate_with_effectiveness(v, self.estimator.rho, lo, hi, G=self.config.mixer)
         else:
-            commands = allocate(u_tau, self.u_z)
+            commands = allocate(u_tau, self.u_z, self.config.mixer)
         self._applied = np.clip(commands, lo, hi)
         return commands
 

@@ -135,7 +135,7 @@ class NetworkedObserver:
         if stale not in STALE_MODES:
             raise ValueError(f"observer.stale must be one of {STALE_MODES}, got {stale!r}")
         n, A = observer.n, observer.A0
-        receiver, sender = np.asarray(receiver, dtype=np.int64), np.asarray(sender, dtype=np.int64)
+        receiver, sender = np.ascontiguousarray(receiver, dtype=np.int64), np.ascontiguousarray(sender, dtype=np.int64)
         source = np.ascontiguousarray(source, dtype=np.int64)
         weight = np.where(sender == n, observer.pins[receiver], observer.W[receiver, np.minimum(sender, n - 1)])
         if np.any(weight <= 0):
@@ -168,7 +168,7 @@ class NetworkedObserver:
             for m in range(1, oldest + 1):
                 powers[m] = E @ powers[m - 1]
         self.plan = NetworkPlan(
-            receiver, sender, weight.astype(float), source, np.full((self.steps, n + 1, 6), np.nan),
+            receiver, sender, np.ascontiguousarray(weight, dtype=float), source, np.full((self.steps, n + 1, 6), np.nan),
             np.ascontiguousarray(observer.delta_bar), np.ascontiguousarray(decay), np.ascontiguousarray(gain),
             np.ascontiguousarray(constant), np.ascontiguousarray(powers), np.zeros((n, 6)), np.zeros(1, dtype=np.int64),
         )  # fmt: skip

@@ -135,6 +135,9 @@ def build_controller(spec: RunSpec, policies: PolicySet) -> FormationController:
         max_tilt=None if c.limits.max_tilt_deg is None else float(np.deg2rad(c.limits.max_tilt_deg)),
         max_tilt_rate=None if c.limits.max_tilt_rate_deg is None else float(np.deg2rad(c.limits.max_tilt_rate_deg)),
         thrust_range=thrust_range(spec),
+        actuator_time_constant=policies.actuator_time_constant,
+        reference_feedforward=c.reference_feedforward,
+        mixer=spec.mixer,
     )
     observer = build_observer(spec)
     return FormationController(config, observer, network=networked_observer(spec, observer))
@@ -179,6 +182,7 @@ def effectiveness_config(spec: RunSpec, policies: PolicySet) -> EffectivenessCon
         threshold=e.threshold,
         dwell=e.dwell,
         release_ratio=e.release_ratio,
+        actuator_time_constant=policies.actuator_time_constant,
     )
 
 

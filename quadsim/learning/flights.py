@@ -23,6 +23,7 @@ import numpy as np
 
 from quadsim.assembly import build
 from quadsim.assembly.spec import RunSpec
+from quadsim.controllers.actuator import decay
 from quadsim.controllers.allocation import allocate, virtual_inputs
 from quadsim.controllers.exploration import SumOfSinusoids
 from quadsim.controllers.formation import FormationConfig, FormationController
@@ -179,14 +180,14 @@ def _fly_recording(plant: Plant, n_control: int, steps_per_control: int, record_
     return samples
 
 
-def applied_inputs(commands: np.ndarray, bounds: tuple[float, float]) -> np.ndarray:
-    """``[u_φ, u_θ, u_ψ, u_z]`` (N, 4) the rotors really received: eq. (4) on the clipped commands.
+def applied_inputs(commands: np.ndarray, bounds: tuple[float, float], G: np.ndarray) -> np.ndarray:
+    """``[u_φ, u_θ, u_ψ, u_z]`` (N, 4) the rotors really received: eq. (4) with the mixer ``G`` on the clipped commands.
 
     A flight computer knows its commands and its actuators' limits; using the
     commanded rather than the applied input would corrupt the data whenever a
     rotor saturates.
     """
-    return virtual_inputs(np.clip(commands, *bounds))
+    return virtual_inputs(np.clip(commands, *bounds), G)
 
 
 def _split_intervals(samples: np.ndarray, K: int, S: int) -> np.ndarray:
@@ -221,7 +222,7 @@ def attitude_flight(
     plant.reset(start)
     ref = PiecewiseLinearReference(n, ph.duration, ph.reference_hold, ph.reference_amplitude, rng, 0.0, "angle")
     ex = ph.exploration
-    explore = SumOfSinusoids((n, 3), ex.n_sinusoids, ex.frequency_range, ex.amplitude, rng)
+    explore = SumOfSinusoids((n, 3), ex.n_sinusoids, ex.frequency_range, np.asarray(ex.amplitude, dtype=float), rng)
     kp, kd = ph.behaviour_gains
     kpz, kdz, kiz = scenario.learning.altitude_gains
     z_ref = start.p[:, 2].copy()
@@ -241,8 +242,8 @@ def attitude_flight(
         u_z = (state["u_int"] + kpz * ez - kdz * meas.v[:, 2]) / tilt
         if k >= warm:
             state["trim"].append(state["u_int"])
-        commands = allocate(u_tau, u_z)
-        state["applied"] = applied_inputs(commands, bounds)
+        commands = allocate(u_tau, u_z, spec.mixer)
+        state["applied"] = applied_inputs(commands, bounds, spec.mixer)
         if k >= warm:
             recorder.add(meas, np.clip(commands, *bounds))
         return commands
@@ -256,9 +257,19 @@ def attitude_flight(
 
 
 def position_flight(
-    scenario: Scenario, spec: RunSpec, team: Team | None, attitude: PolynomialPolicy, hover: np.ndarray, rng: np.random.Generator, bar
+    scenario: Scenario,
+    spec: RunSpec,
+    team: Team | None,
+    attitude: PolynomialPolicy,
+    hover: np.ndarray,
+    rng: np.random.Generator,
+    bar,
+    lag: float = 0.0,
 ) -> tuple[FlightData, ControlSamples]:
-    """Behaviour flight for Algorithm 3.2 with the learned attitude loop in place: its data and control-rate samples."""
+    """Behaviour flight for Algorithm 3.2 with the learned attitude loop in place: its data and control-rate samples.
+
+    ``lag``: the rotors' identified lag, which the learned attitude policy reads the delivered input through.
+    """
     ph = scenario.learning.position
     K, S, per_interval = _phase_timing(scenario, ph, "position")
     n, t_att, spc = scenario.n_quads, 1.0 / scenario.rates.attitude, scenario.steps_per_attitude()
@@ -269,7 +280,7 @@ def position_flight(
     plant.reset(start)
     ref = PiecewiseLinearReference(n, ph.duration, ph.reference_hold, ph.reference_amplitude, rng, start.p, "velocity")
     ex = ph.exploration
-    explore = SumOfSinusoids((n, 3), ex.n_sinusoids, ex.frequency_range, ex.amplitude, rng)
+    explore = SumOfSinusoids((n, 3), ex.n_sinusoids, ex.frequency_range, np.asarray(ex.amplitude, dtype=float), rng)
     hold_start = np.concatenate([start.p, np.zeros((n, 3))], axis=1)
     kp, kd = ph.behaviour_gains
     config = FormationConfig(
@@ -282,24 +293,32 @@ def position_flight(
         yaw_reference=scenario.controller.yaw_reference,
         reference_override=lambda t: ref.at(t - t_warm) if t >= t_warm - 1e-12 else hold_start,
         position_exploration=lambda t: explore(t - t_warm) if t >= t_warm - 1e-12 else np.zeros((n, 3)),
+        actuator_time_constant=lag,
+        mixer=spec.mixer,
     )
     observer = DistributedObserver(np.zeros((n, n)), np.ones(n), 1.0, np.zeros((6, 6)), np.zeros((n, 3)))
     controller = FormationController(config, observer)
     leader = np.zeros(6)
     bounds = spec.clip_range
-    u_z = {"applied": hover.copy()}
+    u_z = {"applied": hover.copy(), "delivered": hover.copy()}
+    lag_decay = decay(scenario.physics.timestep, lag)
     recorder = _SampleRecorder(t_att)
 
     def control(k, meas):
         commands = controller.step(k * t_att, meas, leader)
-        u_z["applied"] = applied_inputs(commands, bounds)[:, 3]
+        u_z["applied"] = applied_inputs(commands, bounds, spec.mixer)[:, 3]
         if k >= warm:
             recorder.add(meas, np.clip(commands, *bounds))
         return commands
 
     def probe(meas):
-        applied = thrust_direction(meas.euler) * u_z["applied"][:, None]  # u_p = R(Θ) e3 u_z, eq. (5)
+        # u_p = R(Θ) e3 u_z, eq. (5), with the collective the lagging rotors deliver at this sample (the
+        # command itself with no lag); the delivered collective then takes its physics step
+        collective = u_z["delivered"] if lag > 0 else u_z["applied"]
+        applied = thrust_direction(meas.euler) * collective[:, None]
         applied[:, 2] -= hover
+        if lag > 0:
+            u_z["delivered"] = u_z["applied"] + (u_z["delivered"] - u_z["applied"]) * lag_decay
         return np.concatenate([meas.p, meas.v, applied], axis=1)
 
     samples = np.asarray(_fly_recording(plant, warm + K * per_interval, spc, warm, control, probe, bar))
