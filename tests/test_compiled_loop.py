@@ -156,8 +156,13 @@ def test_what_the_compiled_loop_leaves_to_python(load_paper):
 
 def test_one_compilation_serves_every_controller_and_rotor_path(load_paper):
     """Empty stand-ins give every argument one type: with and without the estimator, actuators or
-    forces, dense or factored observer, numba compiles the loop once."""
-    for overrides in (("controller.name=realloc",), ("controller.name=ftc", "physics.actuation=forces")):
+    forces, dense, factored or networked observer, numba compiles the loop once."""
+    network = ("network={rate: 50.0, latency: 0.02}",)
+    for overrides in (
+        ("controller.name=realloc",),
+        ("controller.name=ftc", "physics.actuation=forces"),
+        ("controller.name=realloc", *network),
+    ):
         assert fly(load_paper(*overrides, "duration=0.1", "faults=[]"), True).loop == "compiled"
     assert len(_fly.signatures) == 1, _fly.signatures
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from quadsim.assembly.network_build import networked_observer
 from quadsim.assembly.policy_set import PolicySet
 from quadsim.assembly.spec import RunSpec
 from quadsim.controllers.effectiveness import STANDARD_GRAVITY
@@ -138,7 +139,8 @@ def build_controller(spec: RunSpec, policies: PolicySet) -> FormationController:
         reference_feedforward=c.reference_feedforward,
         mixer=spec.mixer,
     )
-    return FormationController(config, build_observer(spec))
+    observer = build_observer(spec)
+    return FormationController(config, observer, network=networked_observer(spec, observer))
 
 
 def thrust_range(spec: RunSpec) -> tuple[float, float]:
