@@ -13,8 +13,9 @@ u_z] = G_m ω²``):
 with a small offset ``c`` (gyroscopic and drag terms, sensor biases).  Everything here is
 *model-free*: ``B`` and ``c`` are identified from data (:func:`identify_input_map`), then
 ``ρ`` is tracked by recursive least squares (:class:`EffectivenessEstimator`) and thresholded
-(:class:`FaultDetector`).  numpy, and numba for the per-step kernels (:mod:`.kernels`); all arrays are batched over the team,
-``(N, …)``, and no per-step code loops over quadrotors.
+(:class:`FaultDetector`, or the CUSUM test of :mod:`.detectors`).  numpy, and numba for the
+per-step kernels (:mod:`.kernels`); all arrays are batched over the team, ``(N, …)``, and no
+per-step code loops over quadrotors.
 
 Sampling convention: a sample ``k`` is the pair of consecutive measurements ``(k−1, k)``
 (:func:`measured_outputs`) together with the command ``u_k`` that was *applied* (after the
@@ -349,12 +350,14 @@ class FaultDetector:
         self._flags = np.zeros((self.n, 4), dtype=bool)
         self._below_since = np.full((self.n, 4), np.nan)
         self._first = np.full((self.n, 4), np.nan)
+        self._statistic = np.ones((self.n, 4))
 
     def update(self, t: float, rho_hat) -> np.ndarray:
-        """Process the estimate at time ``t`` [s]; returns the flags ``(N, 4)`` (a copy)."""
+        """Process the estimate (or its upper confidence level) at time ``t`` [s]; returns the flags ``(N, 4)`` (a copy)."""
         rho_hat = np.ascontiguousarray(rho_hat, dtype=float)
         if rho_hat.shape != (self.n, 4):
             raise ValueError(f"rho_hat must be ({self.n}, 4), got {rho_hat.shape}")
+        self._statistic[:] = rho_hat
         detector_update(self._flags, self._below_since, self._first, float(t), rho_hat, self.raise_level, self.clear_level, self.dwell)
         return self._flags.copy()
 
@@ -362,6 +365,11 @@ class FaultDetector:
     def buffers(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The live state ``(flags, below_since, first)``, each ``(N, 4)``, that a compiled step updates in place."""
         return self._flags, self._below_since, self._first
+
+    @property
+    def statistic(self) -> np.ndarray:
+        """The level last tested, ``(N, 4)`` (a compiled step writes it in place; 1 before any)."""
+        return self._statistic
 
     @property
     def flags(self) -> np.ndarray:

@@ -30,6 +30,7 @@ import numpy as np
 
 from .allocation import G_M_INV
 from .attitude_reference import NO_TILT_LIMIT, limit_constants
+from .detectors import DETECTOR_KINDS, CusumDetector
 from .effectiveness import EffectivenessEstimator, FaultDetector
 from .entry import c_float64, call_and_bind
 from .fault_allocation import allocate_with_effectiveness
@@ -123,7 +124,12 @@ class FormationController(NumpyLoops):
         hover_scale = np.abs(e.B).sum(axis=2) * np.mean(self.config.hover_command) / 4.0
         sigma = np.maximum(np.asarray(e.residual_std, dtype=float), 0.01 * hover_scale)
         self.estimator = EffectivenessEstimator(e.B, e.offset, e.forgetting_time, self.config.attitude_period, residual_std=sigma)
-        self.detector = FaultDetector(self.n, e.threshold, e.dwell, e.release_ratio)
+        if e.detector not in DETECTOR_KINDS:
+            raise ValueError(f"detector must be one of {', '.join(DETECTOR_KINDS)}, got {e.detector!r}")
+        if e.detector == "cusum":
+            self.detector = CusumDetector(self.n, e.cusum)
+        else:
+            self.detector = FaultDetector(self.n, e.threshold, e.dwell, e.release_ratio)
 
     def _gravity_feedforward(self) -> np.ndarray:
         ff = self.config.position_policy.at_zero()
@@ -165,14 +171,16 @@ class FormationController(NumpyLoops):
             dt=float(c.attitude_period), gravity=float(e.gravity), rate_scale=float(e.rate_scale),
             Bw=_array(est.whitened_map), cw=_array(est.whitened_offset), sigma=_array(est.sigma), lam=est.lam, rho_min=est.rho_min,
             rho_max=est.rho_max, p_min=est.p_min, p_max=est.p_max, confidence_sigmas=float(e.confidence_sigmas),
-            raise_level=det.raise_level, clear_level=det.clear_level, dwell=det.dwell, reallocate=bool(e.reallocate),
-            g_inv=_array(G_M_INV), lo=float(e.rotor_range[0]), hi=float(e.rotor_range[1]),
+            raise_level=float(1.0 - e.threshold), clear_level=float(1.0 - e.threshold * e.release_ratio), dwell=float(e.dwell),
+            reallocate=bool(e.reallocate), g_inv=_array(G_M_INV), lo=float(e.rotor_range[0]), hi=float(e.rotor_range[1]),
+            detector_kind=DETECTOR_KINDS[e.detector], cusum=det.law if e.detector == "cusum" else e.cusum,
         )  # fmt: skip
         flags, below_since, first = det.buffers
         state = EffectivenessState(
             applied=np.empty((n, 4)), y=np.empty((n, 4)), weight=np.empty(n),
             v_prev=np.empty((n, 3)), euler_prev=np.empty((n, 3)), rate_prev=np.empty((n, 3)),
             rho=est.rho, P=est.P, resid_var=est.resid_var, flags=flags, below_since=below_since, first=first,
+            statistic=det.statistic,
         )  # fmt: skip
         self._effectiveness = (law, state)
 

@@ -12,6 +12,7 @@ from typing import Callable
 
 import numpy as np
 
+from .detectors import CusumLaw
 from .effectiveness import STANDARD_GRAVITY
 from .ftc import CompensatorConfig
 from .policy import PolynomialPolicy
@@ -34,6 +35,9 @@ class EffectivenessConfig:
     confidence_sigmas : the detector sees ``ρ̂ + this · standard error``, an upper confidence bound
     rate_scale : body rate [rad/s] at which a sample's weight halves: the map ``B`` leaves out the
         gyroscopic term ``ω × I ω``, which grows as ``|ω|²`` (weight ``1 / (1 + |ω|²/rate_scale²)``)
+    detector : ``"threshold"`` (the upper confidence level against ``1 − threshold``, held ``dwell``)
+        or ``"cusum"`` (the CUSUM test of :mod:`.detectors` with the constants ``cusum``)
+    cusum : ν, κ, h, hold, release ratio, arming time and isolation of the CUSUM test (:class:`.detectors.CusumLaw`)
     """
 
     B: np.ndarray
@@ -48,6 +52,8 @@ class EffectivenessConfig:
     reallocate: bool = True
     rate_scale: float = 10.0
     confidence_sigmas: float = 2.0
+    detector: str = "threshold"
+    cusum: CusumLaw = CusumLaw(drift=0.05, reference=0.25, h=5.0, hold=0.02, release_ratio=0.5, arm=1.0, isolate=True)
 
 
 @dataclass

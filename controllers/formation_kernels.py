@@ -20,8 +20,8 @@ per-step scalars as arguments of their own:
 
 Each law of one quadrotor is its own kernel, inlined here: :func:`.angles.near`,
 :func:`.attitude_reference.limit_thrust_of`, :func:`.attitude_reference.exact_reference_of`,
-:func:`.attitude_reference.paper_reference_of`, :func:`.kernels.confidence_of`; the compensation
-laws, the policy and the estimator are the team kernels of :mod:`.kernels`.  The numpy forms
+:func:`.attitude_reference.paper_reference_of`; the compensation laws, the policy and the
+estimator are the team kernels of :mod:`.kernels`, the detectors those of :mod:`.detectors`.  The numpy forms
 (:func:`.attitude_reference.limit_thrust_vector`, :func:`.ftc.compensated_input`,
 :func:`.fault_allocation.allocate_with_effectiveness`, …) are their wrappers;
 ``tests/test_formation_kernels.py`` checks the chains against them.  Model-free: arrays in, arrays out.
@@ -35,13 +35,12 @@ import numpy as np
 
 from .angles import near
 from .attitude_reference import exact_reference_of, limit_thrust_of, paper_reference_of
+from .detectors import detect
 from .jit import compiled
 from .kernels import (
     affine_policy,
     allocate_into,
     bound_compensation,
-    confidence_of,
-    detector_update,
     measured_outputs_into,
     observer_dense_step,
     observer_factored_advance,
@@ -192,11 +191,7 @@ def effectiveness_chain(law, state, commands, v, euler, rate, u_tau, u_z, have_p
             rho, P, s.resid_var, law.Bw, law.cw, law.sigma, s.y, s.applied, s.weight, samples, law.lam, law.rho_min,
             law.rho_max, law.p_min, law.p_max,
         )  # fmt: skip
-        level = np.empty((n, 4))
-        for i in range(n):
-            for j in range(4):
-                level[i, j] = rho[i, j] + law.confidence_sigmas * confidence_of(P[i, j, j], s.resid_var[i], law.lam)
-        detector_update(s.flags, s.below_since, s.first, t, level, law.raise_level, law.clear_level, law.dwell)
+        detect(law, s, t)  # the threshold on the upper confidence level, or the CUSUM test
     for i in range(n):
         for j in range(3):
             s.v_prev[i, j] = v[i, j]

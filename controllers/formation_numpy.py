@@ -91,7 +91,10 @@ class NumpyLoops:
             )  # fmt: skip
             rho = self.estimator.update(y, self._applied, weight)
             # flag on an upper confidence bound: a dip the data do not yet support raises nothing
-            self.detector.update(t, rho + e.confidence_sigmas * self.estimator.confidence)
+            if e.detector == "cusum":  # the CUSUM test on ρ̂ and its standard error (controllers/detectors.py)
+                self.detector.update(t, rho, self.estimator.confidence)
+            else:
+                self.detector.update(t, rho + e.confidence_sigmas * self.estimator.confidence)
         self._previous = (np.array(meas.v, dtype=float), np.array(meas.euler, dtype=float), np.array(meas.euler_rate, dtype=float))
         lo, hi = e.rotor_range
         if e.reallocate:

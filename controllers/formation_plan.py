@@ -22,6 +22,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .detectors import CusumLaw
 from .formation_kernels import NO_COMPENSATION
 
 
@@ -125,6 +126,8 @@ class EffectivenessLaw(NamedTuple):
     reallocate : invert ``G_m diag(ρ̂)`` (True) or allocate by (4)
     g_inv : ``G_m⁻¹``
     lo, hi : the rotor range
+    detector_kind : :data:`.detectors.THRESHOLD` (the three fields above) or :data:`.detectors.CUSUM`
+    cusum : the CUSUM test's constants (:class:`.detectors.CusumLaw`; read for ``CUSUM`` only)
     """
 
     dt: float
@@ -146,12 +149,15 @@ class EffectivenessLaw(NamedTuple):
     g_inv: np.ndarray
     lo: float
     hi: float
+    detector_kind: int
+    cusum: CusumLaw
 
 
 class EffectivenessState(NamedTuple):
     """The buffers of the ``realloc`` chain: the commands applied since the last step (clipped),
     the outputs and weights of an interval, the last measurement, the estimator (``rho``, ``P``,
-    ``resid_var``) and the detector (``flags``, ``below_since``, ``first``)."""
+    ``resid_var``) and the detector (``flags``, ``below_since``, ``first``, and ``statistic`` (N, 4)
+    what it tests: the upper confidence level, or the CUSUM statistic; :func:`.detectors.detect`)."""
 
     applied: np.ndarray
     y: np.ndarray
@@ -165,6 +171,7 @@ class EffectivenessState(NamedTuple):
     flags: np.ndarray
     below_since: np.ndarray
     first: np.ndarray
+    statistic: np.ndarray
 
 
 class StepPlan(NamedTuple):
@@ -222,11 +229,11 @@ def no_effectiveness() -> tuple[EffectivenessLaw, EffectivenessState]:
     empty, none = np.zeros((0, 4)), np.zeros((0, 3))
     law = EffectivenessLaw(
         0.0, 0.0, 0.0, np.zeros((0, 4, 4)), empty, empty, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False,
-        np.zeros((4, 4)), 0.0, 0.0,
+        np.zeros((4, 4)), 0.0, 0.0, 0, CusumLaw(0.0, 1.0, 1.0, 0.0, 0.0, 0.0, False),
     )  # fmt: skip
     state = EffectivenessState(
         empty, empty, np.zeros(0), none, none, none, empty, np.zeros((0, 4, 4)), np.zeros(0),
-        np.zeros((0, 4), dtype=bool), empty, empty,
+        np.zeros((0, 4), dtype=bool), empty, empty, empty,
     )  # fmt: skip
     return law, state
 

@@ -1,4 +1,5 @@
-"""Command line: ``quadsim run | learn | compare | envelope | validate | sweep | render | scenarios | warmup``.
+"""Command line: ``quadsim run | learn | compare | envelope | validate | calibrate-detector | sweep | render |
+scenarios | warmup``.
 
 Exit codes: 0 success, 1 unexpected error, 2 bad input (nothing written),
 3 the run stopped early: diverged, crashed, flipped, lost or its controller failed (log and
@@ -18,6 +19,7 @@ from quadsim.commands import (
     EXIT_BAD_INPUT,
     EXIT_ERROR,
     EXIT_RENDER,
+    cmd_calibrate_detector,
     cmd_compare,
     cmd_envelope,
     cmd_learn,
@@ -172,6 +174,17 @@ def build_parser() -> argparse.ArgumentParser:
     scenario_args(sp)
     threshold_arg(sp, "a rung holds")
     sp.add_argument("--rungs", default=None, metavar="NAMES", help="comma-separated rungs to fly (default: every rung of the ladder)")
+
+    sp = add(
+        "calibrate-detector",
+        "fly the scenario healthy (its faults removed, its effects on) on several seeds, record each rotor's fault-detector "
+        "statistic, and suggest the detector's limit: the largest statistic seen times a margin (docs/detection.md)",
+        cmd_calibrate_detector,
+    )
+    scenario_args(sp)
+    sp.add_argument("--seeds", type=int, default=3, help="healthy flights, on the scenario's seed and the ones after it")
+    sp.add_argument("--duration", type=float, default=60.0, help="length of each healthy flight [s]")
+    sp.add_argument("--margin", type=float, default=1.5, help="suggested limit = this × the largest healthy statistic")
 
     sp = add("render", "render a finished run directory to MP4 (off-screen, either plant)", cmd_render)
     sp.add_argument("run_dir", help="a run directory (holds log.npz and team.xml)")

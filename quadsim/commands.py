@@ -1,4 +1,5 @@
-"""The command line's handlers: ``quadsim run | learn | compare | envelope | validate | sweep | render | scenarios | warmup``.
+"""The command line's handlers: ``quadsim run | learn | compare | envelope | validate | calibrate-detector | sweep | render |
+scenarios | warmup``.
 
 Each handler takes the parsed arguments (:func:`quadsim.cli.build_parser`), calls the layer below
 (``quadsim.run``, ``quadsim.experiments``, ...; imported where a command needs it, so a command loads
@@ -170,6 +171,20 @@ def cmd_validate(args) -> int:
     for e in report["rungs"]:
         print(f"{e['name']:<{name_w}}  {e['policy_learned_on']:>{source_w}}: {e['verdict']}")
     print(f"outputs in {out}/ (validation.md, validation.json, validation.png, rungs/)")
+    return EXIT_OK
+
+
+def cmd_calibrate_detector(args) -> int:
+    from quadsim.experiments.calibrate import calibrate_detector, calibration_lines
+
+    scenario = _load(args)
+    out = _out_dir(args, scenario, "calibration")
+    report = calibrate_detector(
+        scenario, out, seeds=args.seeds, duration=args.duration, margin=args.margin, progress=not args.quiet, cache=_cache(args)
+    )
+    for line in calibration_lines(report):
+        print(line)
+    print(f"outputs in {out}/ (calibration.json, calibration.png)")
     return EXIT_OK
 
 

@@ -10,6 +10,7 @@ import numpy as np
 
 from quadsim.assembly.policy_set import PolicySet
 from quadsim.assembly.spec import RunSpec
+from quadsim.controllers.detectors import CusumLaw
 from quadsim.controllers.effectiveness import STANDARD_GRAVITY
 from quadsim.controllers.formation import EffectivenessConfig, FormationConfig, FormationController
 from quadsim.controllers.ftc import CompensatorConfig
@@ -166,6 +167,7 @@ def effectiveness_config(spec: RunSpec, policies: PolicySet) -> EffectivenessCon
             f"{policies.source} has no input map (written before re-allocation existed): relearn it with `quadsim learn`",
         )
     e = spec.controller.effectiveness
+    d = e.detector
     m = policies.input_map
     return EffectivenessConfig(
         B=m.B,
@@ -177,6 +179,8 @@ def effectiveness_config(spec: RunSpec, policies: PolicySet) -> EffectivenessCon
         threshold=e.threshold,
         dwell=e.dwell,
         release_ratio=e.release_ratio,
+        detector=e.detector.kind,
+        cusum=CusumLaw(d.drift, d.reference, d.h, d.hold, d.release_ratio, d.arm, d.isolate),
     )
 
 

@@ -26,7 +26,8 @@ def detection_metrics(log: dict[str, np.ndarray], faults: tuple[tuple[int, int, 
     its own); ``tracking_delay_s`` (first time the estimate is within 0.05 of the truth);
     ``estimate_error_2s`` (``|ρ̂ − ρ|`` 2 s after the fault, None if the log ends first).
     ``false_detections``: every flag raised on a rotor while it was healthy (true ρ = 1),
-    with its time.
+    with its time.  ``worst_detection_delay_s``: the longest delay (None when a fault went
+    undetected or there are none), ``n_undetected`` the faults never flagged.
     """
     est = log.get("effectiveness_estimate")
     if est is None or log["t"].size == 0 or not np.isfinite(est).any():
@@ -60,4 +61,12 @@ def detection_metrics(log: dict[str, np.ndarray], faults: tuple[tuple[int, int, 
         entries.append(entry)
     healthy = truth >= 1.0 - 1e-12
     false = [{"quad": int(i) + 1, "rotor": int(j) + 1, "time_s": float(t[k])} for k, i, j in zip(*np.nonzero(rising & healthy))]
-    return {"faults": entries, "false_detections": false, "n_false_detections": len(false)}
+    delays = [e["detection_delay_s"] for e in entries]
+    undetected = sum(d is None for d in delays)
+    return {
+        "faults": entries,
+        "false_detections": false,
+        "n_false_detections": len(false),
+        "worst_detection_delay_s": max(delays) if delays and not undetected else None,
+        "n_undetected": undetected,
+    }

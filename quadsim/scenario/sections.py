@@ -193,6 +193,21 @@ class Compensation(StrictModel):
     practical: PracticalCompensation = PracticalCompensation()
 
 
+class Detector(StrictModel):
+    """The fault detector of ``realloc`` (docs/detection.md): `threshold` uses the fields of `effectiveness`, `cusum` these."""
+
+    kind: Literal["threshold", "cusum"] = Field(
+        "threshold", description="`threshold`: ρ̂ + 2σ below 1 − threshold for `dwell` s; `cusum`: the CUSUM test on ρ̂ and σ"
+    )
+    drift: float = Field(0.05, ge=0, description="`cusum`: ν, the bias of a healthy ρ̂ that counts as no evidence (units of ρ)")
+    reference: float = Field(0.25, gt=0, description="`cusum`: κ in s = max(0, s + (1 − ρ̂ − ν)/σ − κ) (units of σ)")
+    h: float = Field(5.0, gt=0, description="`cusum`: the alarm threshold on s (set it with `quadsim calibrate-detector`)")
+    hold: float = Field(0.02, ge=0, description="`cusum`: time s must stay above h before a flag [s]")
+    release_ratio: float = Field(0.5, ge=0, lt=1, description="`cusum`: hysteresis, the flag clears when s ≤ release_ratio · h")
+    arm: float = Field(1.0, ge=0, description="`cusum`: the test starts this long into the flight [s] (after the take-off transient)")
+    isolate: bool = Field(True, description="`cusum`: flag at most one rotor per quadrotor, the one with the largest s")
+
+
 class Effectiveness(StrictModel):
     """``realloc``, ``ftc_realloc``: each rotor's effectiveness from flight data, fault detection, re-allocation."""
 
@@ -200,6 +215,7 @@ class Effectiveness(StrictModel):
     threshold: float = Field(0.15, gt=0, lt=1, description="a rotor is flagged faulty when ρ̂ < 1 − threshold for `dwell` seconds")
     dwell: float = Field(0.05, ge=0, description="time ρ̂ must stay below the threshold before a flag [s]")
     release_ratio: float = Field(0.5, gt=0, lt=1, description="hysteresis: the flag clears when ρ̂ > 1 − threshold·release_ratio")
+    detector: Detector = Detector()
 
 
 class Limits(StrictModel):
