@@ -40,7 +40,7 @@ first sample at which ``s > h`` has held for ``hold`` seconds, and it clears whe
 A sample without information (an unexcited rotor: ``σ_k`` large, ``x_k ≈ 0``) lets ``s`` decay.
 
 **Isolation.**  After a loss on one rotor the estimator's error spreads to the others for a
-few tens of milliseconds (the opposite rotor's ρ̂ dips to 0.83 after a loss to 0.1 on the
+few tens of milliseconds (the opposite rotor's ρ̂ dips to 0.82 after a loss to 0.1 on the
 paper's airframe, to 0.62 after a loss to 0.6 on the F450 with its motor lag), enough for its
 own statistic to pass an ``h`` set on healthy flights.  With ``isolate`` (the default) the
 test names at most one rotor per quadrotor, the one with the largest ``s``: of the four
