@@ -23,6 +23,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .detectors import CusumLaw
 from .formation_kernels import NO_COMPENSATION
 from .network_observer import NetworkPlan, no_network
 from .reference_feedforward import ReferenceFeedforward, no_reference_feedforward
@@ -137,6 +138,8 @@ class EffectivenessLaw(NamedTuple):
     lo, hi : the rotor range
     lagged, decay, fraction : pair the outputs with the mean delivered command over each interval
         (the identified lag: :func:`.actuator.decay`, :func:`.actuator.mean_fraction`), not the command
+    detector_kind : :data:`.detectors.THRESHOLD` (the three fields above) or :data:`.detectors.CUSUM`
+    cusum : the CUSUM test's constants (:class:`.detectors.CusumLaw`; read for ``CUSUM`` only)
     """
 
     dt: float
@@ -161,13 +164,17 @@ class EffectivenessLaw(NamedTuple):
     lagged: bool
     decay: float
     fraction: float
+    detector_kind: int
+    cusum: CusumLaw
 
 
 class EffectivenessState(NamedTuple):
     """The buffers of the ``realloc`` chain: the commands applied since the last step (clipped),
     the outputs and weights of an interval, the last measurement, the estimator (``rho``, ``P``,
-    ``resid_var``), the detector (``flags``, ``below_since``, ``first``), and with a lag the delivered
-    command per rotor at the last step (``delivered``) and its mean over the interval (``delivered_mean``)."""
+    ``resid_var``), the detector (``flags``, ``below_since``, ``first``, and ``statistic`` (N, 4)
+    what it tests: the upper confidence level, or the CUSUM statistic; :func:`.detectors.detect`), and
+    with a lag the delivered command per rotor at the last step (``delivered``) and its mean over the
+    interval (``delivered_mean``)."""
 
     applied: np.ndarray
     y: np.ndarray
@@ -183,6 +190,7 @@ class EffectivenessState(NamedTuple):
     first: np.ndarray
     delivered: np.ndarray
     delivered_mean: np.ndarray
+    statistic: np.ndarray
 
 
 class StepPlan(NamedTuple):
@@ -244,11 +252,11 @@ def no_effectiveness() -> tuple[EffectivenessLaw, EffectivenessState]:
     empty, none = np.zeros((0, 4)), np.zeros((0, 3))
     law = EffectivenessLaw(
         0.0, 0.0, 0.0, np.zeros((0, 4, 4)), empty, empty, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False,
-        np.zeros((4, 4)), 0.0, 0.0, False, 0.0, 0.0,
+        np.zeros((4, 4)), 0.0, 0.0, False, 0.0, 0.0, 0, CusumLaw(0.0, 1.0, 1.0, 0.0, 0.0, 0.0, False),
     )  # fmt: skip
     state = EffectivenessState(
         empty, empty, np.zeros(0), none, none, none, empty, np.zeros((0, 4, 4)), np.zeros(0),
-        np.zeros((0, 4), dtype=bool), empty, empty, empty, empty,
+        np.zeros((0, 4), dtype=bool), empty, empty, empty, empty, empty,
     )  # fmt: skip
     return law, state
 

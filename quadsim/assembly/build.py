@@ -11,6 +11,7 @@ import numpy as np
 from quadsim.assembly.network_build import networked_observer
 from quadsim.assembly.policy_set import PolicySet
 from quadsim.assembly.spec import RunSpec
+from quadsim.controllers.detectors import CusumLaw
 from quadsim.controllers.effectiveness import STANDARD_GRAVITY
 from quadsim.controllers.formation import EffectivenessConfig, FormationConfig, FormationController
 from quadsim.controllers.ftc import CompensatorConfig
@@ -171,6 +172,7 @@ def effectiveness_config(spec: RunSpec, policies: PolicySet) -> EffectivenessCon
             f"{policies.source} has no input map (written before re-allocation existed): relearn it with `quadsim learn`",
         )
     e = spec.controller.effectiveness
+    d = e.detector
     m = policies.input_map
     return EffectivenessConfig(
         B=m.B,
@@ -183,6 +185,8 @@ def effectiveness_config(spec: RunSpec, policies: PolicySet) -> EffectivenessCon
         dwell=e.dwell,
         release_ratio=e.release_ratio,
         actuator_time_constant=policies.actuator_time_constant,
+        detector=e.detector.kind,
+        cusum=CusumLaw(d.drift, d.reference, d.h, d.hold, d.release_ratio, d.arm, d.isolate),
     )
 
 
