@@ -59,7 +59,8 @@ def team_links(adjacency, pin_gains) -> list[Link]:
 
 
 def check_network(network: Network | None, adjacency, pin_gains, duration: float, source: str) -> None:
-    """Every link the section names exists in the graph, each event is before the end."""
+    """Every link the section names exists in the graph (an event at or after the end never happens:
+    a scenario shortened with ``--set duration=…`` keeps its events)."""
     if network is None:
         return
     known = set(team_links(adjacency, pin_gains))
@@ -73,6 +74,3 @@ def check_network(network: Network | None, adjacency, pin_gains, duration: float
     seen = [tuple(o.link) for o in network.links]
     if len(set(seen)) != len(seen):
         raise ScenarioError(source, "network.links", "a link is set twice")
-    for k, e in enumerate(network.events):
-        if e.time >= duration:
-            raise ScenarioError(source, f"network.events.{k + 1}.time", f"the event at {e.time} s is not before the end ({duration} s)")
