@@ -176,7 +176,7 @@ def test_bad_constants_are_refused():
 def _law(kind: int, est: EffectivenessEstimator, cusum: CusumLaw, c: float, thr: FaultDetector) -> EffectivenessLaw:
     return EffectivenessLaw(
         0.005, 9.81, 10.0, est.whitened_map, est.whitened_offset, est.sigma, est.lam, est.rho_min, est.rho_max,
-        est.p_min, est.p_max, c, thr.raise_level, thr.clear_level, thr.dwell, True, np.eye(4), 0.0, 1e9, kind, cusum,
+        est.p_min, est.p_max, c, thr.raise_level, thr.clear_level, thr.dwell, True, np.eye(4), 0.0, 1e9, False, 0.0, 0.0, kind, cusum,
     )  # fmt: skip
 
 
@@ -196,7 +196,7 @@ def test_the_chains_detector_step_is_the_numpy_detectors(kind):
     state = EffectivenessState(
         applied=np.zeros((n, 4)), y=np.zeros((n, 4)), weight=np.ones(n), v_prev=none3, euler_prev=none3, rate_prev=none3,
         rho=est.rho, P=est.P, resid_var=est.resid_var, flags=np.zeros((n, 4), bool), below_since=np.full((n, 4), np.nan),
-        first=np.full((n, 4), np.nan), statistic=np.zeros((n, 4)),
+        first=np.full((n, 4), np.nan), statistic=np.zeros((n, 4)), delivered=np.zeros((n, 4)), delivered_mean=np.zeros((n, 4)),
     )  # fmt: skip
     rho_true = np.ones((n, 4))
     for k in range(400):

@@ -124,8 +124,8 @@ def test_the_loops_call_tree_is_seen():
         "controllers/formation_kernels.py",  # formation_step, advance_observer
         "controllers/network_observer.py",  # network_advance, the observer over a network
         "controllers/reference_feedforward.py",  # add_reference_feedforward, in the position chain
+        "controllers/detectors.py",  # the fault detectors, called from effectiveness_chain
         "controllers/kernels.py",  # the estimators' kernels, called from formation_kernels
-        "controllers/reference_feedforward.py",  # the leader's acceleration, called from position_chain
         "controllers/ftc.py",  # compensation (14)/(15), (22)/(23)
         "controllers/policy.py",  # affine_policy
         "controllers/allocation.py",  # allocate_into, eq. (4)

@@ -27,8 +27,12 @@ from quadsim.controllers.actuator import LagFit, delivered_inputs, identify_time
 from quadsim.controllers.allocation import virtual_inputs
 from quadsim.controllers.bases import PolynomialBasis
 from quadsim.controllers.irl import actor_gain, critic_quadratic_form, integrate_intervals
+from quadsim.controllers.tracking import error_coordinates
 
-__all__ = ["identify_lag", "delivered_samples", "actuated_states", "actuated_map", "axis_indices", "solve_per_axis", "weights_of_form"]
+__all__ = [
+    "identify_lag", "delivered_samples", "actuated_states", "actuated_map", "with_reference_rate", "learning_map",
+    "axis_indices", "solve_per_axis", "weights_of_form",
+]  # fmt: skip
 
 
 def identify_lag(commands: np.ndarray, euler_rate: np.ndarray, period: float, mixer: np.ndarray) -> LagFit:
@@ -66,6 +70,31 @@ def actuated_map(T: np.ndarray | None, n_states: int) -> np.ndarray:
     return out
 
 
+def with_reference_rate(T: np.ndarray, n_states: int) -> np.ndarray:
+    """Learning coordinates ``[T X; dx_r]``: the reference rate appended (``X = [x; dx; x_r; dx_r; …]``, columns 9:12).
+
+    The tracking error alone is a state only where the plant is translation invariant in the rate:
+    a damping (the rotors' drag on the yaw rate, the body's on the velocity) acts on ``dx = ė + dx_r``,
+    so ``ë`` depends on ``dx_r`` too.  :func:`solve_per_axis` keeps it for an axis only where the
+    held-back data need it.
+    """
+    rate = np.zeros((3, n_states))
+    rate[:, 9:12] = np.eye(3)
+    return np.vstack([T, rate])
+
+
+def learning_map(coordinates: str, n_states: int, actuated: bool, reference_rate: bool) -> np.ndarray | None:
+    """``T`` of the learning coordinates on ``[X; τ_d]`` (``X`` of ``n_states``): the tracking error
+    (``coordinates == "error"``) or the full state (None), the delivered input with ``actuated``, the
+    reference rate last with ``reference_rate`` (per-axis learning)."""
+    T = error_coordinates() if coordinates == "error" else None
+    if actuated:
+        T = actuated_map(T, n_states)
+    if reference_rate and T is not None:
+        T = with_reference_rate(T, T.shape[1])
+    return T
+
+
 def axis_indices(n_coordinates: int, axis: int) -> np.ndarray:
     """Positions of one axis in learning coordinates made of blocks of three (``[e; ė; τ_d]``, ``[x; dx; x_r; dx_r]``)."""
     return np.arange(axis, n_coordinates, 3)
@@ -94,6 +123,7 @@ def solve_per_axis(
     K0: np.ndarray,
     solve: Callable[..., Any],
     checks: Callable[..., dict[str, Any]],
+    optional_last: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
     """Off-policy IRL of one quadrotor, one axis at a time; the team policy and value assembled.
 
@@ -104,6 +134,9 @@ def solve_per_axis(
     Q, R, K0 : (n, n), (3, 3) diagonal, (3, n) the cost and the behaviour gain in learning coordinates
     solve : ``solve(intervals, R, W0) -> IRLResult`` (:func:`~quadsim.controllers.irl.solve_off_policy_irl` with the scenario's limits)
     checks : ``checks(intervals, R, W0, result, critic) -> dict`` (the learner's self-checks)
+    optional_last : the last coordinate of each axis (the reference rate, :func:`with_reference_rate`)
+        is used only where the axis fails its held-back check without it; the fit with the smaller
+        held-back residual is kept
 
     Returns
     -------
@@ -117,16 +150,22 @@ def solve_per_axis(
     P = np.zeros((n, n))
     axes = []
     for a in range(3):
-        idx = axis_indices(n, a)
-        c_a, a_a = PolynomialBasis(idx.size, [2]), PolynomialBasis(idx.size, [1])
-        intervals = integrate_intervals(Z[..., idx], U[..., a : a + 1], sample_time, alpha, Q[np.ix_(idx, idx)], c_a, a_a)
-        R_a = R[a : a + 1, a : a + 1]
-        W0 = np.zeros((a_a.n_features, 1))
-        W0[a_a.linear_indices(), 0] = -K0[a, idx]
-        res = solve(intervals, R_a, W0)
+        full = axis_indices(n, a)
+        fits = []
+        for idx in [full[:-1], full] if optional_last else [full]:
+            c_a, a_a = PolynomialBasis(idx.size, [2]), PolynomialBasis(idx.size, [1])
+            intervals = integrate_intervals(Z[..., idx], U[..., a : a + 1], sample_time, alpha, Q[np.ix_(idx, idx)], c_a, a_a)
+            R_a = R[a : a + 1, a : a + 1]
+            W0 = np.zeros((a_a.n_features, 1))
+            W0[a_a.linear_indices(), 0] = -K0[a, idx]
+            res = solve(intervals, R_a, W0)
+            fits.append((idx, a_a, c_a, res, checks(intervals, R_a, W0, res, c_a)))
+            if fits[-1][4]["holdout_residual"] <= fits[-1][4]["max_holdout_residual"]:
+                break
+        idx, a_a, c_a, res, chk = min(fits, key=lambda f: f[4]["holdout_residual"])
         W[actor.linear_indices()[idx], a] = -actor_gain(a_a, res.actor_weights[-1])[0]
         P[np.ix_(idx, idx)] = critic_quadratic_form(c_a, res.critic_weights[-1])
-        axes.append(dict(res.report, checks=checks(intervals, R_a, W0, res, c_a)))
+        axes.append(dict(res.report, checks=chk, reference_rate=bool(optional_last and idx.size == full.size)))
     report = _merged(axes)
     return W, weights_of_form(critic, P), report
 
@@ -144,7 +183,9 @@ def _merged(axes: list[dict[str, Any]]) -> dict[str, Any]:
         "n_equations": axes[0]["n_equations"],
         "condition_number": max(a["condition_number"] for a in axes),
         "residual_rms": [max(a["residual_rms"][-1] for a in axes)],
-        "per_axis": [{k: a[k] for k in ("iterations", "converged", "condition_number")} | {"checks": a["checks"]} for a in axes],
+        "per_axis": [
+            {k: a[k] for k in ("iterations", "converged", "condition_number", "reference_rate")} | {"checks": a["checks"]} for a in axes
+        ],
         "checks": {
             "converged": all(c["converged"] for c in checks),
             "holdout_residual": max(c["holdout_residual"] for c in checks),

@@ -29,7 +29,14 @@ from quadsim.controllers.irl import (
 )
 from quadsim.controllers.policy import PolynomialPolicy
 from quadsim.controllers.tracking import error_state_weight, pd_gain, tracking_state_weight
-from quadsim.learning.actuated import actuated_map, actuated_states, delivered_samples, identify_lag, solve_per_axis
+from quadsim.learning.actuated import (
+    actuated_map,
+    actuated_states,
+    delivered_samples,
+    identify_lag,
+    solve_per_axis,
+    with_reference_rate,
+)
 from quadsim.learning.flights import WARMUP_S, ControlSamples, FlightData, LearningError, attitude_flight, position_flight
 from quadsim.learning.key import learning_key
 from quadsim.learning.policy_npz import coordinate_map
@@ -63,6 +70,7 @@ def learn_subsystem(scenario: Scenario, name: str, data: FlightData, lag: float 
     """
     phase: LearnPhase = getattr(scenario.learning, name)
     sub = getattr(scenario.controller, name)
+    per_axis = phase.structure == "per_axis"
     T = coordinate_map(phase.coordinates)
     behaviour = pd_gain(*phase.behaviour_gains)
     if T is None:
@@ -77,6 +85,13 @@ def learn_subsystem(scenario: Scenario, name: str, data: FlightData, lag: float 
         skip = int(np.ceil(SETTLE_LAGS * lag / scenario.learning.interval))
         X_all, U = X_all[:, skip:], U[:, skip:]
         T = actuated_map(T, data.X.shape[-1])
+        Q_X = np.pad(Q_X, ((0, 3), (0, 3)))
+        K0 = np.pad(K0, ((0, 0), (0, 3)))
+    reference_rate = per_axis and T is not None  # error coordinates: the rate may be needed (with_reference_rate)
+    if reference_rate:
+        skipped = data.X.shape[1] - X_all.shape[1]
+        X_all = np.concatenate([X_all, data.X[:, skipped:, :, 9:12]], axis=-1)
+        T = with_reference_rate(T, T.shape[1])
         Q_X = np.pad(Q_X, ((0, 3), (0, 3)))
         K0 = np.pad(K0, ((0, 0), (0, 3)))
     n_states = X_all.shape[-1]
@@ -96,10 +111,10 @@ def learn_subsystem(scenario: Scenario, name: str, data: FlightData, lag: float 
             except ExcitationError as exc:
                 raise LearningError(scenario.name, where, str(exc)) from None
 
-        if phase.structure == "per_axis":
+        if per_axis:
             W_a, W_c, report = solve_per_axis(
                 X_all[i], U[i], data.sample_time, sub.alpha, Q_X, R, K0, solve,
-                lambda iv, R_, W0_, res, basis: self_checks(iv, R_, W0_, res, basis, lr),
+                lambda iv, R_, W0_, res, basis: self_checks(iv, R_, W0_, res, basis, lr), optional_last=reference_rate,
             )  # fmt: skip
             gain = actor_gain(actor, W_a)
         else:
@@ -326,6 +341,8 @@ def learn(scenario: Scenario, progress: bool = False) -> tuple[PolicySet, dict[s
                     "position_coordinates": scenario.learning.position.coordinates,
                     "attitude_coordinates": scenario.learning.attitude.coordinates,
                     "actuator_time_constant": lag,
+                    "position_structure": scenario.learning.position.structure,
+                    "attitude_structure": scenario.learning.attitude.structure,
                     "learned_on": scenario.resolved(),
                 }
             )

@@ -12,15 +12,13 @@ from quadsim.controllers.bases import PolynomialBasis
 from quadsim.controllers.policy import PolynomialPolicy
 from quadsim.controllers.tracking import error_coordinates
 from quadsim.errors import ScenarioError
-from quadsim.learning.actuated import actuated_map
+from quadsim.learning.actuated import learning_map
 from quadsim.scenario import Scenario
 
 
-def coordinate_map(coordinates: str, actuated: bool = False) -> np.ndarray | None:
-    """``T`` of the learning coordinates: tracking error (6×12) or None (the full X); with the
-    actuator state, ``blkdiag(T, I_3)`` on ``[X; τ_d]`` (:func:`.actuated.actuated_map`)."""
-    T = error_coordinates() if coordinates == "error" else None
-    return actuated_map(T, 12) if actuated else T
+def coordinate_map(coordinates: str) -> np.ndarray | None:
+    """``T`` of the learning coordinates: tracking error (6×12) or None (the full X)."""
+    return error_coordinates() if coordinates == "error" else None
 
 
 def load_policy_file(path: Path) -> PolicySet:
@@ -30,12 +28,14 @@ def load_policy_file(path: Path) -> PolicySet:
         pos = PolynomialPolicy(
             PolynomialBasis.from_description(meta["position_actor_basis"]),
             z["position_actor_weights"],
-            coordinate_map(meta["position_coordinates"]),
+            learning_map(meta["position_coordinates"], 12, False, meta.get("position_structure") == "per_axis"),
         )
         att = PolynomialPolicy(
             PolynomialBasis.from_description(meta["attitude_actor_basis"]),
             z["attitude_actor_weights"],
-            coordinate_map(meta["attitude_coordinates"], meta.get("actuator_time_constant", 0.0) > 0),
+            learning_map(
+                meta["attitude_coordinates"], 12, meta.get("actuator_time_constant", 0.0) > 0, meta.get("attitude_structure") == "per_axis"
+            ),
         )
         input_map = InputMap.from_arrays(z) if "input_map_B" in z.files else None
         return PolicySet(
