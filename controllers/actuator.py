@@ -78,12 +78,12 @@ class LagFit(NamedTuple):
     residual_without_lag: float
 
 
-def _unexplained(commands: np.ndarray, response: np.ndarray, period: float, time_constant: float) -> float:
-    """Unexplained variance share of ``response ≈ mean delivered input · W + c`` (least squares per vehicle)."""
+def _unexplained(commands: np.ndarray, response: np.ndarray, period: float, time_constant: float, others: np.ndarray) -> float:
+    """Unexplained variance share of ``response ≈ mean delivered input · W + others · V + c`` (least squares per vehicle)."""
     _, mean = delivered_inputs(commands, period, time_constant)
     total = 0.0
     for i in range(commands.shape[0]):
-        A = np.hstack([mean[i], np.ones((mean.shape[1], 1))])
+        A = np.hstack([mean[i], others[i], np.ones((mean.shape[1], 1))])
         W, *_ = np.linalg.lstsq(A, response[i], rcond=None)
         r = response[i] - A @ W
         spread = np.sum((response[i] - response[i].mean(axis=0)) ** 2, axis=0)
@@ -91,7 +91,7 @@ def _unexplained(commands: np.ndarray, response: np.ndarray, period: float, time
     return total / commands.shape[0]
 
 
-def identify_time_constant(commands, response, period: float, max_time_constant: float = 0.5) -> LagFit:
+def identify_time_constant(commands, response, period: float, max_time_constant: float = 0.5, others=None) -> LagFit:
     """The first-order lag ``T`` that best explains a response by the held commands.
 
     The response (e.g. the body's angular accelerations, from finite differences of measured
@@ -106,16 +106,19 @@ def identify_time_constant(commands, response, period: float, max_time_constant:
     response : (N, K, p) the response over each period
     period : hold period [s]
     max_time_constant : upper end of the search [s]
+    others : (N, K, q) other measured signals the response may depend on linearly (rates, airspeed):
+        fitted beside the input, so that what they explain is not mistaken for the lag (default none)
     """
     u = np.asarray(commands, dtype=float)
     y = np.asarray(response, dtype=float)
     if u.ndim != 3 or y.ndim != 3 or u.shape[:2] != y.shape[:2]:
         raise ValueError(f"commands (N, K, m) and response (N, K, p) must share N and K, got {u.shape} and {y.shape}")
-    without = _unexplained(u, y, period, 0.0)
+    others = np.zeros(u.shape[:2] + (0,)) if others is None else np.asarray(others, dtype=float)
+    without = _unexplained(u, y, period, 0.0, others)
     # search log T: the lag's effect is roughly logarithmic in T
     lo, hi = np.log(0.1 * period), np.log(max_time_constant)
     best = minimize_scalar(
-        lambda s: _unexplained(u, y, period, float(np.exp(s))), bounds=(lo, hi), method="bounded", options={"xatol": 1e-3}
+        lambda s: _unexplained(u, y, period, float(np.exp(s)), others), bounds=(lo, hi), method="bounded", options={"xatol": 1e-3}
     )
     T = float(np.exp(best.x))
     residual = float(best.fun)

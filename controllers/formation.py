@@ -84,12 +84,13 @@ class FormationController(NumpyLoops):
         self.n = observer.n
         self.position_period = config.attitude_period * config.position_every
         self.actuated = config.actuator_time_constant > 0
-        expected = 15 if self.actuated else 12
+        expected = 12 + 3 * self.actuated + 3 * bool(config.attitude_velocity)
         reads = getattr(config.attitude_policy, "n_states", expected)
         if reads != expected:
+            parts = "[Θ; dΘ; Θ_r; dΘ_r" + ("; τ_d" if self.actuated else "") + ("; v_h" if config.attitude_velocity else "") + "]"
             raise ValueError(
                 f"the attitude policy reads {reads} states; with actuator_time_constant = "
-                f"{config.actuator_time_constant:g} s it must read {expected} ([Θ; dΘ; Θ_r; dΘ_r]{'; τ_d' if self.actuated else ''})"
+                f"{config.actuator_time_constant:g} s and attitude_velocity = {config.attitude_velocity} it must read {expected} {parts}"
             )
         # over a network the observer hears its neighbours only through their messages (.network_observer)
         self._integrator = ObserverIntegrator(observer, config.attitude_period) if network is None else network
@@ -185,7 +186,7 @@ class FormationController(NumpyLoops):
         g_inv = _array(mixer_inverse(c.mixer))
         attitude = AttitudeLaw(
             _array(att_lin), _array(att_const), att_comp, c.effectiveness is None, g_inv,
-            actuated=self.actuated, decay=decay(c.attitude_period, c.actuator_time_constant),
+            actuated=self.actuated, decay=decay(c.attitude_period, c.actuator_time_constant), velocity=bool(c.attitude_velocity),
         )  # fmt: skip
         out = PositionState(self.u_p, self.u_z, self.euler_ref, self.euler_ref_rate, self.limited)
         self._plan = StepPlan(

@@ -47,6 +47,7 @@ from .kernels import (
     rls_update,
     signed_compensation,
 )
+from .kinematics import heading_velocity_into
 from .network_observer import network_advance
 from .reference_feedforward import add_reference_feedforward
 
@@ -148,7 +149,7 @@ def position_chain(law, state, hat, p, v, zeta, euler, sigma, first):
 
 
 @compiled
-def attitude_chain(law, hat, u_tau, commands, delivered, euler, rate, euler_ref, euler_ref_rate, u_z, sigma):
+def attitude_chain(law, hat, u_tau, commands, delivered, v, euler, rate, euler_ref, euler_ref_rate, u_z, sigma):
     """One attitude-loop step for the team, in place: ``u_τ`` (N, 3), and ``ω̄²`` (N, 4) by (4) if ``law.allocate``.
 
     ``law`` is an :class:`.formation_plan.AttitudeLaw`, ``hat`` the compensator's
@@ -156,10 +157,13 @@ def attitude_chain(law, hat, u_tau, commands, delivered, euler, rate, euler_ref,
     ``Θ_r`` (:func:`.tracking.angles_near`); the policy is :func:`.kernels.affine_policy` on
     ``X_Θ = [Θ; dΘ; Θ_r; dΘ_r]``, or with ``law.actuated`` on ``[Θ; dΘ; Θ_r; dΘ_r; τ_d]``: the
     delivered input ``τ_d`` first takes its step through the lag with the ``u_τ`` held since the
-    last step (the buffer's value on entry), ``τ_d ← u_τ + (τ_d − u_τ) e^{−period/T}``.
+    last step (the buffer's value on entry), ``τ_d ← u_τ + (τ_d − u_τ) e^{−period/T}``.  With
+    ``law.velocity`` the heading-frame velocity ``v_h`` of ``v`` (:func:`.kinematics.heading_velocity_into`)
+    comes last.
     """
     n = euler.shape[0]
-    width = 15 if law.actuated else 12
+    base = 15 if law.actuated else 12
+    width = base + 3 if law.velocity else base
     X = np.empty((n, width))
     for i in range(n):
         for j in range(3):
@@ -173,6 +177,12 @@ def attitude_chain(law, hat, u_tau, commands, delivered, euler, rate, euler_ref,
             for j in range(3):
                 delivered[i, j] = u_tau[i, j] + (delivered[i, j] - u_tau[i, j]) * law.decay
                 X[i, 12 + j] = delivered[i, j]
+    if law.velocity:
+        v_h = np.empty((n, 3))
+        heading_velocity_into(v_h, v, euler)
+        for i in range(n):
+            for j in range(3):
+                X[i, base + j] = v_h[i, j]
     u_star = np.empty((n, 3))
     affine_policy(u_star, X, law.lin, law.const)
     _compensate(u_tau, u_star, law.compensation, hat, sigma)
@@ -254,7 +264,7 @@ def position_attitude_step(plan, p, v, euler, rate, zeta, k, sigma_position, sig
     if k % plan.position_every == 0:
         position_chain(plan.position, out, plan.position_hat, p, v, zeta, euler, sigma_position, k == 0)
     attitude_chain(
-        plan.attitude, plan.attitude_hat, plan.u_tau, plan.commands, plan.delivered, euler, rate, out.euler_ref,
+        plan.attitude, plan.attitude_hat, plan.u_tau, plan.commands, plan.delivered, v, euler, rate, out.euler_ref,
         out.euler_ref_rate, out.u_z, sigma_attitude,
     )  # fmt: skip
 

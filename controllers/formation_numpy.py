@@ -17,6 +17,7 @@ from .allocation import allocate
 from .attitude_reference import NO_TILT_LIMIT, exact_attitude_reference, limit_thrust_vector, paper_attitude_reference
 from .fault_allocation import allocate_with_effectiveness
 from .kernels import as_float64, measured_outputs_into
+from .kinematics import heading_velocity
 from .reference_feedforward import add_reference_feedforward
 from .tracking import angles_near
 
@@ -80,6 +81,8 @@ class NumpyLoops:
             a = decay(c.attitude_period, c.actuator_time_constant)
             self.delivered = self.u_tau + (self.delivered - self.u_tau) * a
             X_att = np.concatenate([X_att, self.delivered], axis=1)
+        if c.attitude_velocity:  # the heading-frame velocity last (attitude_chain)
+            X_att = np.concatenate([X_att, heading_velocity(meas.v, meas.euler)], axis=1)
         u_star = c.attitude_policy(X_att)
         u_tau = u_star if self.att_comp is None else self.att_comp.step(t, u_star, c.attitude_period)
         self.u_tau = u_tau

@@ -113,7 +113,8 @@ class AttitudeLaw(NamedTuple):
     """Constants of :func:`.formation_kernels.attitude_chain`: the affine attitude policy, the
     attitude compensator (22)/(23), whether the chain allocates by (4), ``G_m⁻¹``, and the
     actuator state: ``actuated`` (the policy reads the delivered input ``τ_d``) and ``decay``
-    ``e^{−period/T}`` of the identified lag (:func:`.actuator.decay`)."""
+    ``e^{−period/T}`` of the identified lag (:func:`.actuator.decay`); ``velocity``: the policy reads the
+    heading-frame velocity last (:func:`.kinematics.heading_velocity_into`)."""
 
     lin: np.ndarray
     const: np.ndarray
@@ -122,6 +123,7 @@ class AttitudeLaw(NamedTuple):
     g_inv: np.ndarray
     actuated: bool
     decay: float
+    velocity: bool
 
 
 class EffectivenessLaw(NamedTuple):

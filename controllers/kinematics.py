@@ -113,3 +113,28 @@ def body_rates(euler, euler_rate) -> np.ndarray:
     out = np.empty(euler.shape)
     _body_rates_into(out.reshape(-1, 3), _rows(euler), _rows(euler_rate))
     return out
+
+
+@compiled
+def heading_velocity_into(out, v, euler):
+    """The velocity in the heading frame, ordered by the attitude axis it couples into: ``out`` (N, 3) =
+    ``[v_left, v_forward, v_up]`` of ``v`` (N, 3) rotated by ``−ψ``.
+
+    Rotor drag at the hubs, above the centre of mass, makes a roll moment of the sideways airspeed and
+    a pitch moment of the forward one: per-axis attitude learning may take these as states
+    (``quadsim.learning.actuated``).  Kinematics only.
+    """
+    for i in range(v.shape[0]):
+        c, s = math.cos(euler[i, 2]), math.sin(euler[i, 2])
+        out[i, 0] = -s * v[i, 0] + c * v[i, 1]
+        out[i, 1] = c * v[i, 0] + s * v[i, 1]
+        out[i, 2] = v[i, 2]
+
+
+def heading_velocity(v: np.ndarray, euler: np.ndarray) -> np.ndarray:
+    """:func:`heading_velocity_into` as a new array, ``(..., 3)`` (any leading shape)."""
+    v = np.ascontiguousarray(v, dtype=float)
+    euler = np.ascontiguousarray(euler, dtype=float)
+    out = np.empty(v.reshape(-1, 3).shape)
+    heading_velocity_into(out, v.reshape(-1, 3), euler.reshape(-1, 3))
+    return out.reshape(v.shape)

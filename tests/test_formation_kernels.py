@@ -64,8 +64,8 @@ def test_attitude_chain_wraps_near_the_reference_then_allocates():
         u_z = rng.uniform(5, 15, N)
         u_tau, commands = np.empty((N, 3)), np.empty((N, 4))
         comp, hat = no_compensation(N, 0.005)
-        law = AttitudeLaw(policy._lin, policy._const, comp, True, G_M_INV, actuated=False, decay=0.0)
-        attitude_chain(law, hat, u_tau, commands, np.zeros((N, 3)), euler, rate, ref, ref_rate, u_z, 1.0)
+        law = AttitudeLaw(policy._lin, policy._const, comp, True, G_M_INV, actuated=False, decay=0.0, velocity=False)
+        attitude_chain(law, hat, u_tau, commands, np.zeros((N, 3)), np.zeros((N, 3)), euler, rate, ref, ref_rate, u_z, 1.0)
         X = np.concatenate([angles_near(euler, ref), rate, ref, ref_rate], axis=1)
         want = np.einsum("nmk,nk->nm", policy.gains(), -X) + policy._const
         np.testing.assert_allclose(u_tau, want, rtol=1e-13, atol=1e-12)
@@ -166,15 +166,16 @@ def _replace(config: FormationConfig, **changes) -> FormationConfig:
     return replace(config, **changes)
 
 
-@pytest.mark.parametrize("realloc", [None, "reallocate"])
-def test_fused_controller_with_the_rotor_lag_gives_the_reference_commands(realloc):
+@pytest.mark.parametrize("realloc, velocity", [(None, False), ("reallocate", False), (None, True)])
+def test_fused_controller_with_the_rotor_lag_gives_the_reference_commands(realloc, velocity):
     """With an identified lag the attitude policy reads ``τ_d`` and the estimator the delivered
     commands: the compiled chains and the numpy path agree as without it."""
     base = _config("none", "feedforward", "exact", True, realloc)
     rng = np.random.default_rng(8)
     lin, const = base.attitude_policy.affine_terms()
-    gain = np.concatenate([-np.transpose(lin, (0, 2, 1)), 0.3 * rng.normal(size=(N, 3, 3))], axis=2)
-    config = _replace(base, attitude_policy=PolynomialPolicy.linear(gain, const), actuator_time_constant=0.05)
+    extra = 0.3 * rng.normal(size=(N, 3, 6 if velocity else 3))
+    gain = np.concatenate([-np.transpose(lin, (0, 2, 1)), extra], axis=2)
+    config = _replace(base, attitude_policy=PolynomialPolicy.linear(gain, const), actuator_time_constant=0.05, attitude_velocity=velocity)
     if realloc is not None:
         config = _replace(config, effectiveness=_replace(config.effectiveness, actuator_time_constant=0.05))
     fused, cmd_fused, sig_fused = _fly(config, True)

@@ -137,6 +137,7 @@ def build_controller(spec: RunSpec, policies: PolicySet) -> FormationController:
         max_tilt_rate=None if c.limits.max_tilt_rate_deg is None else float(np.deg2rad(c.limits.max_tilt_rate_deg)),
         thrust_range=thrust_range(spec),
         actuator_time_constant=policies.actuator_time_constant,
+        attitude_velocity=policies.attitude_velocity,
         reference_feedforward=c.reference_feedforward,
         mixer=spec.mixer,
     )

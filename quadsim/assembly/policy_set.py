@@ -66,3 +66,5 @@ class PolicySet:
     input_map: InputMap | None = None
     #: the rotors' lag identified from the learning flights [s] (0: none; quadsim.controllers.actuator)
     actuator_time_constant: float = 0.0
+    #: the attitude policy reads the heading-frame velocity last (per-axis learning with drag)
+    attitude_velocity: bool = False

@@ -19,6 +19,7 @@ by the command of the same period (docs/learning.md).  Here:
 
 from __future__ import annotations
 
+import itertools
 from typing import Any, Callable
 
 import numpy as np
@@ -26,22 +27,29 @@ import numpy as np
 from quadsim.controllers.actuator import LagFit, delivered_inputs, identify_time_constant
 from quadsim.controllers.allocation import virtual_inputs
 from quadsim.controllers.bases import PolynomialBasis
-from quadsim.controllers.irl import actor_gain, critic_quadratic_form, integrate_intervals
+from quadsim.controllers.irl import actor_gain, actor_offset, critic_quadratic_form, integrate_intervals
+from quadsim.controllers.kinematics import heading_velocity
 from quadsim.controllers.tracking import error_coordinates
 
 __all__ = [
-    "identify_lag", "delivered_samples", "actuated_states", "actuated_map", "with_reference_rate", "learning_map",
+    "identify_lag", "delivered_samples", "actuated_states", "actuated_map", "with_reference_rate", "with_velocity", "learning_map",
     "axis_indices", "solve_per_axis", "weights_of_form",
 ]  # fmt: skip
 
 
-def identify_lag(commands: np.ndarray, euler_rate: np.ndarray, period: float, mixer: np.ndarray) -> LagFit:
-    """The rotors' lag from a flight's control-rate samples: held rotor commands (N, K, 4), the
-    measured Euler rates (N, K+1, 3) and the airframe's mixer ``G`` of (4); the response is the
-    angular acceleration over each period."""
-    u_tau = virtual_inputs(commands, mixer)[..., :3]
-    response = np.diff(euler_rate, axis=1) / period
-    return identify_time_constant(u_tau, response, period)
+def identify_lag(samples, mixer: np.ndarray) -> LagFit:
+    """The rotors' lag from a flight's control-rate samples (:class:`~quadsim.learning.flights.ControlSamples`:
+    held rotor commands, measured velocity, attitude and Euler rates) and the airframe's mixer ``G`` of (4).
+
+    The response is the angular acceleration over each period; the rates and the heading-frame
+    velocity at the period's start are fitted beside the input (drag damps the yaw rate and makes a
+    moment of the airspeed), so that what they explain is not taken for the lag.
+    """
+    period = samples.sample_time
+    u_tau = virtual_inputs(samples.commands, mixer)[..., :3]
+    response = np.diff(samples.euler_rate, axis=1) / period
+    others = np.concatenate([samples.euler_rate[:, :-1], heading_velocity(samples.v[:, :-1], samples.euler[:, :-1])], axis=-1)
+    return identify_time_constant(u_tau, response, period, others=others)
 
 
 def delivered_samples(U: np.ndarray, sample_time: float, time_constant: float) -> np.ndarray:
@@ -83,16 +91,27 @@ def with_reference_rate(T: np.ndarray, n_states: int) -> np.ndarray:
     return np.vstack([T, rate])
 
 
-def learning_map(coordinates: str, n_states: int, actuated: bool, reference_rate: bool) -> np.ndarray | None:
-    """``T`` of the learning coordinates on ``[X; τ_d]`` (``X`` of ``n_states``): the tracking error
-    (``coordinates == "error"``) or the full state (None), the delivered input with ``actuated``, the
-    reference rate last with ``reference_rate`` (per-axis learning)."""
+def learning_map(coordinates: str, n_states: int, actuated: bool, reference_rate: bool, velocity: bool = False) -> np.ndarray | None:
+    """``T`` of the learning coordinates on the controller's state ``[X; τ_d; v_h]`` (``X`` of
+    ``n_states``; ``τ_d`` with ``actuated``, the heading-frame velocity ``v_h`` with ``velocity``):
+    the tracking error (``coordinates == "error"``) or the full state (None), then ``τ_d``, then the
+    reference rate with ``reference_rate`` (per-axis learning), then ``v_h``."""
     T = error_coordinates() if coordinates == "error" else None
     if actuated:
         T = actuated_map(T, n_states)
     if reference_rate and T is not None:
         T = with_reference_rate(T, T.shape[1])
+    if velocity:
+        T = with_velocity(T if T is not None else np.eye(n_states + 3 * actuated))
     return T
+
+
+def with_velocity(T: np.ndarray) -> np.ndarray:
+    """``[T 0; 0 I_3]``: the heading-frame velocity appended to the controller's state and to the coordinates."""
+    out = np.zeros((T.shape[0] + 3, T.shape[1] + 3))
+    out[: T.shape[0], : T.shape[1]] = T
+    out[T.shape[0] :, T.shape[1] :] = np.eye(3)
+    return out
 
 
 def axis_indices(n_coordinates: int, axis: int) -> np.ndarray:
@@ -123,7 +142,8 @@ def solve_per_axis(
     K0: np.ndarray,
     solve: Callable[..., Any],
     checks: Callable[..., dict[str, Any]],
-    optional_last: bool = False,
+    optional: int = 0,
+    accept: Callable[[dict[str, Any]], bool] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
     """Off-policy IRL of one quadrotor, one axis at a time; the team policy and value assembled.
 
@@ -134,38 +154,52 @@ def solve_per_axis(
     Q, R, K0 : (n, n), (3, 3) diagonal, (3, n) the cost and the behaviour gain in learning coordinates
     solve : ``solve(intervals, R, W0) -> IRLResult`` (:func:`~quadsim.controllers.irl.solve_off_policy_irl` with the scenario's limits)
     checks : ``checks(intervals, R, W0, result, critic) -> dict`` (the learner's self-checks)
-    optional_last : the last coordinate of each axis (the reference rate, :func:`with_reference_rate`)
-        is used only where the axis fails its held-back check without it; the fit with the smaller
-        held-back residual is kept
+    optional : the last this many coordinates of each axis (the reference rate, :func:`with_reference_rate`;
+        the heading-frame velocity) are states only where the held-back data need them: the axis is
+        fitted without them, then with each and with both (fewest first), each first linear-quadratic
+        and then affine (a constant drift); the first fit that passes its held-back check is kept (else
+        the one with the smallest held-back residual): the smallest structure the data accept
+    accept : whether a fit's checks pass (default: its held-back residual is within its limit)
 
     Returns
     -------
-    actor_weights : (n + ..., 3) of the linear basis on ``n`` states (degree 1)
-    critic_weights : of the quadratic basis on ``n`` states
+    actor_weights : (1 + n, 3) of the affine basis on ``n`` states (degrees 0 and 1; the constant is 0
+        for an axis fitted without drift)
+    critic_weights : of the quadratic basis on ``n`` states (an affine axis's linear part is not kept:
+        the value check and the report read the quadratic form)
     report : the solver's report merged over the axes (worst case of each figure), with each axis's own
     """
     n = Z.shape[-1]
-    actor, critic = PolynomialBasis(n, [1]), PolynomialBasis(n, [2])
+    passes = accept or (lambda c: c["holdout_residual"] <= c["max_holdout_residual"])
+    actor, critic = PolynomialBasis(n, [0, 1]), PolynomialBasis(n, [2])
     W = np.zeros((actor.n_features, 3))
     P = np.zeros((n, n))
     axes = []
     for a in range(3):
         full = axis_indices(n, a)
+        base, extra = full[: full.size - optional], full[full.size - optional :]
+        subsets = sorted((c for r in range(optional + 1) for c in itertools.combinations(extra, r)), key=len)
         fits = []
-        for idx in [full[:-1], full] if optional_last else [full]:
-            c_a, a_a = PolynomialBasis(idx.size, [2]), PolynomialBasis(idx.size, [1])
+        structures = [(np.concatenate([base, np.array(c, dtype=int)]), affine) for affine in (False, True) for c in subsets]
+        for idx, affine in structures:
+            # affine: a constant drift (a steady wind's drag, a bias) makes the value gain a linear part
+            # and the policy a constant one
+            c_a = PolynomialBasis(idx.size, [1, 2] if affine else [2])
+            a_a = PolynomialBasis(idx.size, [0, 1] if affine else [1])
             intervals = integrate_intervals(Z[..., idx], U[..., a : a + 1], sample_time, alpha, Q[np.ix_(idx, idx)], c_a, a_a)
             R_a = R[a : a + 1, a : a + 1]
             W0 = np.zeros((a_a.n_features, 1))
             W0[a_a.linear_indices(), 0] = -K0[a, idx]
             res = solve(intervals, R_a, W0)
-            fits.append((idx, a_a, c_a, res, checks(intervals, R_a, W0, res, c_a)))
-            if fits[-1][4]["holdout_residual"] <= fits[-1][4]["max_holdout_residual"]:
+            fits.append((idx, affine, a_a, c_a, res, checks(intervals, R_a, W0, res, c_a)))
+            if passes(fits[-1][5]):
                 break
-        idx, a_a, c_a, res, chk = min(fits, key=lambda f: f[4]["holdout_residual"])
+        idx, affine, a_a, c_a, res, chk = min(fits, key=lambda f: (not passes(f[5]), f[5]["holdout_residual"]))
         W[actor.linear_indices()[idx], a] = -actor_gain(a_a, res.actor_weights[-1])[0]
+        W[actor.constant_index(), a] = actor_offset(a_a, res.actor_weights[-1])[0]
         P[np.ix_(idx, idx)] = critic_quadratic_form(c_a, res.critic_weights[-1])
-        axes.append(dict(res.report, checks=chk, reference_rate=bool(optional_last and idx.size == full.size)))
+        optional_states = [int(np.flatnonzero(extra == j)[0]) for j in idx if j in extra]
+        axes.append(dict(res.report, checks=chk, optional_states=optional_states, affine=affine, structures_tried=len(fits)))
     report = _merged(axes)
     return W, weights_of_form(critic, P), report
 
@@ -184,7 +218,9 @@ def _merged(axes: list[dict[str, Any]]) -> dict[str, Any]:
         "condition_number": max(a["condition_number"] for a in axes),
         "residual_rms": [max(a["residual_rms"][-1] for a in axes)],
         "per_axis": [
-            {k: a[k] for k in ("iterations", "converged", "condition_number", "reference_rate")} | {"checks": a["checks"]} for a in axes
+            {k: a[k] for k in ("iterations", "converged", "condition_number", "optional_states", "affine", "structures_tried")}
+            | {"checks": a["checks"]}
+            for a in axes
         ],
         "checks": {
             "converged": all(c["converged"] for c in checks),

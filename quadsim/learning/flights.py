@@ -27,6 +27,7 @@ from quadsim.controllers.actuator import decay
 from quadsim.controllers.allocation import allocate, virtual_inputs
 from quadsim.controllers.exploration import SumOfSinusoids
 from quadsim.controllers.formation import FormationConfig, FormationController
+from quadsim.controllers.kinematics import heading_velocity
 from quadsim.controllers.observer import DistributedObserver
 from quadsim.controllers.policy import PolynomialPolicy
 from quadsim.controllers.tracking import angles_near, pd_gain
@@ -58,6 +59,7 @@ class FlightData:
     X: np.ndarray
     U: np.ndarray
     sample_time: float
+    velocity: np.ndarray | None = None  # (N, K, S+1, 3) heading-frame velocity (attitude flight)
 
 
 @dataclass
@@ -249,10 +251,11 @@ def attitude_flight(
         return commands
 
     def probe(meas):
-        return np.concatenate([meas.euler, meas.euler_rate, state["applied"][:, :3]], axis=1)
+        return np.concatenate([meas.euler, meas.euler_rate, state["applied"][:, :3], heading_velocity(meas.v, meas.euler)], axis=1)
 
     samples = np.asarray(_fly_recording(plant, warm + K * per_interval, spc, warm, control, probe, bar))
-    data = _flight_data(scenario, samples, ref, K, S)
+    data = _flight_data(scenario, samples[..., :9], ref, K, S)
+    data.velocity = _split_intervals(samples[..., 9:12], K, S)
     return data, np.mean(state["trim"], axis=0), recorder.finish(plant.measure())
 
 
@@ -265,10 +268,12 @@ def position_flight(
     rng: np.random.Generator,
     bar,
     lag: float = 0.0,
+    attitude_velocity: bool = False,
 ) -> tuple[FlightData, ControlSamples]:
     """Behaviour flight for Algorithm 3.2 with the learned attitude loop in place: its data and control-rate samples.
 
-    ``lag``: the rotors' identified lag, which the learned attitude policy reads the delivered input through.
+    ``lag``: the rotors' identified lag, which the learned attitude policy reads the delivered input through;
+    ``attitude_velocity``: the learned attitude policy reads the heading-frame velocity.
     """
     ph = scenario.learning.position
     K, S, per_interval = _phase_timing(scenario, ph, "position")
@@ -294,6 +299,7 @@ def position_flight(
         reference_override=lambda t: ref.at(t - t_warm) if t >= t_warm - 1e-12 else hold_start,
         position_exploration=lambda t: explore(t - t_warm) if t >= t_warm - 1e-12 else np.zeros((n, 3)),
         actuator_time_constant=lag,
+        attitude_velocity=attitude_velocity,
         mixer=spec.mixer,
     )
     observer = DistributedObserver(np.zeros((n, n)), np.ones(n), 1.0, np.zeros((6, 6)), np.zeros((n, 3)))

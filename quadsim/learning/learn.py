@@ -36,6 +36,7 @@ from quadsim.learning.actuated import (
     identify_lag,
     solve_per_axis,
     with_reference_rate,
+    with_velocity,
 )
 from quadsim.learning.flights import WARMUP_S, ControlSamples, FlightData, LearningError, attitude_flight, position_flight
 from quadsim.learning.key import learning_key
@@ -56,6 +57,8 @@ class SubsystemResult:
     critic_weights: np.ndarray  # (N, nφ)
     input_map: np.ndarray | None  # learning coordinates z = T X (None: z = X)
     reports: list[dict]
+    velocity: bool = False  # the policy reads the heading-frame velocity last
+    reference_rate: bool = False  # the learning coordinates end with the reference rate (with_reference_rate)
 
     def policy(self) -> PolynomialPolicy:
         return PolynomialPolicy(self.actor_basis, self.actor_weights, self.input_map)
@@ -87,16 +90,22 @@ def learn_subsystem(scenario: Scenario, name: str, data: FlightData, lag: float 
         T = actuated_map(T, data.X.shape[-1])
         Q_X = np.pad(Q_X, ((0, 3), (0, 3)))
         K0 = np.pad(K0, ((0, 0), (0, 3)))
-    reference_rate = per_axis and T is not None  # error coordinates: the rate may be needed (with_reference_rate)
+    reference_rate = (per_axis or phase.reference_rate) and T is not None  # error coordinates: the rate may be needed (with_reference_rate)
     if reference_rate:
         skipped = data.X.shape[1] - X_all.shape[1]
         X_all = np.concatenate([X_all, data.X[:, skipped:, :, 9:12]], axis=-1)
         T = with_reference_rate(T, T.shape[1])
         Q_X = np.pad(Q_X, ((0, 3), (0, 3)))
         K0 = np.pad(K0, ((0, 0), (0, 3)))
+    velocity = reference_rate and data.velocity is not None  # the airspeed the rotors' drag makes a moment of
+    if velocity:
+        X_all = np.concatenate([X_all, data.velocity[:, skipped:]], axis=-1)
+        T = with_velocity(T)
+        Q_X = np.pad(Q_X, ((0, 3), (0, 3)))
+        K0 = np.pad(K0, ((0, 0), (0, 3)))
     n_states = X_all.shape[-1]
     critic = PolynomialBasis(n_states, phase.critic_degrees)
-    actor = PolynomialBasis(n_states, phase.actor_degrees)
+    actor = PolynomialBasis(n_states, [0, 1] if per_axis else phase.actor_degrees)  # per axis: affine (solve_per_axis)
     R = np.diag(sub.R)
     W0 = np.zeros((actor.n_features, 3))
     W0[actor.linear_indices()] = -K0.T
@@ -114,7 +123,8 @@ def learn_subsystem(scenario: Scenario, name: str, data: FlightData, lag: float 
         if per_axis:
             W_a, W_c, report = solve_per_axis(
                 X_all[i], U[i], data.sample_time, sub.alpha, Q_X, R, K0, solve,
-                lambda iv, R_, W0_, res, basis: self_checks(iv, R_, W0_, res, basis, lr), optional_last=reference_rate,
+                lambda iv, R_, W0_, res, basis: self_checks(iv, R_, W0_, res, basis, lr), optional=int(reference_rate) + int(velocity),
+                accept=lambda c: not failed_checks(c),
             )  # fmt: skip
             gain = actor_gain(actor, W_a)
         else:
@@ -126,7 +136,7 @@ def learn_subsystem(scenario: Scenario, name: str, data: FlightData, lag: float 
         actors.append(W_a)
         critics.append(W_c)
         reports.append(dict(report, gain=gain if T is None else gain @ T))
-    return SubsystemResult(actor, critic, np.array(actors), np.array(critics), T, reports)
+    return SubsystemResult(actor, critic, np.array(actors), np.array(critics), T, reports, velocity, reference_rate)
 
 
 #: lags of start-up before the delivered input's reconstruction is trusted (its error is then e^-10 of the first)
@@ -163,19 +173,24 @@ def value_tolerance(checks: dict[str, Any]) -> float:
     return max(float(checks["holdout_residual"]), 0.0) * max(float(checks["value_max_eigenvalue"]), 0.0)
 
 
+def failed_checks(c: dict[str, Any], iterations: int = 0) -> list[tuple[str, Any, Any]]:
+    """The self-checks ``c`` fails, as ``(check, value, limit)``."""
+    failed = []
+    if not c["converged"]:
+        failed.append(("converged", iterations, iterations))
+    if not c["holdout_residual"] <= c["max_holdout_residual"]:
+        failed.append(("holdout_residual", c["holdout_residual"], c["max_holdout_residual"]))
+    if not c["value_min_eigenvalue"] > -value_tolerance(c):
+        failed.append(("value", c["value_min_eigenvalue"], f"> {-value_tolerance(c):.3g}"))
+    return failed
+
+
 def check_failures(results: dict[str, SubsystemResult]) -> list[dict[str, Any]]:
     """Every failed self-check, as ``{quad, subsystem, check, value, limit, advice}`` (1-based quad)."""
     out = []
     for sub, res in results.items():
         for i, rep in enumerate(res.reports):
-            c = rep["checks"]
-            failed = []
-            if not c["converged"]:
-                failed.append(("converged", rep["iterations"], rep["iterations"]))
-            if not c["holdout_residual"] <= c["max_holdout_residual"]:
-                failed.append(("holdout_residual", c["holdout_residual"], c["max_holdout_residual"]))
-            if not c["value_min_eigenvalue"] > -value_tolerance(c):
-                failed.append(("value", c["value_min_eigenvalue"], f"> {-value_tolerance(c):.3g}"))
+            failed = failed_checks(rep["checks"], rep["iterations"])
             for check, value, limit in failed:
                 out.append(
                     {
@@ -288,13 +303,13 @@ def learn(scenario: Scenario, progress: bool = False) -> tuple[PolicySet, dict[s
         t_fly_att = time.perf_counter() - started
         lag_fit = None
         if lr.actuator == "identify":
-            lag_fit = identify_lag(att_samples.commands, att_samples.euler_rate, att_samples.sample_time, spec.mixer)
+            lag_fit = identify_lag(att_samples, spec.mixer)
         lag = 0.0 if lag_fit is None else lag_fit.time_constant
         attitude = learn_subsystem(scenario, "attitude", att_data, lag)
         raise_if_failed(scenario, {"attitude": attitude})
         attitude_policy = attitude.policy()
         t_mid = time.perf_counter()
-        pos_data, pos_samples = position_flight(scenario, spec, team, attitude_policy, hover, rng, bar, lag)
+        pos_data, pos_samples = position_flight(scenario, spec, team, attitude_policy, hover, rng, bar, lag, attitude.velocity)
         t_fly_pos = time.perf_counter() - t_mid
         position = learn_subsystem(scenario, "position", pos_data)
         raise_if_failed(scenario, {"attitude": attitude, "position": position})
@@ -307,6 +322,7 @@ def learn(scenario: Scenario, progress: bool = False) -> tuple[PolicySet, dict[s
         source="learned",
         input_map=input_map,
         actuator_time_constant=lag,
+        attitude_velocity=attitude.velocity,
     )
     report = learning_report(
         scenario, {"position": position, "attitude": attitude}, {"position": pos_data, "attitude": att_data}, hover, input_map, lag_fit
@@ -341,6 +357,9 @@ def learn(scenario: Scenario, progress: bool = False) -> tuple[PolicySet, dict[s
                     "position_coordinates": scenario.learning.position.coordinates,
                     "attitude_coordinates": scenario.learning.attitude.coordinates,
                     "actuator_time_constant": lag,
+                    "attitude_velocity": attitude.velocity,
+                    "position_reference_rate": position.reference_rate,
+                    "attitude_reference_rate": attitude.reference_rate,
                     "position_structure": scenario.learning.position.structure,
                     "attitude_structure": scenario.learning.attitude.structure,
                     "learned_on": scenario.resolved(),

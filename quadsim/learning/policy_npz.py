@@ -28,13 +28,17 @@ def load_policy_file(path: Path) -> PolicySet:
         pos = PolynomialPolicy(
             PolynomialBasis.from_description(meta["position_actor_basis"]),
             z["position_actor_weights"],
-            learning_map(meta["position_coordinates"], 12, False, meta.get("position_structure") == "per_axis"),
+            learning_map(meta["position_coordinates"], 12, False, bool(meta.get("position_reference_rate", False))),
         )
         att = PolynomialPolicy(
             PolynomialBasis.from_description(meta["attitude_actor_basis"]),
             z["attitude_actor_weights"],
             learning_map(
-                meta["attitude_coordinates"], 12, meta.get("actuator_time_constant", 0.0) > 0, meta.get("attitude_structure") == "per_axis"
+                meta["attitude_coordinates"],
+                12,
+                meta.get("actuator_time_constant", 0.0) > 0,
+                bool(meta.get("attitude_reference_rate", False)),
+                bool(meta.get("attitude_velocity", False)),
             ),
         )
         input_map = InputMap.from_arrays(z) if "input_map_B" in z.files else None
@@ -45,6 +49,7 @@ def load_policy_file(path: Path) -> PolicySet:
             source=f"learned:{path}",
             input_map=input_map,
             actuator_time_constant=float(meta.get("actuator_time_constant", 0.0)),
+            attitude_velocity=bool(meta.get("attitude_velocity", False)),
         )
 
 

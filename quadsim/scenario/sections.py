@@ -12,7 +12,7 @@ import typing
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 ControllerName = Literal["ftc", "ftc_practical", "nominal", "model_based", "realloc", "ftc_realloc"]
 BUILTIN_CONTROLLERS: tuple[str, ...] = typing.get_args(ControllerName)
@@ -311,10 +311,17 @@ class LearnPhase(StrictModel):
         description="bases on the tracking error [e; ė] (translation invariant) or on the paper's full "
         "augmented state X = [x; dx; x_r; dx_r]",
     )
+    reference_rate: bool = Field(
+        False,
+        description="learn on [e; ė; dx_r], the reference rate beside the tracking error: drag damps the absolute "
+        "rate dx = ė + dx_r, so with drag the error alone is not a state (per_axis adds it where the data need it)",
+    )
     structure: Literal["coupled", "per_axis"] = Field(
         "coupled",
         description="one policy iteration on all three axes (coupled), or one per axis, each on its own "
-        "error, rate (and delivered input): fewer unknowns, no coupling learned from noise (docs/learning.md)",
+        "error, rate (and delivered input), with the reference rate, the heading-frame velocity and a constant "
+        "drift where its held-back data need them (per_axis picks its own bases; critic_degrees and "
+        "actor_degrees are then not used; docs/learning.md)",
     )
 
     @field_validator("critic_degrees", "actor_degrees")
@@ -327,15 +334,6 @@ class LearnPhase(StrictModel):
         if info.field_name == "critic_degrees" and 2 not in v:
             raise ValueError("the critic basis needs degree 2 (a quadratic value)")
         return v
-
-    @model_validator(mode="after")
-    def _per_axis_is_linear_quadratic(self):
-        if self.structure == "per_axis" and (self.critic_degrees != [2] or self.actor_degrees != [1]):
-            raise ValueError(
-                f"structure: per_axis learns a linear policy and a quadratic value: it needs critic_degrees [2] and "
-                f"actor_degrees [1], got {self.critic_degrees} and {self.actor_degrees}"
-            )
-        return self
 
 
 class AttitudeLearning(LearnPhase):
