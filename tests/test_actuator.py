@@ -110,7 +110,7 @@ def test_per_axis_irl_with_the_lag_matches_the_riccati_solution():
         A, Bm = _lagged_double_integrator(b[a])
         P = solve_continuous_are(A - 0.5 * alpha * np.eye(3), Bm, np.diag([100.0, 0.0, 0.0]), np.eye(1))
         oracle = (Bm.T @ P)[0]
-        learned = -W[axis_indices(9, a), a]  # the linear features come first in state order
+        learned = -W[1 + axis_indices(9, a), a]  # the constant feature, then the linear ones in state order
         np.testing.assert_allclose(learned, oracle, rtol=0.02, atol=0.02 * np.abs(oracle).max())
 
 
@@ -121,3 +121,73 @@ def test_delivered_samples_run_through_interval_blocks():
     flat, _ = delivered_inputs(U.reshape(2, 20, 3), 1e-3, LAG)
     np.testing.assert_array_equal(blocks[:, 1, 0], blocks[:, 0, -1])  # shared ends
     np.testing.assert_array_equal(blocks[:, 4, -1], flat[:, -1])
+
+
+def test_per_axis_picks_the_reference_rate_where_drag_damps_the_absolute_rate():
+    """Yaw with the rotors' drag damping its *absolute* rate, ``ψ̈ = b u − d ψ̇`` with ``ψ̇ = ė + ψ̇_r``,
+    tracking a reference of constant rate: in ``[e; ė]`` the data obey no fixed law, in
+    ``[e; ė; ψ̇_r]`` they do.  The learner must pick the reference rate for that axis only, and its gain
+    must be the ARE's on the model ``[e; ė; ψ̇_r]`` (``dψ̇_r/dt = 0``) within 2 %."""
+    h, S, K, alpha = 1e-3, 40, 300, 0.1
+    b = np.array([10.5, 10.5, 0.44])
+    damping = np.array([0.0, 0.0, 0.58])
+    kp, kd = 2.0, 0.3
+    rng = np.random.default_rng(5)
+    omega = rng.uniform(0.1, 5.0, (3, 40)) * 2 * np.pi
+    phase = rng.uniform(0, 2 * np.pi, (3, 40))
+    amplitude = np.array([0.004, 0.004, 0.04]) * np.sqrt(2 / 40)
+    hold = 0.24  # s, the reference rate changes at interval boundaries
+    rates = rng.uniform(-0.01, 0.01, (int(K * S * h / hold) + 1, 3))
+    models = []
+    for a in range(3):
+        A = np.array([[0.0, 1.0, 0.0], [0.0, -damping[a], -damping[a]], [0.0, 0.0, 0.0]])  # [e, ė, ψ̇_r]
+        Bm = np.array([[0.0], [b[a]], [0.0]])
+        models.append((A, Bm, expm(np.block([[A, Bm], [np.zeros((1, 4))]]) * h)))
+    x = np.zeros((3, 3))
+    X = np.empty((K, S + 1, 12))  # [e (3); ė (3); ψ̇_r (3); unused velocity stand-in (3)]
+    U = np.empty((K, S, 3))
+    for k in range(K):
+        t0 = k * S * h
+        x[:, 2] = rates[int(round(t0 / hold - 0.5 + 1e-9)) if t0 > 0 else 0]  # piecewise-constant reference rate
+        for s in range(S + 1):
+            X[k, s, :9] = x.T.ravel()
+            X[k, s, 9:] = rng.normal(0, 1e-3, 3)  # an optional state the dynamics do not depend on
+            if s == S:
+                break
+            t = t0 + s * h
+            u = -kp * x[:, 0] - kd * x[:, 1] + amplitude * np.sin(omega * t + phase).sum(axis=1)
+            U[k, s] = u
+            for a in range(3):
+                x[a] = (models[a][2] @ np.append(x[a], u[a]))[:3]
+    Q = np.zeros((12, 12))
+    Q[:3, :3] = 100.0 * np.eye(3)
+    K0 = np.zeros((3, 12))
+    K0[:, :6] = np.hstack([kp * np.eye(3), kd * np.eye(3)])
+
+    def solve(intervals, R_, W0_):
+        return solve_off_policy_irl(intervals, R_, W0_, 1e-8, 30, 1e10)
+
+    def checks(intervals, R_, W0_, res, critic):
+        from quadsim.controllers.irl import bellman_residual
+
+        from quadsim.learning.learn import HOLDOUT_EVERY
+
+        held = np.arange(intervals.n_intervals) % HOLDOUT_EVERY == HOLDOUT_EVERY - 1
+        fit = solve(intervals.select(~held), R_, W0_)
+        ho = bellman_residual(intervals.select(held), R_, fit.critic_weights[-1], fit.actor_weights[-1])
+        return {
+            "converged": res.converged,
+            "holdout_residual": ho,
+            "max_holdout_residual": 0.05,
+            "value_min_eigenvalue": 1.0,
+            "value_max_eigenvalue": 1.0,
+        }
+
+    W, _, report = solve_per_axis(X, U, h, alpha, Q, np.eye(3), K0, solve, checks, optional=2)
+    picked = [a["optional_states"] for a in report["per_axis"]]
+    assert picked[0] == [] and picked[1] == [] and picked[2] == [0]  # the reference rate, for yaw only
+    A, Bm, _ = models[2]
+    P = solve_continuous_are(A - 0.5 * alpha * np.eye(3), Bm, np.diag([100.0, 0.0, 0.0]), np.eye(1))
+    oracle = (Bm.T @ P)[0]
+    learned = -W[1 + axis_indices(12, 2)[:3], 2]  # the constant feature first, then the linear ones in order
+    np.testing.assert_allclose(learned, oracle, rtol=0.02, atol=0.02 * np.abs(oracle).max())
