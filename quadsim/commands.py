@@ -162,13 +162,28 @@ def _render(run_dir: Path, out, camera, width, height, fps, progress: bool, qual
     return EXIT_OK
 
 
+def _validate_command(args) -> str:
+    """The ``quadsim validate`` command line that reproduces the run (scenario, ``--set``, ``--rungs``, ``--threshold``)."""
+    import shlex
+
+    words = ["quadsim", "validate", args.scenario]
+    for item in args.set or []:
+        words += ["--set", item]
+    if args.rungs is not None:
+        words += ["--rungs", args.rungs]
+    if args.threshold is not None:
+        words += ["--threshold", f"{args.threshold:g}"]
+    return shlex.join(words)
+
+
 def cmd_validate(args) -> int:
     from quadsim.experiments.validate import validate
 
     scenario = _load(args)
     out = _out_dir(args, scenario, "validation")
     rungs = _csv(args.rungs) if args.rungs is not None else None
-    report = validate(scenario, out, progress=not args.quiet, cache=_cache(args), threshold=args.threshold, rungs=rungs)
+    command = _validate_command(args)
+    report = validate(scenario, out, progress=not args.quiet, cache=_cache(args), threshold=args.threshold, rungs=rungs, command=command)
     name_w = max((len(e["name"]) for e in report["rungs"]), default=0)
     source_w = max((len(e["policy_learned_on"]) for e in report["rungs"]), default=0)
     for e in report["rungs"]:

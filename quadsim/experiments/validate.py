@@ -31,6 +31,7 @@ import numpy as np
 
 from quadsim.atomic import write_json, write_text
 from quadsim.experiments.common import json_ready, largest, stop_word, stopped_text, threshold_of
+from quadsim.experiments.validate_docs import provenance
 from quadsim.learning.flights import LearningError
 from quadsim.output.figures import mark_faults, save
 from quadsim.output.metrics import formation_error
@@ -163,6 +164,7 @@ def validate(
     cache: CacheSettings | None = None,
     threshold: float | None = None,
     rungs: list[str] | None = None,
+    command: str | None = None,
 ) -> dict[str, Any]:
     """Fly the ladder; write ``validation.json``, ``validation.md``, ``validation.png`` and the run folders.
 
@@ -175,14 +177,16 @@ def validate(
     threshold : a rung holds at or below this worst post-fault RMS [m]; None: the scenario's
         ``validation.max_rms_m``, else 0.2 m (as for compare and envelope)
     rungs : the rungs to fly, by name (default: all of the scenario's ladder)
+    command : the command line that asked for the run, recorded in the report (None: not recorded)
 
     Returns
     -------
     dict
         ``{"scenario", "controller", "learns", "tolerances", "rungs": [{"name", "plant", "effects",
         "policy_learned_on", "source", "metrics", "saturation_fraction", "deviation_from_reference_m",
-        "verdict", "run_dir"}, …]}`` (``metrics`` null and ``learning_error`` set where the
-        relearning failed; the deviation null when the ``paper`` rung is not flown).
+        "verdict", "run_dir"}, …], "provenance": {"date", "machine", "commit"}, "command"}`` (``metrics``
+        null and ``learning_error`` set where the relearning failed; the deviation null when the
+        ``paper`` rung is not flown).
 
     Raises
     ------
@@ -194,6 +198,7 @@ def validate(
     chosen = pick_rungs(scenario, ladder_rungs, rungs)
     tol = scenario.validation.model_copy(update={"max_rms_m": threshold_of(scenario, threshold)})
     learning = learns(scenario)
+    made = provenance()  # when the flights start, on this machine, from this checkout
     sources = SOURCES if learning else (OWN,)
     # the transfer policies are the paper rung's, whether or not that rung is flown
     transfer, transfer_error = None, None
@@ -248,6 +253,8 @@ def validate(
         "learns": learning,
         "tolerances": tol.model_dump(mode="json"),
         "rungs": entries,
+        "provenance": made,
+        "command": command,
     }
     faults = [f.time for f in scenario.faults]
     report["figure"] = str(validation_figure(logs, faults, out_dir / "validation.png", sources).relative_to(out_dir))
