@@ -174,6 +174,21 @@ def build_parser() -> argparse.ArgumentParser:
     scenario_args(sp)
     threshold_arg(sp, "a rung holds")
     sp.add_argument("--rungs", default=None, metavar="NAMES", help="comma-separated rungs to fly (default: every rung of the ladder)")
+    sp.add_argument(
+        "--docs",
+        default=None,
+        metavar="FILE",
+        help="also store the run beside FILE (data/validation_SCENARIO_CONTROLLER.json) and rewrite FILE's region "
+        "<!-- validation-table:SCENARIO_CONTROLLER:begin --> … <!-- validation-table:SCENARIO_CONTROLLER:end --> with its table "
+        "(docs/validation.md)",
+    )
+    sp.add_argument(
+        "--from",
+        dest="from_json",
+        default=None,
+        metavar="JSON",
+        help="with --docs: fly nothing, make the table from this validation.json (or a stored docs/data file)",
+    )
 
     sp = add(
         "calibrate-detector",

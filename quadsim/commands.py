@@ -177,9 +177,28 @@ def _validate_command(args) -> str:
 
 
 def cmd_validate(args) -> int:
+    from quadsim.experiments.common import json_ready
     from quadsim.experiments.validate import validate
+    from quadsim.experiments.validate_docs import essentials, load_run, require_region, write_docs
+    from quadsim.scenario import ScenarioError
 
     scenario = _load(args)
+    key = f"{scenario.name}_{scenario.controller.name}"
+    if args.from_json is not None:
+        if args.docs is None:
+            raise ScenarioError(args.from_json, "--from", "give --docs FILE: --from only rewrites a doc's table from a run")
+        run = load_run(args.from_json)
+        if (run["scenario"], run["controller"]) != (scenario.name, scenario.controller.name):
+            raise ScenarioError(
+                args.from_json,
+                "--from",
+                f"is a run of {run['scenario']} with {run['controller']}, not {scenario.name} with {scenario.controller.name}",
+            )
+        require_region(args.docs, key)
+        print(f"{args.docs}: region {key} rewritten from {write_docs(args.docs, run)}")
+        return EXIT_OK
+    if args.docs is not None:
+        require_region(args.docs, key)  # before anything flies
     out = _out_dir(args, scenario, "validation")
     rungs = _csv(args.rungs) if args.rungs is not None else None
     command = _validate_command(args)
@@ -189,6 +208,8 @@ def cmd_validate(args) -> int:
     for e in report["rungs"]:
         print(f"{e['name']:<{name_w}}  {e['policy_learned_on']:>{source_w}}: {e['verdict']}")
     print(f"outputs in {out}/ (validation.md, validation.json, validation.png, rungs/)")
+    if args.docs is not None:
+        print(f"{args.docs}: region {key} rewritten from {write_docs(args.docs, essentials(json_ready(report)))}")
     return EXIT_OK
 
 
