@@ -1,4 +1,4 @@
-"""docs/validation.md's generated tables: each equals what its stored run makes, and the run refies.
+"""docs/validation.md's generated tables: each equals what its stored run makes, and the run reflies.
 
 The regions ``<!-- validation-table:KEY:begin -->`` … ``:end`` of the doc are made by
 :mod:`quadsim.experiments.validate_docs` from ``docs/data/validation_KEY.json``.  Checked here:
@@ -86,7 +86,8 @@ def test_the_tables_cells_are_the_stored_numbers(key):
 
 
 def test_rms_text_keeps_two_significant_digits_in_the_unit_the_doc_uses():
-    for x, text in [(0.0081, "8.1 mm"), (0.028, "28 mm"), (0.0996, "100 mm"), (0.1, "0.10 m"), (0.9, "0.90 m"), (1.74, "1.7 m"), (123.4, "120 m")]:
+    cases = [(0.0081, "8.1 mm"), (0.028, "28 mm"), (0.0996, "100 mm"), (0.1, "0.10 m"), (0.9, "0.90 m"), (1.74, "1.7 m"), (123.4, "120 m")]
+    for x, text in cases:
         assert rms_text(x) == text
     for x in [3.1e-4, 0.0047, 0.0551, 0.0999, 0.42, 7.77, 55.5]:  # read back within half a unit of the 2nd digit
         shown = _metres(rms_text(x))
@@ -137,7 +138,8 @@ def _report():
 
 
 def test_the_table_of_a_report():
-    rows = [line.split(" | ") for line in region_text(essentials(_report()), "s_realloc").splitlines() if line.startswith("| ")][1:]  # the header off
+    lines = region_text(essentials(_report()), "s_realloc").splitlines()
+    rows = [line.split(" | ") for line in lines if line.startswith("| ")][1:]  # the header off
     assert rows[0][2:4] == ["8.1 mm", "holds"]
     assert rows[1][2:4] == ["0.90 m", "breaks, 3 false detections"]
     assert rows[2][2:4] == ["—", "breaks: flipped at 3.20 s (quadrotor 2: tilt beyond 90°)"]
@@ -237,8 +239,8 @@ def test_from_a_stored_run_remakes_the_doc_s_region(tmp_path):
 
 @pytest.mark.slow
 def test_the_mujoco_rung_reflies_to_the_stored_numbers(tmp_path):
-    """One cheap rung of ``realistic_triangle`` (about 10 s with cached policies): same seed, same
-    numbers, to 1e-9 relative.  A change that moves them (learning, controllers, physics) fails here:
+    """One cheap rung of ``realistic_triangle`` (about 10 s with cached policies; learning them first
+    takes a few minutes): same seed, same numbers, to 1e-9 relative.  A change that moves them (learning, controllers, physics) fails here:
     rerun ``quadsim validate realistic_triangle --docs docs/validation.md`` and commit the doc."""
     from quadsim.experiments.validate import validate
     from quadsim.scenario import load_scenario
@@ -248,6 +250,7 @@ def test_the_mujoco_rung_reflies_to_the_stored_numbers(tmp_path):
     want = [r for r in stored["rungs"] if r["name"] == "mujoco"]
     assert [r["source"] for r in run["rungs"]] == [r["source"] for r in want] == ["transfer", "relearned"]
     for got, ref in zip(run["rungs"], want):
-        assert got["rms_m"] == pytest.approx(ref["rms_m"], rel=1e-9, abs=0), "stale: rerun quadsim validate realistic_triangle --docs docs/validation.md"
+        stale = "stale: rerun quadsim validate realistic_triangle --docs docs/validation.md"
+        assert got["rms_m"] == pytest.approx(ref["rms_m"], rel=1e-9, abs=0), stale
         assert got["n_false_detections"] == ref["n_false_detections"]
         assert got["saturation_fraction"] == pytest.approx(ref["saturation_fraction"], rel=1e-9, abs=1e-12)

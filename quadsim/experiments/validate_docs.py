@@ -221,7 +221,7 @@ def region_text(run: dict[str, Any], key: str) -> str:
         "",
         f"A rung holds at a worst post-fault RMS ≤ {tol['max_rms_m']:g} m (the deviation's tolerance is "
         f"{rms_text(tol['max_deviation_m'])}). Run `{run['command']}` on {p['date']} ({p['machine']}; commit {p['commit']}), "
-        f"stored in `docs/data/validation_{key}.json`; this table is generated from it.",
+        f"stored beside this page in `data/validation_{key}.json`; this table is generated from it.",
     ]
     return "\n".join(lines)
 
