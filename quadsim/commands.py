@@ -162,18 +162,54 @@ def _render(run_dir: Path, out, camera, width, height, fps, progress: bool, qual
     return EXIT_OK
 
 
+def _validate_command(args) -> str:
+    """The ``quadsim validate`` command line that reproduces the run (scenario, ``--set``, ``--rungs``, ``--threshold``)."""
+    import shlex
+
+    words = ["quadsim", "validate", args.scenario]
+    for item in args.set or []:
+        words += ["--set", item]
+    if args.rungs is not None:
+        words += ["--rungs", args.rungs]
+    if args.threshold is not None:
+        words += ["--threshold", f"{args.threshold:g}"]
+    return shlex.join(words)
+
+
 def cmd_validate(args) -> int:
+    from quadsim.experiments.common import json_ready
     from quadsim.experiments.validate import validate
+    from quadsim.experiments.validate_docs import essentials, load_run, require_region, write_docs
+    from quadsim.scenario import ScenarioError
 
     scenario = _load(args)
+    key = f"{scenario.name}_{scenario.controller.name}"
+    if args.from_json is not None:
+        if args.docs is None:
+            raise ScenarioError(args.from_json, "--from", "give --docs FILE: --from only rewrites a doc's table from a run")
+        run = load_run(args.from_json)
+        if (run["scenario"], run["controller"]) != (scenario.name, scenario.controller.name):
+            raise ScenarioError(
+                args.from_json,
+                "--from",
+                f"is a run of {run['scenario']} with {run['controller']}, not {scenario.name} with {scenario.controller.name}",
+            )
+        require_region(args.docs, key)
+        print(f"{args.docs}: region {key} rewritten from {write_docs(args.docs, run)}")
+        return EXIT_OK
+    if args.docs is not None:
+        require_region(args.docs, key)  # before anything flies
     out = _out_dir(args, scenario, "validation")
     rungs = _csv(args.rungs) if args.rungs is not None else None
-    report = validate(scenario, out, progress=not args.quiet, cache=_cache(args), threshold=args.threshold, rungs=rungs)
+    command = _validate_command(args)
+    report = validate(scenario, out, progress=not args.quiet, cache=_cache(args), threshold=args.threshold, rungs=rungs, command=command)
     name_w = max((len(e["name"]) for e in report["rungs"]), default=0)
     source_w = max((len(e["policy_learned_on"]) for e in report["rungs"]), default=0)
     for e in report["rungs"]:
         print(f"{e['name']:<{name_w}}  {e['policy_learned_on']:>{source_w}}: {e['verdict']}")
     print(f"outputs in {out}/ (validation.md, validation.json, validation.png, rungs/)")
+    if args.docs is not None:
+        print(f"{args.docs}: region {key} rewritten from {write_docs(args.docs, essentials(json_ready(report)))}")
     return EXIT_OK
 
 
