@@ -10,7 +10,7 @@ The layers, bottom to top (README.md, "Architecture"):
 5. ``quadsim.output``: metrics, fault detection, figures, render, video
 6. ``quadsim.learning``
 7. ``quadsim.run``: one run end to end
-8. ``quadsim.experiments``
+8. ``quadsim.experiments``, ``quadsim.envs`` (the reinforcement-learning environments)
 9. ``quadsim.api``, ``quadsim.cli``
 
 A module may import its own layer and the layers below.  Every import counts, at module
@@ -45,6 +45,7 @@ LAYERS = {
     "quadsim.learning": 6,
     "quadsim.run": 7,
     "quadsim.experiments": 8,
+    "quadsim.envs": 8,
     "quadsim.api": 9,
     "quadsim.cli": 9,
     "quadsim.commands": 9,
