@@ -36,6 +36,8 @@ def learning_report(
             sub = getattr(scenario.controller, name)
             rep = res.reports[i]
             oracle = oracle_gain(b[name], np.diag(sub.Q), np.diag(sub.R), sub.alpha, true_lag if name == "attitude" and lag > 0 else 0.0)
+            # states the oracle's model has no term of (the heading-frame velocity): a zero gain there
+            oracle = np.pad(oracle, ((0, 0), (0, max(0, np.shape(rep["gain"])[1] - oracle.shape[1]))))
             entry[name] = {
                 "Q": list(sub.Q),
                 "R": list(sub.R),
@@ -50,7 +52,9 @@ def learning_report(
                 "state_order": list(
                     POSITION_STATE
                     if name == "position"
-                    else ATTITUDE_STATE + (("tau_d_phi", "tau_d_theta", "tau_d_psi") if lag > 0 else ())
+                    else ATTITUDE_STATE
+                    + (("tau_d_phi", "tau_d_theta", "tau_d_psi") if lag > 0 else ())
+                    + (("v_left", "v_forward", "v_up") if res.velocity else ())
                 ),
                 "learning_coordinates": getattr(scenario.learning, name).coordinates,
                 "gain": rep["gain"],
