@@ -56,15 +56,21 @@ def build_plant(spec: RunSpec, with_faults: bool = True, learning: bool = False,
 
     ``learning=True`` is the plant of the learning flights: the deterministic effects (motor
     lag, saturation, drag, a constant wind) stay, the random ones (gusts, sensor noise and
-    delay) are off — learning is a calibration flown in calm air (decision D14).  ``team``
+    delay, the sensor suite) are off — learning is a calibration flown in calm air (decision D14).  ``team``
     is the MuJoCo team to fly (:func:`build_run_team`; composed and compiled here if not given).
     """
     faults = fault_schedule(spec) if with_faults else FaultSchedule.none(spec.n_quads)
     if spec.plant == "mujoco":
         effects = spec.effects
         if learning:
-            effects = effects.model_copy(update={"wind": effects.wind.model_copy(update={"gusts": False}), "noise": type(effects.noise)()})
-        return MujocoPlant(team or build_run_team(spec), faults, effects, np.random.default_rng([spec.seed, 1]))
+            calm = {
+                "wind": effects.wind.model_copy(update={"gusts": False}),
+                "noise": type(effects.noise)(),
+                "sensors": type(effects.sensors)(),
+            }
+            effects = effects.model_copy(update=calm)
+        rng = np.random.default_rng([spec.seed, 1])
+        return MujocoPlant(team or build_run_team(spec), faults, effects, rng, sense_period=spec.attitude_period)
     if spec.plant == "paper":
         return PaperPlant(spec.n_quads, spec.airframe, spec.timestep, faults, attitude_model=spec.paper_attitude_model)
     raise ValueError(f"unknown plant {spec.plant!r}")

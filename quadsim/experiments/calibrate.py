@@ -233,6 +233,7 @@ def active_effects(scenario: Scenario) -> list[str]:
         "drag": e.drag.rotor_coefficient > 0 or e.drag.body_coefficient > 0,
         "wind": e.wind.gusts or any(e.wind.mean),
         "noise": n.delay_steps > 0 or any(x > 0 for x in (n.position_std, n.velocity_std, n.euler_std, n.euler_rate_std)),
+        "sensors": e.sensors.enabled,
         "saturation": bool(e.saturation),
     }
     return [name for name, flag in on.items() if flag]

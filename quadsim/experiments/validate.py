@@ -96,6 +96,8 @@ def _effects_of(scenario: Scenario) -> dict[str, dict[str, Any]]:
     n = e.noise
     if n.delay_steps > 0 or any(x > 0 for x in (n.position_std, n.velocity_std, n.euler_std, n.euler_rate_std)):
         rungs["noise"] = dict(copy.deepcopy(none), noise=full["noise"])
+    if e.sensors.enabled:
+        rungs["sensors"] = dict(copy.deepcopy(none), sensors=full["sensors"])
     if not e.saturation:
         rungs["no_saturation"] = dict(copy.deepcopy(none), saturation=False)
     return rungs

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from quadsim.atomic import atomic_path
+from quadsim.output.estimates import estimate_error, has_estimate
 
 if "matplotlib" in sys.modules:
     sys.modules["matplotlib"].use("Agg")
@@ -251,6 +252,27 @@ def effectiveness(log, path: Path, fault_times: list[float]) -> Path:
     return save(fig, path)
 
 
+def estimate_errors(log, path: Path, fault_times: list[float]) -> Path:
+    """The estimator's position, velocity and attitude errors, per axis (lines) and quadrotor (colours)."""
+    t = log["t"]
+    fig = new_figure((7, 6.5))
+    axes = fig.subplots(3, 1, sharex=True)
+    for ax, key, scale, unit in zip(axes, ("p", "v", "euler"), (100.0, 100.0, np.rad2deg(1.0)), ("cm", "cm/s", "deg"), strict=True):
+        err = estimate_error(log, key) * scale
+        for i in range(err.shape[1]):
+            for a, style in enumerate(("-", "--", ":")):
+                ax.plot(
+                    t, err[:, i, a], color=quad_colour(i), ls=style, lw=0.8, label=f"quad {i + 1} {AXES[a]}" if i == 0 or a == 0 else None
+                )
+        ax.set_ylabel(f"{key}: estimate − truth [{unit}]")
+        mark_faults(ax, fault_times)
+        _grid(ax)
+    axes[0].legend(loc="upper right", fontsize=6, ncol=3)
+    axes[0].set_title("State estimator errors (x solid, y dashed, z dotted; roll, pitch, yaw)", y=1.0)
+    axes[-1].set_xlabel("t [s]")
+    return save(fig, path)
+
+
 def write_run_figures(log, out_dir: Path, fault_times: list[float], controller: str, faults=(), rotor_range=None) -> list[Path]:
     """All figures of one run into ``out_dir`` (created if needed).
 
@@ -267,6 +289,8 @@ def write_run_figures(log, out_dir: Path, fault_times: list[float], controller: 
         "ftc_realloc": "re-allocation with the practical compensation",
     }.get(controller, controller)
     extra = []
+    if has_estimate(log):
+        extra.append(estimate_errors(log, out_dir / "estimate_errors.png", fault_times))
     if "effectiveness_estimate" in log and np.isfinite(log["effectiveness_estimate"]).any():
         extra.append(effectiveness(log, out_dir / "effectiveness.png", fault_times))
     return extra + [

@@ -12,6 +12,7 @@ import numpy as np
 
 from quadsim.assembly.spec import FlownRun, RunSpec, run_spec
 from quadsim.output.detection import detection_metrics
+from quadsim.output.estimates import estimate_metrics
 from quadsim.output.network_report import network_metrics
 from quadsim.scenario import Scenario
 from quadsim.sim.feasibility import feasibility
@@ -111,6 +112,7 @@ def run_metrics(spec: RunSpec, result: RunResult) -> dict[str, Any]:
         "real_time_factor": float(t_end / result.wall_time) if result.wall_time > 0 else None,
         "loop": getattr(result, "loop", "python"),
         **network_metrics(spec, log),
+        **estimate_metrics(log),
     }
 
 

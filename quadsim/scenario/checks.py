@@ -88,6 +88,7 @@ def check_scenario(s: Scenario, source: str) -> None:
     check_network(s.network, W, pins, s.duration, source)
     if s.plant == "paper" and s.physics.effects.any():
         raise ScenarioError(source, "physics.effects", "fidelity effects exist on the MuJoCo plant only (set plant: mujoco)")
+    check_sensors(s, source)
     for k, f in enumerate(s.faults):
         if f.quad > n:
             raise CrossFieldError(source, f"faults.{k + 1}.quad", f"quadrotor {f.quad} does not exist (N = {n})", ("team",))
@@ -119,3 +120,25 @@ def check_controller_name(s: Scenario, source: str) -> None:
             err = exc.errors()[0]
             where = ".".join(str(x) for x in err["loc"])
             raise ScenarioError(source, f"controller.params.{where}" if where else "controller.params", err["msg"]) from None
+
+
+def check_sensors(s, source: str) -> None:
+    """``physics.effects.sensors``: not with ``noise``; fixes at a whole fraction of the attitude rate, latencies whole periods."""
+    fx = s.physics.effects
+    if not fx.sensors.enabled:
+        return
+    if fx.noisy():
+        raise ScenarioError(source, "physics.effects.sensors", "the sensor suite replaces the noise effect: turn one off")
+    fix = fx.sensors.position_fix
+    ratio = s.rates.attitude / fix.rate
+    if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+        raise ScenarioError(
+            source,
+            "physics.effects.sensors.position_fix.rate",
+            f"{fix.rate:g} Hz: the attitude rate {s.rates.attitude:g} Hz must be a whole multiple of it",
+        )
+    periods = fix.latency * s.rates.attitude
+    if abs(periods - round(periods)) > 1e-6:
+        raise ScenarioError(
+            source, "physics.effects.sensors.position_fix.latency", f"{fix.latency:g} s is not a whole number of attitude periods"
+        )

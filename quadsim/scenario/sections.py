@@ -66,6 +66,50 @@ class NoiseEffect(StrictModel):
     delay_steps: int = Field(0, ge=0, description="measurement delay in attitude periods")
 
 
+class GyroSpec(StrictModel):
+    noise_density: float = Field(0.0015, ge=0, description="white noise density [rad/s/√Hz]; σ per sample = density·√(attitude rate)")
+    bias_std: float = Field(0.01, ge=0, description="σ of each axis's constant bias, drawn once per run [rad/s]")
+    bias_walk: float = Field(1e-4, ge=0, description="bias random walk [rad/s/√s]: the bias's σ grows by this·√t")
+
+
+class AccelerometerSpec(StrictModel):
+    noise_density: float = Field(0.02, ge=0, description="white noise density [m/s²/√Hz]; σ per sample = density·√(attitude rate)")
+    bias_std: float = Field(0.05, ge=0, description="σ of each axis's constant bias, drawn once per run [m/s²]")
+
+
+class PositionFixSpec(StrictModel):
+    rate: float = Field(50.0, gt=0, description="fixes per second [Hz]; the attitude rate must be a whole multiple of it")
+    position_std: float = Field(0.01, gt=0, description="σ of the fix's position [m]")
+    euler_std: float = Field(0.005, ge=0, description="σ of the fix's ZYX attitude (motion capture; the heading of a GNSS compass) [rad]")
+    latency: float = Field(0.02, ge=0, description="age of a fix when it arrives [s]; a whole number of attitude periods")
+
+
+class RotorTelemetrySpec(StrictModel):
+    enabled: bool = Field(False, description="per-rotor telemetry of the delivered input (bidirectional DShot), logged")
+    noise_std: float = Field(0.0, ge=0, description="σ of the telemetry [input units, as the rotor commands]")
+    delay_steps: int = Field(0, ge=0, description="telemetry delay [attitude periods]")
+
+
+class EstimatorSpec(StrictModel):
+    attitude: Literal["imu", "fix"] = Field(
+        "imu", description="attitude source: `imu` roll and pitch from the accelerometer, heading from the fix; `fix` all from the fix"
+    )
+    attitude_gain: float = Field(1.0, ge=0, description="complementary filter's proportional gain k_P [1/s]")
+    bias_gain: float = Field(0.1, ge=0, description="its integral gain k_I, the gyro bias [1/s²]")
+    accel_bias_walk: float = Field(1e-3, ge=0, description="the Kalman filter's accelerometer-bias random walk [m/s²/√s]")
+
+
+class SensorsEffect(StrictModel):
+    """A flight computer's sensors and its estimator (docs/sensors.md); replaces ``noise``."""
+
+    enabled: bool = Field(False, description="sense through gyro, accelerometer and position fixes and the state estimator")
+    gyro: GyroSpec = GyroSpec()
+    accelerometer: AccelerometerSpec = AccelerometerSpec()
+    position_fix: PositionFixSpec = PositionFixSpec()
+    rotor_telemetry: RotorTelemetrySpec = RotorTelemetrySpec()
+    estimator: EstimatorSpec = EstimatorSpec()
+
+
 class Effects(StrictModel):
     """Fidelity beyond the rigid body (MuJoCo plant only; all off by default)."""
 
@@ -74,10 +118,13 @@ class Effects(StrictModel):
     drag: DragEffect = DragEffect()
     wind: WindEffect = WindEffect()
     noise: NoiseEffect = NoiseEffect()
+    sensors: SensorsEffect = SensorsEffect()
 
     def stochastic(self) -> bool:
         n = self.noise
-        return self.wind.gusts or any(x > 0 for x in (n.position_std, n.velocity_std, n.euler_std, n.euler_rate_std))
+        return (
+            self.wind.gusts or self.sensors.enabled or any(x > 0 for x in (n.position_std, n.velocity_std, n.euler_std, n.euler_rate_std))
+        )
 
     def per_step(self) -> bool:
         """Whether the plant must apply something at every physics step (lag, drag, wind)."""
@@ -86,6 +133,11 @@ class Effects(StrictModel):
 
     def any(self) -> bool:
         return self.per_step() or self.stochastic() or self.noise.delay_steps > 0 or not self.saturation
+
+    def noisy(self) -> bool:
+        """Whether the ``noise`` effect is on (noise or delay)."""
+        n = self.noise
+        return n.delay_steps > 0 or any(x > 0 for x in (n.position_std, n.velocity_std, n.euler_std, n.euler_rate_std))
 
 
 class Physics(StrictModel):

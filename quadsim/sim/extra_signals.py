@@ -21,10 +21,16 @@ PREFIX = "plugin."
 
 
 class ExtraSignals:
-    """The extra signals of a run of ``n_samples`` samples, filled one sample at a time."""
+    """The extra signals of a run of ``n_samples`` samples, filled one sample at a time.
 
-    def __init__(self, n_samples: int):
+    ``prefix`` goes before each name in the log, and the names in ``known`` are not logged here
+    (the plant's sensed signals, :meth:`~quadsim.sim.plants.base.Plant.sensed_signals`, take
+    ``prefix=""`` and no known names: their names are their log keys).
+    """
+
+    def __init__(self, n_samples: int, prefix: str = PREFIX, known: frozenset = KNOWN_SIGNALS):
         self.n_samples = n_samples
+        self.prefix, self.known = prefix, known
         self._arrays: dict[str, np.ndarray] = {}
 
     def record(self, k: int, signals: dict) -> None:
@@ -35,9 +41,9 @@ class ExtraSignals:
         ValueError
             For a signal that is not numbers, or whose shape differs from its first step's.
         """
-        if signals.keys() <= KNOWN_SIGNALS:
+        if signals.keys() <= self.known:
             return
-        for name in signals.keys() - KNOWN_SIGNALS:
+        for name in signals.keys() - self.known:
             try:
                 value = np.asarray(signals[name], dtype=float)
             except (TypeError, ValueError):
@@ -51,4 +57,4 @@ class ExtraSignals:
 
     def arrays(self, samples: int) -> dict[str, np.ndarray]:
         """The log's extra fields, ``plugin.<name>`` → ``(samples, …)``."""
-        return {PREFIX + str(name): np.ascontiguousarray(arr[:samples]) for name, arr in sorted(self._arrays.items())}
+        return {self.prefix + str(name): np.ascontiguousarray(arr[:samples]) for name, arr in sorted(self._arrays.items())}

@@ -15,7 +15,9 @@ its ``kind`` the run's ``stop_kind``), where
 
 A plug-in's signals beyond the known ones (:data:`~quadsim.sim.controller.LOGGED_SIGNALS`,
 :data:`~quadsim.sim.controller.OPTIONAL_SIGNALS`) go to the log as ``plugin.<name>``, shaped
-``(T, …)`` (:class:`~quadsim.sim.extra_signals.ExtraSignals`).
+``(T, …)`` (:class:`~quadsim.sim.extra_signals.ExtraSignals`); the plant's sensed signals
+(:meth:`~quadsim.sim.plants.base.Plant.sensed_signals`: the sensor suite's estimate, ``estimate.*``)
+go under their own names, beside the truth the log records.
 """
 
 from __future__ import annotations
@@ -97,6 +99,7 @@ def fly_loop(
     bar = Progress(n_steps, desc, "step", enabled=progress)
     rule = None if safety is None else SafetyRule(safety, offsets, recorder)
     extra = ExtraSignals(n_steps + 1)
+    sensed = ExtraSignals(n_steps + 1, prefix="", known=frozenset())  # the plant's estimate beside the truth
     clock = Stopwatch()  # the loop's time, less the kernels' compilation on their first calls
     fast = compiled_loop(plant, controller, times) if compiled else None
     if fast is not None:
@@ -104,7 +107,7 @@ def fly_loop(
         k, divergence = fast.run(recorder, times, leaders, steps_per_attitude, bar, controller_name, rule)
     else:
         k, divergence = _python_loop(
-            plant, controller, recorder, times.tolist(), leader_states, steps_per_attitude, bar, controller_name, rule, extra
+            plant, controller, recorder, times.tolist(), leader_states, steps_per_attitude, bar, controller_name, rule, extra, sensed
         )
     bar.update(k - bar.n)
     bar.close()
@@ -114,6 +117,7 @@ def fly_loop(
     log = {key: np.ascontiguousarray(arr[:samples]) for key, arr in recorder.log.items()}  # each field its own array
     derive_references(log, delta_bar)
     log.update(extra.arrays(samples))
+    log.update(sensed.arrays(samples))
     return RunResult(log=log, divergence=divergence, wall_time=wall, loop="python" if fast is None else "compiled")
 
 
@@ -122,7 +126,7 @@ def fly_loop(
 RULE_EVERY = 200
 
 
-def _python_loop(plant, controller, recorder, times, leader_states, steps_per_attitude, bar, controller_name, rule, extra):
+def _python_loop(plant, controller, recorder, times, leader_states, steps_per_attitude, bar, controller_name, rule, extra, sensed_log):
     """The loop for any plant and controller; returns ``(last step logged, divergence or None)``."""
     n = plant.n_quads
     n_steps = len(times) - 1
@@ -135,6 +139,9 @@ def _python_loop(plant, controller, recorder, times, leader_states, steps_per_at
         # no row of the log repeats another's controls
         t = times[k]
         sensed = plant.sense()
+        estimate = plant.sensed_signals()
+        if estimate is not None:
+            sensed_log.record(k, estimate)
         recorded = False
         try:
             output = controller.step(t, sensed, x0)

@@ -11,6 +11,8 @@ pieces a plant composes.
   force and torque about the centre of mass.
 - :mod:`~quadsim.sim.effects.wind`: constant wind plus Dryden gusts (MIL-F-8785C, low altitude).
 - :mod:`~quadsim.sim.effects.sensor_noise`: additive Gaussian measurement noise and a delay.
+- :mod:`~quadsim.sim.effects.sensors`: a flight computer's gyro, accelerometer, delayed position
+  fixes and rotor telemetry (read through :mod:`quadsim.controllers.state_estimator`).
 """
 
 from quadsim.sim.effects.drag import parasitic_drag, rotor_drag, rotor_speed_scale

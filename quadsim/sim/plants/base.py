@@ -157,6 +157,10 @@ class Plant(ABC):
         """
         return self.measure()
 
+    def sensed_signals(self) -> dict[str, np.ndarray] | None:
+        """Log signals of the last :meth:`sense` beyond the state (an estimator's, e.g. ``estimate.p``), or None."""
+        return None
+
     @abstractmethod
     def check(self) -> Divergence | None:
         """A :class:`Divergence` if the state is no longer trustworthy, else None."""

@@ -26,6 +26,7 @@ from quadsim.sim.faults import FaultSchedule
 from quadsim.sim.measure_kernels import screened_free_joints
 from quadsim.sim.plants.base import SANE_BOUNDS, Divergence, Plant, TeamState, first_bad_quad, screen_limits
 from quadsim.sim.plants.rotor_forces import RotorForceBuffers, RotorForces
+from quadsim.sim.plants.sensing import FlightSensing
 from quadsim.sim.rotations import euler_rates_to_body_rates, euler_to_quat
 from quadsim.sim.team import Team
 
@@ -78,7 +79,10 @@ class MujocoPlant(Plant):
 
     name = "mujoco"
 
-    def __init__(self, team: Team, faults: FaultSchedule | None = None, effects=None, rng: np.random.Generator | None = None):
+    def __init__(
+        self, team: Team, faults: FaultSchedule | None = None, effects=None, rng: np.random.Generator | None = None,
+        sense_period: float | None = None,
+    ):  # fmt: skip
         super().__init__(team.n_quads, float(team.model.opt.timestep), faults)
         self.team = team
         self.model = team.model
@@ -110,6 +114,7 @@ class MujocoPlant(Plant):
         if team.actuated:
             self._act_owner[self._act] = np.repeat(np.arange(self.n_quads), 4)
         self.effects = effects
+        self.sense_period = sense_period  # the control period, for the sensor suite's samples
         self._fidelity = None if effects is None or not effects.any() else FidelityEffects(self, effects, rng)
 
     def _reset_state(self, state: TeamState) -> None:
@@ -126,6 +131,8 @@ class MujocoPlant(Plant):
             self._fidelity.reset(self.measure())
 
     def _advance(self, commands: np.ndarray, n_steps: int) -> None:
+        if self._fidelity is not None:
+            self._fidelity._delivered = commands
         if self._fidelity is not None and self._fidelity.per_step:
             self._fidelity.advance(commands, n_steps)
         else:
@@ -165,10 +172,17 @@ class MujocoPlant(Plant):
             self.rotors.unlimit()
 
     def sense(self) -> TeamState:
-        """What the flight computer sees: :meth:`measure`, with the noise and delay of the effects."""
-        if self._fidelity is None or self._fidelity.noise is None:
+        """What the flight computer sees: :meth:`measure`, with the noise and delay of the effects, or the
+        sensor suite's estimate (``physics.effects.sensors``)."""
+        if self._fidelity is None or (self._fidelity.noise is None and self._fidelity.sensing is None):
             return self.measure()
         return self._fidelity.sense(self.measure())
+
+    def sensed_signals(self) -> dict[str, np.ndarray] | None:
+        """The sensor suite's log signals of the last :meth:`sense` (None without the suite)."""
+        if self._fidelity is None or self._fidelity.sensing is None:
+            return None
+        return self._fidelity.sensing.signals()
 
     def _set_effectiveness(self, eff: np.ndarray) -> None:
         if self.rotors is None:
@@ -194,7 +208,7 @@ class MujocoPlant(Plant):
     def why_not_compiled(self) -> str | None:
         """Why a compiled loop cannot step this plant (None: it can)."""
         if self._fidelity is not None:
-            return "the physics effects (lag, drag, wind, noise) step in Python"
+            return "the physics effects (lag, drag, wind, noise, sensors) step in Python"
         if not self.model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT:
             return "contacts are on (MuJoCo reports some of their failures as errors, which only the bindings turn into exceptions)"
         return None
@@ -277,7 +291,7 @@ class FidelityEffects:
         self.plant, self.spec = plant, effects
         n, h = plant.n_quads, plant.timestep
         rng = np.random.default_rng(0) if rng is None else rng
-        wind_rng, noise_rng = rng.spawn(2)
+        wind_rng, noise_rng, sensor_rng = rng.spawn(3)  # the first two as rng.spawn(2) gives them
         # the airframe bodies (the frames, in a team compiled for physics alone), the rotors about their
         # COM: the bodies the rotor forces act on too (both come from the team's rotor layout)
         self.bodies, arms = plant.team.rotor_arms()
@@ -294,6 +308,12 @@ class FidelityEffects:
             self.noise = fx.SensorNoise(
                 n, noise_rng, nz.position_std, nz.velocity_std, nz.euler_std, nz.euler_rate_std, delay=nz.delay_steps
             )
+        self.sensing = None
+        if effects.sensors.enabled:
+            if plant.sense_period is None:
+                raise ValueError("the sensor suite needs the plant's sense_period (the control period)")
+            gravity = float(-plant.model.opt.gravity[2])
+            self.sensing = FlightSensing(effects.sensors, n, plant.sense_period, sensor_rng, gravity)
         if not effects.saturation:
             plant._unlimit_rotors()
 
@@ -304,6 +324,9 @@ class FidelityEffects:
             self.wind.reset()
         if self.noise is not None:
             self.noise.reset(state.p, state.v, state.euler, state.euler_rate)
+        self._delivered = None
+        if self.sensing is not None:
+            self.sensing.reset(state, self.delivered())
         self.plant.data.xfrc_applied[:] = 0.0
 
     def _hover_command(self) -> float:
@@ -311,6 +334,19 @@ class FidelityEffects:
         mass = float(model.body_subtreemass[body])
         gain = float(self.plant._gain0[0])
         return mass * float(-model.opt.gravity[2]) / (4.0 * gain)
+
+    def delivered(self) -> np.ndarray:
+        """What the rotors deliver now (N, 4), ω²: the motor lag's state, else the last command (hover before the first)."""
+        if self.lag is not None:
+            u = self.lag.state
+        elif self._delivered is not None:
+            u = self._delivered
+        else:
+            u = np.full((self.plant.n_quads, 4), self._hover_command())
+        if self.spec.saturation:
+            r = self.plant.team.rotors.ctrlrange.reshape(-1, 4, 2)
+            u = np.clip(u, r[..., 0], r[..., 1])
+        return u
 
     def advance(self, commands: np.ndarray, n_steps: int) -> None:
         plant = self.plant
@@ -339,5 +375,7 @@ class FidelityEffects:
         return force, torque
 
     def sense(self, state: TeamState) -> TeamState:
+        if self.sensing is not None:
+            return self.sensing(state, self.delivered() if self.sensing.suite.telemetry else None)
         p, v, euler, rate = self.noise(state.p, state.v, state.euler, state.euler_rate)
         return TeamState(p, v, euler, rate)
