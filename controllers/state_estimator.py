@@ -84,15 +84,13 @@ class Estimate(NamedTuple):
 def rotation_matrix(euler) -> np.ndarray:
     """``R(Θ) = Rz(ψ) Ry(θ) Rx(φ)`` (body → world) of ``(..., 3)`` ZYX angles, ``(..., 3, 3)``."""
     e = np.asarray(euler, dtype=float)
-    sf, cf = np.sin(e[..., 0]), np.cos(e[..., 0])
-    st, ct = np.sin(e[..., 1]), np.cos(e[..., 1])
-    ss, cs = np.sin(e[..., 2]), np.cos(e[..., 2])
-    rows = [
-        [cs * ct, cs * st * sf - ss * cf, cs * st * cf + ss * sf],
-        [ss * ct, ss * st * sf + cs * cf, ss * st * cf - cs * sf],
-        [-st, ct * sf, ct * cf],
-    ]
-    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+    sn, cn = np.sin(e), np.cos(e)
+    sf, st, ss, cf, ct, cs = sn[..., 0], sn[..., 1], sn[..., 2], cn[..., 0], cn[..., 1], cn[..., 2]
+    R = np.empty(e.shape[:-1] + (3, 3))
+    R[..., 0, 0], R[..., 0, 1], R[..., 0, 2] = cs * ct, cs * st * sf - ss * cf, cs * st * cf + ss * sf
+    R[..., 1, 0], R[..., 1, 1], R[..., 1, 2] = ss * ct, ss * st * sf + cs * cf, ss * st * cf - cs * sf
+    R[..., 2, 0], R[..., 2, 1], R[..., 2, 2] = -st, ct * sf, ct * cf
+    return R
 
 
 def euler_of(R) -> np.ndarray:
@@ -105,21 +103,20 @@ def euler_of(R) -> np.ndarray:
 
 
 def _skew(w: np.ndarray) -> np.ndarray:
-    z = np.zeros(w.shape[:-1])
-    x, y, s = w[..., 0], w[..., 1], w[..., 2]
-    return np.stack([np.stack([z, -s, y], -1), np.stack([s, z, -x], -1), np.stack([-y, x, z], -1)], -2)
+    K = np.zeros(w.shape[:-1] + (3, 3))
+    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -w[..., 2], w[..., 1], -w[..., 0]
+    K[..., 1, 0], K[..., 2, 0], K[..., 2, 1] = w[..., 2], -w[..., 1], w[..., 0]
+    return K
 
 
 def so3_exp(w) -> np.ndarray:
     """``exp([w]×)`` of rotation vectors ``(..., 3)`` by Rodrigues' formula, ``(..., 3, 3)``."""
     w = np.asarray(w, dtype=float)
-    angle = np.linalg.norm(w, axis=-1)[..., None, None]
+    angle = np.sqrt(np.einsum("...i,...i->...", w, w))[..., None, None]
     K = _skew(w)
-    small = angle < 1e-8
-    safe = np.where(small, 1.0, angle)
-    a = np.where(small, 1.0 - angle**2 / 6.0, np.sin(safe) / safe)
-    b = np.where(small, 0.5 - angle**2 / 24.0, (1.0 - np.cos(safe)) / safe**2)
-    return np.eye(3) + a * K + b * (K @ K)
+    half = np.sinc(angle / (2.0 * np.pi))  # sin(θ/2)/(θ/2), 1 at θ = 0
+    a = np.sinc(angle / np.pi)  # sin θ / θ
+    return np.eye(3) + a * K + (0.5 * half * half) * (K @ K)  # (1 − cos θ)/θ² = ½ (sin(θ/2)/(θ/2))²
 
 
 def _vex_pa(M: np.ndarray) -> np.ndarray:
@@ -176,19 +173,29 @@ class StateEstimator:
         c = self.config
         x = np.zeros((n, 3, 3))  # quad, world axis, [p, v, b_a]
         x[:, :, 0] = np.asarray(p, dtype=float).reshape(n, 3)
-        self.P = np.diag([c.fix_std**2, 0.0, c.accel_bias_std**2])
+        P0 = np.diag([c.fix_std**2, 0.0, c.accel_bias_std**2])
         # histories of the last d + 1 samples (oldest first): posterior state and covariance, attitude, and the
         # acceleration that led into each sample
         self._x = np.repeat(x[None], d + 1, axis=0)
-        self._P = np.repeat(self.P[None], d + 1, axis=0)
+        self._P = np.repeat(P0[None], d + 1, axis=0)
         self._R = np.repeat(self.R[None], d + 1, axis=0)
         self._a = np.zeros((d + 1, n, 3))
+        self._head = d  # the ring's newest slot; the oldest is the next one
         return self.estimate()
+
+    def _slot(self, age: int) -> int:
+        """The ring's slot of the sample ``age`` samples before the newest."""
+        return (self._head - age) % (self.d + 1)
 
     @property
     def x(self) -> np.ndarray:
-        """The current state ``[p, v, b_a]`` per quadrotor and world axis, (N, 3, 3)."""
-        return self._x[-1]
+        """The current state ``[p, v, b_a]`` per quadrotor and world axis, (N, 3, 3) (a view)."""
+        return self._x[self._head]
+
+    @property
+    def P(self) -> np.ndarray:
+        """The current state's error covariance (3, 3), the same for every axis and quadrotor."""
+        return self._P[self._head]
 
     def step(self, gyro, accel, fix_p=None, fix_euler=None) -> Estimate:
         """One IMU sample, and a fix when one arrives; returns the estimate at this sample.
@@ -223,29 +230,28 @@ class StateEstimator:
         return x @ self.A.T + a[..., None] * self.B, self.A @ P @ self.A.T + self.Q
 
     def _push(self, a: np.ndarray) -> None:
-        x, P = self._propagate(self._x[-1], self._P[-1], a)
-        self._x = np.roll(self._x, -1, axis=0)
-        self._P = np.roll(self._P, -1, axis=0)
-        self._R = np.roll(self._R, -1, axis=0)
-        self._a = np.roll(self._a, -1, axis=0)
-        self._x[-1], self._P[-1], self._R[-1], self._a[-1] = x, P, self.R, a
+        x, P = self._propagate(self._x[self._head], self._P[self._head], a)
+        self._head = self._slot(-1)
+        h = self._head
+        self._x[h], self._P[h], self._R[h], self._a[h] = x, P, self.R, a
 
     def _fix(self, p: np.ndarray, euler: np.ndarray | None) -> None:
         """A fix of the sample ``d`` back: update that sample, apply the accelerations since again."""
         c = self.config
-        P = self._P[0]
+        old = self._slot(self.d)
+        P = self._P[old]
         S = P[0, 0] + self.R_fix[0, 0]
         K = P[:, 0] / S  # (3,)
-        x = self._x[0]
+        x = self._x[old]
         x = x + (p - x[:, :, 0])[..., None] * K
         P = P - np.outer(K, P[0])
-        self._x[0], self._P[0] = x, P
-        for k in range(1, self.d + 1):
-            self._x[k], self._P[k] = self._propagate(self._x[k - 1], self._P[k - 1], self._a[k])
-        self.P = self._P[-1]
+        self._x[old], self._P[old] = x, P
+        for age in range(self.d - 1, -1, -1):
+            k, prev = self._slot(age), self._slot(age + 1)
+            self._x[k], self._P[k] = self._propagate(self._x[prev], self._P[prev], self._a[k])
         if euler is None:
             return
-        past = self._R[0]
+        past = self._R[old]
         if c.source == "fix":
             e = _vex_pa(np.swapaxes(past, -1, -2) @ rotation_matrix(euler))
         else:  # heading only: a rotation about the world's z, seen in the body frame
@@ -261,7 +267,7 @@ class StateEstimator:
         euler = euler_of(self.R)
         W = euler_rate_matrix(euler)
         euler_rate = np.linalg.solve(W, self.body_rate[..., None])[..., 0]
-        x = self._x[-1]
+        x = self._x[self._head]
         return Estimate(
             x[:, :, 0].copy(), x[:, :, 1].copy(), euler, euler_rate, self.body_rate.copy(), self.gyro_bias.copy(), x[:, :, 2].copy()
         )

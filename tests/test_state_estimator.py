@@ -7,7 +7,7 @@ errors over many vehicles, the gyro and accelerometer biases it estimates, and a
 
 import numpy as np
 import pytest
-from quadsim.controllers.state_estimator import EstimatorConfig, StateEstimator, euler_of, kalman_matrices, rotation_matrix
+from quadsim.controllers.state_estimator import EstimatorConfig, StateEstimator, euler_of, kalman_matrices, rotation_matrix, so3_exp
 from scipy.linalg import solve_discrete_are
 from scipy.spatial.transform import Rotation
 
@@ -37,6 +37,11 @@ def test_rotation_matrix_is_scipys_zyx_and_euler_of_inverts_it():
     assert np.allclose(euler_of(R), e, atol=1e-12)
 
 
+def test_so3_exp_is_scipys_rotation_vector():
+    w = np.random.default_rng(3).normal(size=(40, 3)) * np.repeat([1e-9, 1e-4, 1.0, 3.0], 10)[:, None]
+    assert np.allclose(so3_exp(w), Rotation.from_rotvec(w).as_matrix(), rtol=0, atol=1e-14)
+
+
 @pytest.mark.parametrize("source", ["imu", "fix"])
 def test_noiseless_constant_velocity_and_rotation_are_tracked_exactly(source):
     """Constant body rate and velocity, exact sensors: the estimate is the truth (to rounding) at every sample."""
@@ -48,7 +53,7 @@ def test_noiseless_constant_velocity_and_rotation_are_tracked_exactly(source):
     R0 = Rotation.from_euler("ZYX", e0[:, ::-1])
     est = StateEstimator(n, config(source=source, attitude_gain=0.0 if source == "imu" else 1.0))
     est.reset(p0, e0)
-    est._x[-1][:, :, 1] = v0  # start at the true velocity (the filter's start is at rest)
+    est.x[:, :, 1] = v0  # start at the true velocity (the filter's start is at rest)
     worst_p = worst_R = 0.0
     for k in range(1, steps + 1):
         R = (R0 * Rotation.from_rotvec(w * k * T)).as_matrix()  # body rate constant: R(t) = R0 exp([ω t]×)
