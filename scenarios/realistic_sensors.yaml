@@ -68,6 +68,7 @@ learning:
     reference_hold: 0.24            # s, a whole number of intervals
   position:
     reference_hold: 0.48            # s
+    reference_rate: true            # [e; de] + v_r where the data need it: drag damps the absolute velocity v = de + v_r
 
 faults:                             # each attainable with T/W = 2 (hover needs rho > 0.5 on one rotor)
   - {quad: 1, rotor: 1, effectiveness: 0.7, time: 4.0}

@@ -33,7 +33,7 @@ from quadsim.controllers.tracking import error_coordinates
 
 __all__ = [
     "identify_lag", "delivered_samples", "actuated_states", "actuated_map", "with_reference_rate", "with_velocity", "learning_map",
-    "axis_indices", "solve_per_axis", "weights_of_form",
+    "axis_indices", "solve_per_axis", "solve_coupled", "embed_actor", "weights_of_form",
 ]  # fmt: skip
 
 
@@ -230,3 +230,57 @@ def _merged(axes: list[dict[str, Any]]) -> dict[str, Any]:
             "value_max_eigenvalue": worst["value_max_eigenvalue"],
         },
     }
+
+
+def embed_actor(full: PolynomialBasis, part: PolynomialBasis, idx: np.ndarray, W: np.ndarray) -> np.ndarray:
+    """Actor weights of a fit on the states ``idx`` in the basis on all states (degrees 0 and 1 only)."""
+    if not set(part.degrees) <= {0, 1} or set(part.degrees) != set(full.degrees):
+        raise ValueError(f"only affine actors embed, got degrees {part.degrees} into {full.degrees}")
+    out = np.zeros((full.n_features, W.shape[1]))
+    out[full.linear_indices()[idx]] = W[part.linear_indices()]
+    if part.constant_index() is not None:
+        out[full.constant_index()] = W[part.constant_index()]
+    return out
+
+
+def solve_coupled(
+    Z: np.ndarray,
+    U: np.ndarray,
+    sample_time: float,
+    alpha: float,
+    Q: np.ndarray,
+    R: np.ndarray,
+    K0: np.ndarray,
+    critic: PolynomialBasis,
+    actor: PolynomialBasis,
+    solve: Callable[..., Any],
+    checks: Callable[..., dict[str, Any]],
+    accept: Callable[[dict[str, Any]], bool],
+    optional: int = 0,
+) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    """Off-policy IRL of one quadrotor's coupled subsystem, with its last ``optional`` coordinates (the
+    reference rate) only where the data need them: fitted without them first, then with them; the first
+    fit that ``accept`` s its checks is kept (else the one with the smaller held-back residual).
+
+    Returns the actor and critic weights in the bases on all ``n`` coordinates (the critic's quadratic part
+    only, for a fit without the optional ones) and the solver's report with its ``checks``.
+    """
+    n = Z.shape[-1]
+    fits = []
+    for idx in [np.arange(n - optional), np.arange(n)] if optional else [np.arange(n)]:
+        c_p = PolynomialBasis(idx.size, critic.degrees)
+        a_p = PolynomialBasis(idx.size, actor.degrees)
+        intervals = integrate_intervals(Z[..., idx], U, sample_time, alpha, Q[np.ix_(idx, idx)], c_p, a_p)
+        W0 = np.zeros((a_p.n_features, U.shape[-1]))
+        W0[a_p.linear_indices()] = -K0[:, idx].T
+        res = solve(intervals, R, W0)
+        fits.append((idx, a_p, c_p, res, checks(intervals, R, W0, res, c_p)))
+        if accept(fits[-1][4]):
+            break
+    idx, a_p, c_p, res, chk = min(fits, key=lambda f: (not accept(f[4]), f[4]["holdout_residual"]))
+    if idx.size == n:
+        return res.actor_weights[-1], res.critic_weights[-1], dict(res.report, checks=chk, optional_states=list(range(optional)))
+    P = np.zeros((n, n))
+    P[np.ix_(idx, idx)] = critic_quadratic_form(c_p, res.critic_weights[-1])
+    W_a = embed_actor(actor, a_p, idx, res.actor_weights[-1])
+    return W_a, weights_of_form(critic, P), dict(res.report, checks=chk, optional_states=[])

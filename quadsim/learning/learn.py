@@ -34,6 +34,7 @@ from quadsim.learning.actuated import (
     actuated_states,
     delivered_samples,
     identify_lag,
+    solve_coupled,
     solve_per_axis,
     with_reference_rate,
     with_velocity,
@@ -125,6 +126,12 @@ def learn_subsystem(scenario: Scenario, name: str, data: FlightData, lag: float 
                 X_all[i], U[i], data.sample_time, sub.alpha, Q_X, R, K0, solve,
                 lambda iv, R_, W0_, res, basis: self_checks(iv, R_, W0_, res, basis, lr), optional=int(reference_rate) + int(velocity),
                 accept=lambda c: not failed_checks(c),
+            )  # fmt: skip
+            gain = actor_gain(actor, W_a)
+        elif reference_rate:
+            W_a, W_c, report = solve_coupled(
+                X_all[i], U[i], data.sample_time, sub.alpha, Q_X, R, K0, critic, actor, solve,
+                lambda iv, R_, W0_, res, basis: self_checks(iv, R_, W0_, res, basis, lr), lambda c: not failed_checks(c), optional=3,
             )  # fmt: skip
             gain = actor_gain(actor, W_a)
         else:

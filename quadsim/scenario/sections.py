@@ -365,9 +365,8 @@ class LearnPhase(StrictModel):
     )
     reference_rate: bool = Field(
         False,
-        description="learn on [e; ė; dx_r], the reference rate beside the tracking error: drag damps the absolute "
-        "rate dx = ė + dx_r, so with drag the error alone is not a state (per_axis adds it where the data need it); "
-        "on a plant without such damping the value along dx_r is undetermined and the value check fails",
+        description="add the reference rate dx_r to the tracking error [e; ė] where the held-back data need it: drag "
+        "damps the absolute rate dx = ė + dx_r, so with drag the error alone is not a state (per_axis always may)",
     )
     structure: Literal["coupled", "per_axis"] = Field(
         "coupled",
