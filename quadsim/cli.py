@@ -111,6 +111,12 @@ def build_parser() -> argparse.ArgumentParser:
     scenario_args(sp)
     sp.add_argument("--video", action="store_true", help="render video.mp4 (follow camera, 640x480) after the run")
     sp.add_argument("--no-figures", action="store_true", help="write no figures/ (the log, metrics and team.xml only)")
+    sp.add_argument(
+        "--processes",
+        action="store_true",
+        help="each quadrotor's controller in its own process, in lockstep over the Zenoh bus on 127.0.0.1 "
+        "(needs a network section and the [network] extra; docs/network.md)",
+    )
 
     sp = add("learn", "learn the position and attitude policies from flight data (off-policy IRL)", cmd_learn)
     scenario_args(sp)

@@ -51,7 +51,7 @@ def cmd_run(args) -> int:
         print(line)
     for line in cut_off_lines(run_spec(scenario)):
         print(line)
-    result = fly(scenario, progress=not args.quiet, cache=_cache(args))
+    result = fly(scenario, progress=not args.quiet, cache=_cache(args), processes=args.processes)
     metrics = write_outputs(scenario, result, out, figures=not args.no_figures)
     print(summary_table(metrics))
     print(f"outputs in {out}/")

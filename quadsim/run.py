@@ -13,7 +13,7 @@ from typing import Any
 
 from quadsim.assembly import build
 from quadsim.assembly.model_policies import model_policies
-from quadsim.assembly.network_build import network_log
+from quadsim.assembly.network_build import network_log, process_team
 from quadsim.assembly.plugin_context import build_plugin
 from quadsim.assembly.policy_set import PolicySet
 from quadsim.assembly.spec import FlownRun, RunSpec, run_spec
@@ -53,12 +53,15 @@ def fly(
     controller=None,
     controller_name: str | None = None,
     compiled: bool = True,
+    processes: bool = False,
 ) -> FlownRun:
     """Fly the scenario once on its plant with its controller (policies resolved if not given).
 
     ``controller`` flies a controller object instead of the scenario's (the API's plug-in classes).
     ``compiled=False`` flies the Python loop even where the compiled one could
     (:mod:`quadsim.sim.compiled_loop`; the same log either way).
+    ``processes=True`` flies each quadrotor's controller in its own process over the Zenoh bus
+    (:mod:`quadsim.sim.processes`; the scenario needs a ``network`` section).
     """
     spec = run_spec(scenario)
     name = controller_name or spec.controller_name
@@ -68,23 +71,29 @@ def fly(
         if policies is None:
             policies = _policies(scenario, spec, progress, cache)
         controller = build.build_controller(spec, policies)
+    if processes:
+        controller, compiled = process_team(spec, controller, name), False
     team = build.build_run_team(spec) if spec.plant == "mujoco" else None
     plant = build.build_plant(spec, team=team)
-    result = fly_loop(
-        plant,
-        controller,
-        build.build_leader(spec),
-        build.initial_state(spec),
-        spec.offsets,
-        spec.duration,
-        spec.attitude_period,
-        spec.steps_per_attitude,
-        progress=progress,
-        desc=f"{spec.name} [{spec.plant}, {name}]",
-        controller_name=name,
-        compiled=compiled,
-        safety=spec.safety,
-    )
+    try:
+        result = fly_loop(
+            plant,
+            controller,
+            build.build_leader(spec),
+            build.initial_state(spec),
+            spec.offsets,
+            spec.duration,
+            spec.attitude_period,
+            spec.steps_per_attitude,
+            progress=progress,
+            desc=f"{spec.name} [{spec.plant}, {name}]",
+            controller_name=name,
+            compiled=compiled,
+            safety=spec.safety,
+        )
+    finally:
+        if processes:
+            controller.close()
     result.log.update(network_log(spec, result.log["t"].size))
     return FlownRun.of(result, spec, None if team is None else team.xml)
 

@@ -50,7 +50,7 @@ LAYERS = {
     "quadsim.commands": 9,
 }
 #: third-party packages a function may import where it needs them (heavy, and optional for most runs)
-LAZY_THIRD_PARTY = {"matplotlib", "dask", "distributed", "OpenGL", "mediapy", "pyarrow"}
+LAZY_THIRD_PARTY = {"matplotlib", "dask", "distributed", "OpenGL", "mediapy", "pyarrow", "zenoh"}
 #: modules that import quadsim modules inside their functions: the commands and the API load what they run
 LAZY_ENTRY_POINTS = {"quadsim", "quadsim.cli", "quadsim.commands", "quadsim.api"}
 

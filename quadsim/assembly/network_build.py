@@ -9,11 +9,14 @@ from __future__ import annotations
 import numpy as np
 
 from quadsim.assembly.spec import RunSpec
+from quadsim.controllers.formation import FormationController
 from quadsim.controllers.network_observer import NetworkedObserver
 from quadsim.controllers.observer import DistributedObserver
+from quadsim.errors import ScenarioError
 from quadsim.scenario.network_section import Link, Loss, team_links
 from quadsim.sim.network import LinkEvent, LinkModel, message_ages, message_schedule
 from quadsim.sim.partition import CutOff, cut_offs
+from quadsim.sim.processes import ProcessTeam
 
 
 def _internal(link: Link, n: int) -> tuple[int, int]:
@@ -66,6 +69,26 @@ def networked_observer(spec: RunSpec, observer: DistributedObserver) -> Networke
         return None
     senders, receivers, _, _ = links(spec)
     return NetworkedObserver(observer, spec.attitude_period, receivers, senders, schedule(spec), spec.observer_stale)
+
+
+def process_team(spec: RunSpec, controller, name: str) -> ProcessTeam:
+    """The run's team controller split into one process per quadrotor (``quadsim run --processes``).
+
+    The vehicles hear each other only through messages, so the scenario needs a ``network`` section
+    (a ScenarioError otherwise), and the controller must be the built-in formation controller.
+    """
+    if spec.network is None:
+        raise ScenarioError(
+            spec.name,
+            "network",
+            "--processes needs a network section: each vehicle hears the others only through messages "
+            "(for example --set network.rate=200 for a message every step with no latency)",
+        )
+    if not isinstance(controller, FormationController):
+        raise ScenarioError(
+            spec.name, "controller.name", f"--processes splits the built-in formation controller into vehicles; {name} is not it"
+        )
+    return ProcessTeam(controller, networked_observer(spec, controller.observer), name=name)
 
 
 def run_cut_offs(spec: RunSpec) -> list[CutOff]:
