@@ -167,6 +167,13 @@ def build_parser() -> argparse.ArgumentParser:
     parallel_args(sp, "points")
     sp.add_argument("--quiet", action="store_true", help="no progress bars")
     sp.add_argument("--force", action="store_true", help="fly every point again, even those whose row is on disk")
+    sp.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY.PATH=VALUE",
+        help="override a field of every point, after the file's own `set` (the value is YAML); repeatable",
+    )
     sp.add_argument("--no-cache", action="store_true", help="learn afresh: neither read nor write the policy cache")
     sp.add_argument("--cache-dir", default=None, help="policy cache folder (default: $QUADSIM_CACHE_DIR, else ~/.cache/quadsim/policies)")
 

@@ -142,7 +142,14 @@ def cmd_sweep(args) -> int:
 
     out = Path(args.out) if args.out else Path("runs") / f"{find_sweep(args.sweep).stem}_sweep"
     summary = run_sweep(
-        args.sweep, out, workers=args.workers, scheduler=args.scheduler, progress=not args.quiet, cache=_cache(args), force=args.force
+        args.sweep,
+        out,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        progress=not args.quiet,
+        cache=_cache(args),
+        force=args.force,
+        overrides=args.set,
     )
     print(summary["summary"])
     print(f"outputs in {out}/ (sweep.md, results.parquet, results.csv, figures/; one row per point in points/)")

@@ -43,7 +43,7 @@ from quadsim.experiments.rows import (
     write_parquet,
 )
 from quadsim.experiments.sweep_figures import curves_figure, divergence_figure, heatmap_figure
-from quadsim.experiments.sweep_file import Sweep, read_sweep
+from quadsim.experiments.sweep_file import Sweep, parse_sweep, read_sweep
 from quadsim.experiments.sweep_markdown import sweep_markdown
 from quadsim.progress import Progress
 from quadsim.scenario import Scenario, ScenarioError
@@ -64,6 +64,7 @@ def run_sweep(
     point_fn: Callable[[Scenario, PolicySet | None], dict[str, Any]] | None = None,
     figures: bool = True,
     force: bool = False,
+    overrides: list[str] | tuple[str, ...] = (),
 ) -> dict[str, Any]:
     """Run a sweep: every point not yet on disk, then the tables, ``sweep.md`` and figures.
 
@@ -80,6 +81,7 @@ def run_sweep(
         :func:`quadsim.experiments.engine.fly_point`); it must be importable by the workers
     figures : write the summary figures (``OUT/figures/``)
     force : fly every point again, even those whose row is on disk (the rows are replaced)
+    overrides : ``key.path=value`` overrides after the file's own ``set`` (``quadsim sweep --set``)
 
     Returns
     -------
@@ -99,6 +101,8 @@ def run_sweep(
     """
     start = time.perf_counter()
     sweep, source, folder = read_sweep(sweep_path_or_dict)
+    if overrides:
+        sweep = parse_sweep({**sweep.model_dump(mode="json", exclude_unset=True), "set": [*sweep.set, *overrides]}, source)
     if workers is not None and workers < 0:
         raise ScenarioError(source, "--workers", f"must be ≥ 0 (0: in this process), got {workers}")
     axes = expand_axes(sweep)

@@ -5,8 +5,9 @@ Rungs, in order (docs/validation.md):
 1. ``paper``: the paper's equations (1)–(8), no effects — the reference rung;
 2. ``mujoco``: MuJoCo's rigid body, no effects (the actuators' own range only);
 3. ``mujoco+<effect>``: MuJoCo with one of the scenario's effects alone (motor lag; drag;
-   wind, which acts through the drag; sensor noise and delay) — only those the scenario turns on;
-4. ``mujoco+all``: MuJoCo with every effect of the scenario.
+   wind, which acts through the drag; sensor noise and delay; the team's network, ``mujoco+network``)
+   — only those the scenario turns on;
+4. ``mujoco+all``: MuJoCo with every effect of the scenario (its network included).
 
 A controller that learns is flown on each rung with the policies learned on the paper plant
 (*transfer*) and with the policies relearned on the rung's own plant.  A learning that fails
@@ -102,19 +103,29 @@ def _effects_of(scenario: Scenario) -> dict[str, dict[str, Any]]:
 
 
 def ladder(scenario: Scenario) -> list[dict[str, Any]]:
-    """The rungs for ``scenario``: ``name``, ``plant``, ``effects`` (names) and the rung's scenario."""
+    """The rungs for ``scenario``: ``name``, ``plant``, ``effects`` (names) and the rung's scenario.
+
+    The team's network (a ``network`` section) counts as one more effect: the rung
+    ``mujoco+network`` flies MuJoCo with the network alone, ``mujoco+all`` with it and every effect;
+    the other rungs fly perfect links (no section).
+    """
     none = Effects().model_dump(mode="json")
     alone = _effects_of(scenario)
-    rungs = [("paper", "paper", [], none), ("mujoco", "mujoco", [], none)]
-    rungs += [(f"mujoco+{name}", "mujoco", [name], fx) for name, fx in alone.items()]
-    if len(alone) > 1:
-        rungs.append(("mujoco+all", "mujoco", list(alone), scenario.physics.effects.model_dump(mode="json")))
+    network = scenario.resolved().get("network")
+    rungs = [("paper", "paper", [], none, None), ("mujoco", "mujoco", [], none, None)]
+    rungs += [(f"mujoco+{name}", "mujoco", [name], fx, None) for name, fx in alone.items()]
+    if network is not None:
+        rungs.append(("mujoco+network", "mujoco", ["network"], none, network))
+    if len(alone) + (network is not None) > 1:
+        everything = list(alone) + (["network"] if network is not None else [])
+        rungs.append(("mujoco+all", "mujoco", everything, scenario.physics.effects.model_dump(mode="json"), network))
     out = []
-    for name, plant, effects, fx in rungs:
+    for name, plant, effects, fx, net in rungs:
         data = scenario.resolved()
         data["name"] = f"{scenario.name}_{name.replace('+', '_')}"
         data["plant"] = plant
         data["physics"]["effects"] = fx
+        data["network"] = copy.deepcopy(net)
         out.append({"name": name, "plant": plant, "effects": effects, "scenario": parse_scenario(data, scenario.name, scenario.base_dir)})
     return out
 
