@@ -111,6 +111,12 @@ def build_parser() -> argparse.ArgumentParser:
     scenario_args(sp)
     sp.add_argument("--video", action="store_true", help="render video.mp4 (follow camera, 640x480) after the run")
     sp.add_argument("--no-figures", action="store_true", help="write no figures/ (the log, metrics and team.xml only)")
+    sp.add_argument(
+        "--processes",
+        action="store_true",
+        help="each quadrotor's controller in its own process, in lockstep over the Zenoh bus on 127.0.0.1 "
+        "(needs a network section and the [network] extra; docs/network.md)",
+    )
 
     sp = add("learn", "learn the position and attitude policies from flight data (off-policy IRL)", cmd_learn)
     scenario_args(sp)
@@ -161,6 +167,13 @@ def build_parser() -> argparse.ArgumentParser:
     parallel_args(sp, "points")
     sp.add_argument("--quiet", action="store_true", help="no progress bars")
     sp.add_argument("--force", action="store_true", help="fly every point again, even those whose row is on disk")
+    sp.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY.PATH=VALUE",
+        help="override a field of every point, after the file's own `set` (the value is YAML); repeatable",
+    )
     sp.add_argument("--no-cache", action="store_true", help="learn afresh: neither read nor write the policy cache")
     sp.add_argument("--cache-dir", default=None, help="policy cache folder (default: $QUADSIM_CACHE_DIR, else ~/.cache/quadsim/policies)")
 
