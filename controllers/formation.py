@@ -85,6 +85,12 @@ class FormationController(NumpyLoops):
         self.position_period = config.attitude_period * config.position_every
         self.actuated = config.actuator_time_constant > 0
         expected = 12 + 3 * self.actuated + 3 * bool(config.attitude_velocity)
+        position_reads = getattr(config.position_policy, "n_states", 12 + 3 * bool(config.position_integral))
+        if position_reads != 12 + 3 * bool(config.position_integral):
+            raise ValueError(
+                f"the position policy reads {position_reads} states; with position_integral = {config.position_integral} it must "
+                f"read {12 + 3 * bool(config.position_integral)} ([p; ṗ; ς{'; ∫e' if config.position_integral else ''}])"
+            )
         reads = getattr(config.attitude_policy, "n_states", expected)
         if reads != expected:
             parts = "[Θ; dΘ; Θ_r; dΘ_r" + ("; τ_d" if self.actuated else "") + ("; v_h" if config.attitude_velocity else "") + "]"
@@ -121,6 +127,7 @@ class FormationController(NumpyLoops):
         self.u_p = np.zeros((n, 3))
         self.u_p[:, 2] = self.u_z
         self.u_tau = np.zeros((n, 3))
+        self.error_integral = np.zeros((n, 3))  # ∫e of the position loop (position_integral only)
         self.delivered = np.zeros((n, 3))  # τ_d, the attitude input the lagging rotors deliver (actuated only)
         # each rotor's delivered command (realloc with a lag): the rotors start at hover
         self.rotor_delivered = np.repeat(np.asarray(c.hover_command, dtype=float)[:, None] / 4.0, 4, axis=1)
@@ -181,14 +188,14 @@ class FormationController(NumpyLoops):
             limit=c.max_tilt is not None or c.thrust_range is not None, z_low=z_low, z_high=z_high, tan_tilt=tan_tilt, u_max=u_max,
             exact=c.attitude_reference == "exact", yaw_ref=float(c.yaw_reference),
             slew=slew, slew_step=float(c.max_tilt_rate * self.position_period) if slew else 0.0, period=float(self.position_period),
-            reference=self._reference_ff,
+            reference=self._reference_ff, integral=bool(c.position_integral),
         )  # fmt: skip
         g_inv = _array(mixer_inverse(c.mixer))
         attitude = AttitudeLaw(
             _array(att_lin), _array(att_const), att_comp, c.effectiveness is None, g_inv,
             actuated=self.actuated, decay=decay(c.attitude_period, c.actuator_time_constant), velocity=bool(c.attitude_velocity),
         )  # fmt: skip
-        out = PositionState(self.u_p, self.u_z, self.euler_ref, self.euler_ref_rate, self.limited)
+        out = PositionState(self.u_p, self.u_z, self.euler_ref, self.euler_ref_rate, self.limited, self.error_integral)
         self._plan = StepPlan(
             position, attitude, int(c.position_every), pos_hat, att_hat, out, self.u_tau, np.zeros((n, 4)), self.delivered
         )

@@ -71,6 +71,8 @@ class FormationConfig:
     position_policy : v*(X_p), X_p = [p; ṗ; p̂_r; dp̂_r] (12) → (3), deviation from hover
     attitude_policy : u*_τ(X_Θ), X_Θ = [Θ; dΘ; Θ_r; dΘ_r] (12) → (3), or with the actuator state
         ``[Θ; dΘ; Θ_r; dΘ_r; τ_d]`` (15) when ``actuator_time_constant > 0``
+    position_integral : integral action: the position policy also reads ``∫e = ∫(p − p̂_r) dt`` last
+        (15 states), integrated each position period, held while the thrust-vector limit acts
     attitude_velocity : the attitude policy also reads the heading-frame velocity ``v_h`` last
         (:func:`.kinematics.heading_velocity`): the airspeed the rotors' drag makes a moment of
     actuator_time_constant : the rotors' lag ``T`` identified from flight data [s]
@@ -119,5 +121,6 @@ class FormationConfig:
     thrust_range: tuple[float, float] | None = None
     actuator_time_constant: float = 0.0
     attitude_velocity: bool = False
+    position_integral: bool = False
     reference_feedforward: bool = False
     mixer: np.ndarray = field(default_factory=lambda: G_M)

@@ -5,7 +5,8 @@ per-call overhead on a small team).  Each chain takes the named structures of
 :mod:`.formation_plan` (the constants of its law, the buffers it updates in place) and the
 per-step scalars as arguments of their own:
 
-* :func:`position_chain` — position state ``X_p = [p; ṗ; ς]`` (10), affine policy ``u*_p`` plus
+* :func:`position_chain` — position state ``X_p = [p; ṗ; ς]`` (10), with integral action ``[p; ṗ; ς; ∫e]``
+  (held while the thrust-vector limit acts), affine policy ``u*_p`` plus
   hover (E11), compensation (14)/(15) or the signed practical variant, the flight stack's
   thrust-vector limit with anti-windup, attitude references (17) (exact, E13, or as printed),
   the reference slew limit and the reference rate;
@@ -93,16 +94,20 @@ def position_chain(law, state, hat, p, v, zeta, euler, sigma, first):
     first : the first step of the run
     """
     comp = law.compensation
-    u_p, u_z, euler_ref, euler_ref_rate, limited = state
+    u_p, u_z, euler_ref, euler_ref_rate, limited = state.u_p, state.u_z, state.euler_ref, state.euler_ref_rate, state.limited
     compensated = comp.kind != NO_COMPENSATION
     n = p.shape[0]
-    X = np.empty((n, 12))
+    X = np.empty((n, 15 if law.integral else 12))
     for i in range(n):
         for j in range(3):
             X[i, j] = p[i, j]
             X[i, 3 + j] = v[i, j]
         for j in range(6):
             X[i, 6 + j] = zeta[i, j]
+    if law.integral:
+        for i in range(n):
+            for j in range(3):
+                X[i, 12 + j] = state.error_integral[i, j]
     u_star = np.empty((n, 3))
     affine_policy(u_star, X, law.lin, law.const)
     hover_ff = law.hover_ff
@@ -129,6 +134,9 @@ def position_chain(law, state, hat, p, v, zeta, euler, sigma, first):
                 if compensated:  # anti-windup (Compensator.hold): keep the estimate the law used
                     for k in range(hat.used.shape[1]):
                         hat.next[i, k] = hat.used[i, k]
+        if law.integral and not limited[i]:  # ∫e takes its step; anti-windup: it holds while the limit acts
+            for j in range(3):
+                state.error_integral[i, j] += law.period * (p[i, j] - zeta[i, j])
         if law.exact:
             u_z[i], phi_r, theta_r = exact_reference_of(u_p[i, 0], u_p[i, 1], u_p[i, 2], euler[i, 2])
         else:

@@ -38,6 +38,8 @@ class NumpyLoops:
         thrust-vector limit, attitude references (17), their slew limit and rate."""
         c = self.config
         X_p = np.concatenate([meas.p, meas.v, self.zeta], axis=1)
+        if c.position_integral:  # ∫e last (position_chain)
+            X_p = np.concatenate([X_p, self.error_integral], axis=1)
         u_star = c.position_policy(X_p)
         u_star[:, 2] += c.hover_command
         if self._reference_ff.on:
@@ -55,6 +57,10 @@ class NumpyLoops:
             u_p, self.limited = limit_thrust_vector(u_p, NO_TILT_LIMIT if c.max_tilt is None else c.max_tilt, low, high)
             if self.pos_comp is not None:
                 self.pos_comp.hold(self.limited)
+        if c.position_integral:  # ∫e takes its step, held while the limit acts (position_chain)
+            limited = self.limited if (c.max_tilt is not None or c.thrust_range is not None) else np.zeros(self.n, bool)
+            step = self.position_period * (meas.p - self.zeta[:, :3])
+            self.error_integral = np.where(np.asarray(limited, bool)[:, None], self.error_integral, self.error_integral + step)
         if c.attitude_reference == "exact":
             u_z, phi_r, theta_r = exact_attitude_reference(u_p, meas.euler[:, 2])
         else:

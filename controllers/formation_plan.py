@@ -95,18 +95,20 @@ class PositionLaw(NamedTuple):
     slew_step: float
     period: float
     reference: ReferenceFeedforward = no_reference_feedforward(0)
+    integral: bool = False
 
 
 class PositionState(NamedTuple):
     """What the position chain writes: ``u_p`` (N, 3), ``u_z`` (N,), ``Θ_r`` and ``dΘ_r`` (N, 3),
-    and ``limited`` (N,) bool, where the thrust-vector limit was active.  ``euler_ref`` holds the
-    last step's ``Θ_r`` on entry."""
+    ``limited`` (N,) bool, where the thrust-vector limit was active, and with integral action the
+    integral of the tracking error ``∫e`` (N, 3).  ``euler_ref`` holds the last step's ``Θ_r`` on entry."""
 
     u_p: np.ndarray
     u_z: np.ndarray
     euler_ref: np.ndarray
     euler_ref_rate: np.ndarray
     limited: np.ndarray
+    error_integral: np.ndarray = np.zeros((0, 3))
 
 
 class AttitudeLaw(NamedTuple):

@@ -167,7 +167,7 @@ def test_per_axis_picks_the_reference_rate_where_drag_damps_the_absolute_rate():
     def solve(intervals, R_, W0_):
         return solve_off_policy_irl(intervals, R_, W0_, 1e-8, 30, 1e10)
 
-    def checks(intervals, R_, W0_, res, critic):
+    def checks(intervals, R_, W0_, res, critic, exogenous=()):
         from quadsim.controllers.irl import bellman_residual
 
         from quadsim.learning.learn import HOLDOUT_EVERY
@@ -191,3 +191,32 @@ def test_per_axis_picks_the_reference_rate_where_drag_damps_the_absolute_rate():
     oracle = (Bm.T @ P)[0]
     learned = -W[1 + axis_indices(12, 2)[:3], 2]  # the constant feature first, then the linear ones in order
     np.testing.assert_allclose(learned, oracle, rtol=0.02, atol=0.02 * np.abs(oracle).max())
+
+
+def test_error_integral_samples_are_the_trapezoidal_integral_over_the_whole_flight():
+    from scipy.integrate import cumulative_trapezoid
+
+    from quadsim.learning.actuated import error_integral_samples
+
+    rng = np.random.default_rng(6)
+    n, K, S, h = 2, 7, 5, 1e-3
+    flat = rng.normal(size=(n, K * S + 1, 12))
+    idx = np.arange(K)[:, None] * S + np.arange(S + 1)[None, :]
+    blocks = error_integral_samples(flat[:, idx], h)
+    want = cumulative_trapezoid(flat[..., 0:3] - flat[..., 6:9], dx=h, axis=1, initial=0.0)
+    np.testing.assert_allclose(blocks, want[:, idx], rtol=1e-12, atol=1e-15)
+
+
+def test_integral_action_is_learned_as_the_riccati_solution_of_the_augmented_model():
+    """The oracle with ``Q_integral`` is the ARE of ``[X; ∫e]`` with ``d∫e/dt = e``: checked here against a
+    hand-built model for one axis, so that the learning report grades integral action against the right answer."""
+    from quadsim.learning.oracle import oracle_gain
+
+    b, q, qi, alpha = 1.0, 10.0, 2.0, 0.1
+    K = oracle_gain(np.full(3, b), q * np.eye(3), np.eye(3), alpha, Q_integral=[qi] * 3)
+    A = np.array([[0, 1, 0], [0, 0, 0], [1, 0, 0]], dtype=float)  # [e, ė, ∫e]
+    B = np.array([[0], [b], [0]], dtype=float)
+    P = solve_continuous_are(A - 0.5 * alpha * np.eye(3), B, np.diag([q, 0, qi]), np.eye(1))
+    k = (B.T @ P)[0]
+    np.testing.assert_allclose(K[0, [0, 3, 12]], k, rtol=1e-9)
+    np.testing.assert_allclose(K[0, [6, 9]], -k[:2], rtol=1e-9)  # the reference enters with the opposite sign

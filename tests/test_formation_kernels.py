@@ -37,7 +37,7 @@ def test_position_chain_is_limit_then_attitude_reference(exact, limit):
         const = u_req - hover[:, None] * [0, 0, 1]  # a constant policy: u* = u_req
         lin = np.zeros((N, 12, 3))
         state = PositionState(np.empty((N, 3)), np.empty(N), np.zeros((N, 3)), np.empty((N, 3)), np.empty(N, bool))
-        u_p, u_z, ref, rate, limited = state
+        u_p, u_z, ref, rate, limited = state[:5]
         comp, hat = no_compensation(N, 0.02)
         law = PositionLaw(
             lin, const, hover, np.zeros((N, 3)), True, comp, limit, low * np.cos(max_tilt), high, np.tan(max_tilt), high, exact,
@@ -187,3 +187,21 @@ def test_fused_controller_with_the_rotor_lag_gives_the_reference_commands(reallo
     assert np.abs(ref.delivered).max() > 0  # the state is used
     with pytest.raises(ValueError, match="must read 15"):
         FormationController(_replace(base, actuator_time_constant=0.05), fused.observer)
+
+
+@pytest.mark.parametrize("limits", [False, True])
+def test_fused_controller_with_integral_action_gives_the_reference_commands(limits):
+    """With ``∫e`` in the position state (held while the thrust-vector limit acts) the compiled chain and
+    the numpy path agree."""
+    base = _config("none", "feedforward", "exact", limits, None)
+    rng = np.random.default_rng(9)
+    lin, const = base.position_policy.affine_terms()
+    gain = np.concatenate([-np.transpose(lin, (0, 2, 1)), 0.5 * rng.normal(size=(N, 3, 3))], axis=2)
+    config = _replace(base, position_policy=PolynomialPolicy.linear(gain, const), position_integral=True)
+    fused, cmd_fused, sig_fused = _fly(config, True)
+    ref, cmd_ref, _ = _fly(config, False)
+    np.testing.assert_allclose(np.array(cmd_fused), np.array(cmd_ref), rtol=0, atol=1e-12 * max(1.0, np.abs(np.array(cmd_ref)).max()))
+    np.testing.assert_allclose(fused.error_integral, ref.error_integral, rtol=0, atol=1e-12)
+    assert np.abs(ref.error_integral).max() > 0
+    with pytest.raises(ValueError, match="position policy reads 12"):
+        FormationController(_replace(base, position_integral=True), fused.observer)

@@ -144,6 +144,7 @@ def build_controller(spec: RunSpec, policies: PolicySet) -> FormationController:
         thrust_range=thrust_range(spec),
         actuator_time_constant=policies.actuator_time_constant,
         attitude_velocity=policies.attitude_velocity,
+        position_integral=policies.position_integral,
         reference_feedforward=c.reference_feedforward,
         mixer=spec.mixer,
     )

@@ -68,3 +68,5 @@ class PolicySet:
     actuator_time_constant: float = 0.0
     #: the attitude policy reads the heading-frame velocity last (per-axis learning with drag)
     attitude_velocity: bool = False
+    #: the position policy reads the tracking error's integral last (integral action)
+    position_integral: bool = False

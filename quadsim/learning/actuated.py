@@ -32,8 +32,9 @@ from quadsim.controllers.kinematics import heading_velocity
 from quadsim.controllers.tracking import error_coordinates
 
 __all__ = [
-    "identify_lag", "delivered_samples", "actuated_states", "actuated_map", "with_reference_rate", "with_velocity", "learning_map",
-    "axis_indices", "solve_per_axis", "solve_coupled", "embed_actor", "weights_of_form",
+    "identify_lag", "delivered_samples", "actuated_states", "actuated_map", "with_reference_rate", "with_velocity",
+    "with_integral", "learning_map", "error_integral_samples", "axis_indices", "solve_per_axis", "solve_coupled",
+    "embed_actor", "weights_of_form",
 ]  # fmt: skip
 
 
@@ -91,7 +92,26 @@ def with_reference_rate(T: np.ndarray, n_states: int) -> np.ndarray:
     return np.vstack([T, rate])
 
 
-def learning_map(coordinates: str, n_states: int, actuated: bool, reference_rate: bool, velocity: bool = False) -> np.ndarray | None:
+def with_integral(T: np.ndarray) -> np.ndarray:
+    """``[T 0; 0 I_3]``: the tracking error's integral ``∫e`` appended to the controller's state and to the coordinates."""
+    return with_velocity(T)
+
+
+def error_integral_samples(X: np.ndarray, sample_time: float) -> np.ndarray:
+    """``∫e`` (N, K, S+1, 3) at the samples of interval blocks of ``X = [x; dx; x_r; dx_r]`` (N, K, S+1, 12),
+    by the trapezoidal rule over the whole flight (the blocks are consecutive, sharing their ends), from 0."""
+    n, K, S1, _ = X.shape
+    S = S1 - 1
+    e = X[..., 0:3] - X[..., 6:9]
+    flat = np.concatenate([e[:, :, :S].reshape(n, K * S, 3), e[:, -1:, S]], axis=1)  # (N, K S + 1, 3)
+    integral = np.concatenate([np.zeros((n, 1, 3)), np.cumsum(0.5 * sample_time * (flat[:, 1:] + flat[:, :-1]), axis=1)], axis=1)
+    idx = np.arange(K)[:, None] * S + np.arange(S + 1)[None, :]
+    return integral[:, idx]
+
+
+def learning_map(
+    coordinates: str, n_states: int, actuated: bool, reference_rate: bool, velocity: bool = False, integral: bool = False
+) -> np.ndarray | None:
     """``T`` of the learning coordinates on the controller's state ``[X; τ_d; v_h]`` (``X`` of
     ``n_states``; ``τ_d`` with ``actuated``, the heading-frame velocity ``v_h`` with ``velocity``):
     the tracking error (``coordinates == "error"``) or the full state (None), then ``τ_d``, then the
@@ -99,6 +119,8 @@ def learning_map(coordinates: str, n_states: int, actuated: bool, reference_rate
     T = error_coordinates() if coordinates == "error" else None
     if actuated:
         T = actuated_map(T, n_states)
+    if integral:
+        T = with_integral(T if T is not None else np.eye(n_states))
     if reference_rate and T is not None:
         T = with_reference_rate(T, T.shape[1])
     if velocity:
@@ -153,12 +175,13 @@ def solve_per_axis(
     U : (K, S, 3) applied inputs
     Q, R, K0 : (n, n), (3, 3) diagonal, (3, n) the cost and the behaviour gain in learning coordinates
     solve : ``solve(intervals, R, W0) -> IRLResult`` (:func:`~quadsim.controllers.irl.solve_off_policy_irl` with the scenario's limits)
-    checks : ``checks(intervals, R, W0, result, critic) -> dict`` (the learner's self-checks)
+    checks : ``checks(intervals, R, W0, result, critic, exogenous) -> dict`` (the learner's self-checks;
+        ``exogenous`` the local indices of the reference rate, which the value check leaves out)
     optional : the last this many coordinates of each axis (the reference rate, :func:`with_reference_rate`;
         the heading-frame velocity) are states only where the held-back data need them: the axis is
         fitted without them, then with each and with both (fewest first), each first linear-quadratic
-        and then affine (a constant drift); the first fit that passes its held-back check is kept (else
-        the one with the smallest held-back residual): the smallest structure the data accept
+        and then affine (a constant drift); the structure kept is :func:`simplest_adequate`'s: the
+        smallest the data accept that a larger one does not clearly beat
     accept : whether a fit's checks pass (default: its held-back residual is within its limit)
 
     Returns
@@ -178,6 +201,7 @@ def solve_per_axis(
     for a in range(3):
         full = axis_indices(n, a)
         base, extra = full[: full.size - optional], full[full.size - optional :]
+        reference_slot = extra[0] if optional else -1  # the reference rate comes first among the optional ones
         subsets = sorted((c for r in range(optional + 1) for c in itertools.combinations(extra, r)), key=len)
         fits = []
         structures = [(np.concatenate([base, np.array(c, dtype=int)]), affine) for affine in (False, True) for c in subsets]
@@ -191,10 +215,9 @@ def solve_per_axis(
             W0 = np.zeros((a_a.n_features, 1))
             W0[a_a.linear_indices(), 0] = -K0[a, idx]
             res = solve(intervals, R_a, W0)
-            fits.append((idx, affine, a_a, c_a, res, checks(intervals, R_a, W0, res, c_a)))
-            if passes(fits[-1][5]):
-                break
-        idx, affine, a_a, c_a, res, chk = min(fits, key=lambda f: (not passes(f[5]), f[5]["holdout_residual"]))
+            exogenous = [k for k, j in enumerate(idx) if j == reference_slot]  # the reference rate: no input moves it
+            fits.append((idx, affine, a_a, c_a, res, checks(intervals, R_a, W0, res, c_a, exogenous)))
+        idx, affine, a_a, c_a, res, chk = fits[simplest_adequate([f[5] for f in fits], passes)]
         W[actor.linear_indices()[idx], a] = -actor_gain(a_a, res.actor_weights[-1])[0]
         W[actor.constant_index(), a] = actor_offset(a_a, res.actor_weights[-1])[0]
         P[np.ix_(idx, idx)] = critic_quadratic_form(c_a, res.critic_weights[-1])
@@ -202,6 +225,22 @@ def solve_per_axis(
         axes.append(dict(res.report, checks=chk, optional_states=optional_states, affine=affine, structures_tried=len(fits)))
     report = _merged(axes)
     return W, weights_of_form(critic, P), report
+
+
+#: a larger structure is preferred only where it at least divides the held-back residual by this
+SIMPLER_UNLESS = 2.0
+
+
+def simplest_adequate(checks: list[dict[str, Any]], passes: Callable[[dict[str, Any]], bool]) -> int:
+    """Index of the structure to keep among fits ordered from the smallest: the first that passes its
+    self-checks with a held-back residual within :data:`SIMPLER_UNLESS` of the best passing one (a state
+    the data need halves it at least: drag's reference rate did, 0.03 → 0.005); with none passing, the
+    one with the smallest held-back residual."""
+    good = [k for k, c in enumerate(checks) if passes(c)]
+    if not good:
+        return min(range(len(checks)), key=lambda k: checks[k]["holdout_residual"])
+    best = min(checks[k]["holdout_residual"] for k in good)
+    return next(k for k in good if checks[k]["holdout_residual"] <= SIMPLER_UNLESS * best)
 
 
 def _merged(axes: list[dict[str, Any]]) -> dict[str, Any]:
@@ -259,8 +298,8 @@ def solve_coupled(
     optional: int = 0,
 ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
     """Off-policy IRL of one quadrotor's coupled subsystem, with its last ``optional`` coordinates (the
-    reference rate) only where the data need them: fitted without them first, then with them; the first
-    fit that ``accept`` s its checks is kept (else the one with the smaller held-back residual).
+    reference rate) only where the data need them: fitted without them and with them, the structure kept
+    by :func:`simplest_adequate`.
 
     Returns the actor and critic weights in the bases on all ``n`` coordinates (the critic's quadratic part
     only, for a fit without the optional ones) and the solver's report with its ``checks``.
@@ -274,13 +313,17 @@ def solve_coupled(
         W0 = np.zeros((a_p.n_features, U.shape[-1]))
         W0[a_p.linear_indices()] = -K0[:, idx].T
         res = solve(intervals, R, W0)
-        fits.append((idx, a_p, c_p, res, checks(intervals, R, W0, res, c_p)))
-        if accept(fits[-1][4]):
-            break
-    idx, a_p, c_p, res, chk = min(fits, key=lambda f: (not accept(f[4]), f[4]["holdout_residual"]))
+        exogenous = list(range(n - optional, n)) if idx.size == n else []  # the reference rate: no input moves it
+        fits.append((idx, a_p, c_p, res, checks(intervals, R, W0, res, c_p, exogenous)))
+    idx, a_p, c_p, res, chk = fits[simplest_adequate([f[4] for f in fits], accept)]
+    tried = [{"states": int(f[0].size), "passes": bool(accept(f[4])), **f[4]} for f in fits]
     if idx.size == n:
-        return res.actor_weights[-1], res.critic_weights[-1], dict(res.report, checks=chk, optional_states=list(range(optional)))
+        return (
+            res.actor_weights[-1],
+            res.critic_weights[-1],
+            dict(res.report, checks=chk, optional_states=list(range(optional)), tried=tried),
+        )
     P = np.zeros((n, n))
     P[np.ix_(idx, idx)] = critic_quadratic_form(c_p, res.critic_weights[-1])
     W_a = embed_actor(actor, a_p, idx, res.actor_weights[-1])
-    return W_a, weights_of_form(critic, P), dict(res.report, checks=chk, optional_states=[])
+    return W_a, weights_of_form(critic, P), dict(res.report, checks=chk, optional_states=[], tried=tried)

@@ -33,9 +33,11 @@ from quadsim.learning.actuated import (
     actuated_map,
     actuated_states,
     delivered_samples,
+    error_integral_samples,
     identify_lag,
     solve_coupled,
     solve_per_axis,
+    with_integral,
     with_reference_rate,
     with_velocity,
 )
@@ -60,6 +62,7 @@ class SubsystemResult:
     reports: list[dict]
     velocity: bool = False  # the policy reads the heading-frame velocity last
     reference_rate: bool = False  # the learning coordinates end with the reference rate (with_reference_rate)
+    integral: bool = False  # the state ends with ∫e (integral action, with_integral)
 
     def policy(self) -> PolynomialPolicy:
         return PolynomialPolicy(self.actor_basis, self.actor_weights, self.input_map)
@@ -91,6 +94,14 @@ def learn_subsystem(scenario: Scenario, name: str, data: FlightData, lag: float 
         T = actuated_map(T, data.X.shape[-1])
         Q_X = np.pad(Q_X, ((0, 3), (0, 3)))
         K0 = np.pad(K0, ((0, 0), (0, 3)))
+    integral = name == "position" and sub.Q_integral is not None  # integral action: ∫e in the state
+    if integral:
+        skipped = data.X.shape[1] - X_all.shape[1]
+        X_all = np.concatenate([X_all, error_integral_samples(data.X, data.sample_time)[:, skipped:]], axis=-1)
+        T = with_integral(T if T is not None else np.eye(data.X.shape[-1]))
+        Q_X = np.pad(Q_X, ((0, 3), (0, 3)))
+        Q_X[-3:, -3:] = np.diag(sub.Q_integral)
+        K0 = np.pad(K0, ((0, 0), (0, 3)))
     reference_rate = (per_axis or phase.reference_rate) and T is not None  # error coordinates: the rate may be needed (with_reference_rate)
     if reference_rate:
         skipped = data.X.shape[1] - X_all.shape[1]
@@ -121,18 +132,22 @@ def learn_subsystem(scenario: Scenario, name: str, data: FlightData, lag: float 
             except ExcitationError as exc:
                 raise LearningError(scenario.name, where, str(exc)) from None
 
+        def checks(iv, R_, W0_, res, basis, exo=()):
+            return self_checks(iv, R_, W0_, res, basis, lr, exo)
+
+        def accept(c):
+            return not failed_checks(c)
+
         if per_axis:
             W_a, W_c, report = solve_per_axis(
-                X_all[i], U[i], data.sample_time, sub.alpha, Q_X, R, K0, solve,
-                lambda iv, R_, W0_, res, basis: self_checks(iv, R_, W0_, res, basis, lr), optional=int(reference_rate) + int(velocity),
-                accept=lambda c: not failed_checks(c),
+                X_all[i], U[i], data.sample_time, sub.alpha, Q_X, R, K0, solve, checks,
+                optional=int(reference_rate) + int(velocity), accept=accept,
             )  # fmt: skip
             gain = actor_gain(actor, W_a)
         elif reference_rate:
             W_a, W_c, report = solve_coupled(
-                X_all[i], U[i], data.sample_time, sub.alpha, Q_X, R, K0, critic, actor, solve,
-                lambda iv, R_, W0_, res, basis: self_checks(iv, R_, W0_, res, basis, lr), lambda c: not failed_checks(c), optional=3,
-            )  # fmt: skip
+                X_all[i], U[i], data.sample_time, sub.alpha, Q_X, R, K0, critic, actor, solve, checks, accept, optional=3
+            )
             gain = actor_gain(actor, W_a)
         else:
             intervals = integrate_intervals(X_all[i], U[i], data.sample_time, sub.alpha, Q_X, critic, actor)
@@ -143,7 +158,7 @@ def learn_subsystem(scenario: Scenario, name: str, data: FlightData, lag: float 
         actors.append(W_a)
         critics.append(W_c)
         reports.append(dict(report, gain=gain if T is None else gain @ T))
-    return SubsystemResult(actor, critic, np.array(actors), np.array(critics), T, reports, velocity, reference_rate)
+    return SubsystemResult(actor, critic, np.array(actors), np.array(critics), T, reports, velocity, reference_rate, integral)
 
 
 #: lags of start-up before the delivered input's reconstruction is trusted (its error is then e^-10 of the first)
@@ -240,12 +255,15 @@ def raise_if_failed(scenario: Scenario, results: dict[str, SubsystemResult]) -> 
 HOLDOUT_EVERY = 5
 
 
-def self_checks(intervals, R, W0, res, critic: PolynomialBasis, lr) -> dict[str, Any]:
+def self_checks(intervals, R, W0, res, critic: PolynomialBasis, lr, exogenous=()) -> dict[str, Any]:
     """Checks the learner makes on its own data, model-free: did it converge, does the policy
     predict intervals it was not fitted to, is the learned value a Lyapunov function candidate.
 
     The policy that flies is fitted on every interval (as always); the held-back check refits on
     four fifths of them and measures the Bellman residual of that fit on the fifth it never saw.
+    The value is checked on the coordinates the loop controls: ``exogenous`` ones (the reference
+    rate, which no input moves) are left out, as the value need only have a minimum in the others
+    for each of their values (its quadratic form restricted to them positive definite).
     """
     held = np.arange(intervals.n_intervals) % HOLDOUT_EVERY == HOLDOUT_EVERY - 1
     try:
@@ -254,7 +272,8 @@ def self_checks(intervals, R, W0, res, critic: PolynomialBasis, lr) -> dict[str,
     except ExcitationError:
         holdout = float("inf")
     P = critic_quadratic_form(critic, res.critic_weights[-1])
-    eig = np.linalg.eigvalsh(P)
+    keep = np.setdiff1d(np.arange(P.shape[0]), np.asarray(exogenous, dtype=int))
+    eig = np.linalg.eigvalsh(P[np.ix_(keep, keep)])
     return {
         "converged": bool(res.converged),
         "holdout_residual": holdout,
@@ -330,6 +349,7 @@ def learn(scenario: Scenario, progress: bool = False) -> tuple[PolicySet, dict[s
         input_map=input_map,
         actuator_time_constant=lag,
         attitude_velocity=attitude.velocity,
+        position_integral=position.integral,
     )
     report = learning_report(
         scenario, {"position": position, "attitude": attitude}, {"position": pos_data, "attitude": att_data}, hover, input_map, lag_fit
@@ -366,6 +386,7 @@ def learn(scenario: Scenario, progress: bool = False) -> tuple[PolicySet, dict[s
                     "actuator_time_constant": lag,
                     "attitude_velocity": attitude.velocity,
                     "position_reference_rate": position.reference_rate,
+                    "position_integral": position.integral,
                     "attitude_reference_rate": attitude.reference_rate,
                     "position_structure": scenario.learning.position.structure,
                     "attitude_structure": scenario.learning.attitude.structure,

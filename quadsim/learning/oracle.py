@@ -37,15 +37,22 @@ def with_lag(A: np.ndarray, B: np.ndarray, lag: float) -> tuple[np.ndarray, np.n
     return A2, B2
 
 
-def oracle_gain(b: np.ndarray, Q: np.ndarray, R: np.ndarray, alpha: float, lag: float = 0.0) -> np.ndarray:
-    """Optimal gain (``u* = −K X``) of the discounted tracking problem (11)/(20): ``3×12``, or with
-    the rotors' lag ``3×15`` on ``[X; τ_d]`` (:func:`with_lag`)."""
+def oracle_gain(b: np.ndarray, Q: np.ndarray, R: np.ndarray, alpha: float, lag: float = 0.0, Q_integral=None) -> np.ndarray:
+    """Optimal gain (``u* = −K X``) of the discounted tracking problem (11)/(20): ``3×12``, with the
+    rotors' lag ``3×15`` on ``[X; τ_d]`` (:func:`with_lag`), with integral action (``Q_integral``, the
+    weight on ``∫e``) on ``[X; ∫e]``."""
     A, B = augmented_double_integrator(b)
     C = np.hstack([np.eye(3), np.zeros((3, 3)), -np.eye(3), np.zeros((3, 3))])
     if lag > 0:
         A, B = with_lag(A, B, lag)
         C = np.hstack([C, np.zeros((3, 3))])
-    P = solve_continuous_are(A - 0.5 * alpha * np.eye(A.shape[0]), B, C.T @ Q @ C, R)
+    weight = C.T @ Q @ C
+    if Q_integral is not None:
+        n = A.shape[0]
+        A = np.block([[A, np.zeros((n, 3))], [C, np.zeros((3, 3))]])
+        B = np.vstack([B, np.zeros((3, 3))])
+        weight = np.block([[weight, np.zeros((n, 3))], [np.zeros((3, n)), np.diag(Q_integral)]])
+    P = solve_continuous_are(A - 0.5 * alpha * np.eye(A.shape[0]), B, weight, R)
     return np.linalg.solve(R, B.T @ P)
 
 

@@ -28,7 +28,13 @@ def load_policy_file(path: Path) -> PolicySet:
         pos = PolynomialPolicy(
             PolynomialBasis.from_description(meta["position_actor_basis"]),
             z["position_actor_weights"],
-            learning_map(meta["position_coordinates"], 12, False, bool(meta.get("position_reference_rate", False))),
+            learning_map(
+                meta["position_coordinates"],
+                12,
+                False,
+                bool(meta.get("position_reference_rate", False)),
+                integral=bool(meta.get("position_integral", False)),
+            ),
         )
         att = PolynomialPolicy(
             PolynomialBasis.from_description(meta["attitude_actor_basis"]),
@@ -50,6 +56,7 @@ def load_policy_file(path: Path) -> PolicySet:
             input_map=input_map,
             actuator_time_constant=float(meta.get("actuator_time_constant", 0.0)),
             attitude_velocity=bool(meta.get("attitude_velocity", False)),
+            position_integral=bool(meta.get("position_integral", False)),
         )
 
 

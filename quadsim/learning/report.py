@@ -35,7 +35,10 @@ def learning_report(
         for name, res in results.items():
             sub = getattr(scenario.controller, name)
             rep = res.reports[i]
-            oracle = oracle_gain(b[name], np.diag(sub.Q), np.diag(sub.R), sub.alpha, true_lag if name == "attitude" and lag > 0 else 0.0)
+            oracle = oracle_gain(
+                b[name], np.diag(sub.Q), np.diag(sub.R), sub.alpha, true_lag if name == "attitude" and lag > 0 else 0.0,
+                sub.Q_integral if name == "position" else None,
+            )  # fmt: skip
             # states the oracle's model has no term of (the heading-frame velocity): a zero gain there
             oracle = np.pad(oracle, ((0, 0), (0, max(0, np.shape(rep["gain"])[1] - oracle.shape[1]))))
             entry[name] = {
@@ -61,6 +64,8 @@ def learning_report(
                 "oracle_gain": oracle,
                 "relative_error": relative_error(rep["gain"], oracle),
                 "checks": rep.get("checks"),
+                # the states and drift each axis (per_axis) or the subsystem took (quadsim.learning.actuated)
+                **{k: rep[k] for k in ("per_axis", "optional_states", "tried") if k in rep},
             }
         if input_map is not None:
             entry["input_map"] = input_map_entry(input_map, i, oracle_map)

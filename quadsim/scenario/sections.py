@@ -220,6 +220,11 @@ class Subsystem(StrictModel):
     Q: tuple[NonNegative, NonNegative, NonNegative] = Field(description="diagonal of the tracking-error weight Q ≥ 0 (cost (11)/(20))")
     R: tuple[Positive, Positive, Positive] = Field((1.0, 1.0, 1.0), description="diagonal of the input weight R > 0")
     alpha: float = Field(0.1, ge=0, description="discount α of (11)/(20) [1/s]")
+    Q_integral: tuple[Positive, Positive, Positive] | None = Field(
+        None,
+        description="position only: diagonal of the weight on the tracking error's integral ∫e; set, the position policy "
+        "is learned with ∫e in its state (integral action, held while the thrust-vector limit acts; docs/learning.md)",
+    )
 
 
 class PracticalCompensation(StrictModel):
