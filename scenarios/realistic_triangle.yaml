@@ -45,7 +45,7 @@ formation:
 
 controller:
   name: realloc                     # the best controller on the paper airframe
-  position: {Q: [10.0, 10.0, 10.0]}
+  position: {Q: [10.0, 10.0, 10.0], Q_integral: [5.0, 5.0, 5.0]}   # integral action against drag and wind
   attitude: {Q: [100.0, 100.0, 100.0]}
 
 learning:
@@ -61,7 +61,7 @@ learning:
     reference_hold: 0.24            # s, a whole number of intervals
   position:
     reference_hold: 0.48            # s
-    reference_rate: true            # [e; de] + v_r where the data need it: drag damps the absolute velocity v = de + v_r
+    structure: per_axis             # x, y, z each on [e; de; integral of e] (+ v_r, affine) as their data need (docs/learning.md)
 
 faults:                             # each attainable with T/W = 2 (hover needs rho > 0.5 on one rotor)
   - {quad: 1, rotor: 1, effectiveness: 0.7, time: 4.0}

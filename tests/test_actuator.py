@@ -220,3 +220,45 @@ def test_integral_action_is_learned_as_the_riccati_solution_of_the_augmented_mod
     k = (B.T @ P)[0]
     np.testing.assert_allclose(K[0, [0, 3, 12]], k, rtol=1e-9)
     np.testing.assert_allclose(K[0, [6, 9]], -k[:2], rtol=1e-9)  # the reference enters with the opposite sign
+
+
+def test_simplest_adequate_keeps_a_larger_structure_only_where_it_halves_the_residual():
+    from quadsim.learning.actuated import SIMPLER_UNLESS, simplest_adequate
+
+    def c(holdout, ok=True):
+        return {"holdout_residual": holdout, "ok": ok}
+
+    def passes(x):
+        return x["ok"] and x["holdout_residual"] <= 0.05
+
+    assert simplest_adequate([c(0.03), c(0.02)], passes) == 0  # not halved: the smaller one
+    assert simplest_adequate([c(0.03), c(0.03 / SIMPLER_UNLESS - 1e-9)], passes) == 1
+    assert simplest_adequate([c(0.2), c(0.01, ok=False), c(0.04)], passes) == 2  # a failing fit is never kept
+    assert simplest_adequate([c(0.2), c(0.1)], passes) == 1  # none passes: the smallest residual
+
+
+def test_the_value_check_leaves_out_the_reference_rate():
+    """A value ``V = e² + 2 e v_r·(−2)`` is indefinite on ``[e, v_r]`` but has its minimum in ``e`` for every
+    ``v_r``: with ``v_r`` exogenous the check passes, as the closed loop of ``e`` is what it certifies."""
+    from types import SimpleNamespace
+
+    from quadsim.controllers.bases import PolynomialBasis
+    from quadsim.controllers.irl import ExcitationError, IRLResult
+
+    from quadsim.learning.actuated import weights_of_form
+    from quadsim.learning.learn import self_checks
+
+    basis = PolynomialBasis(2, [2])
+    W = weights_of_form(basis, np.array([[1.0, -2.0], [-2.0, 0.0]]))
+    res = IRLResult(critic_weights=[W], actor_weights=[np.zeros((2, 1))], converged=True)
+    lr = SimpleNamespace(tolerance=1e-8, max_iterations=3, max_condition=1e10, max_holdout_residual=0.05)
+
+    class NoData:
+        n_intervals = 0
+
+        def select(self, _):
+            raise ExcitationError(0, 1, np.inf, 0, 1.0)  # no held-back fit: only the value is checked here
+
+    both = self_checks(NoData(), np.eye(1), np.zeros((2, 1)), res, basis, lr)
+    controlled = self_checks(NoData(), np.eye(1), np.zeros((2, 1)), res, basis, lr, exogenous=[1])
+    assert both["value_min_eigenvalue"] < 0 < controlled["value_min_eigenvalue"] == pytest.approx(1.0)

@@ -269,11 +269,14 @@ def position_flight(
     bar,
     lag: float = 0.0,
     attitude_velocity: bool = False,
+    integral: bool = False,
 ) -> tuple[FlightData, ControlSamples]:
     """Behaviour flight for Algorithm 3.2 with the learned attitude loop in place: its data and control-rate samples.
 
     ``lag``: the rotors' identified lag, which the learned attitude policy reads the delivered input through;
-    ``attitude_velocity``: the learned attitude policy reads the heading-frame velocity.
+    ``attitude_velocity``: the learned attitude policy reads the heading-frame velocity; ``integral``: the
+    position policy is learned with integral action, so the behaviour policy has ``learning.position.behaviour_integral_gain``
+    on its own ``∫e`` too.
     """
     ph = scenario.learning.position
     K, S, per_interval = _phase_timing(scenario, ph, "position")
@@ -288,10 +291,14 @@ def position_flight(
     explore = SumOfSinusoids((n, 3), ex.n_sinusoids, ex.frequency_range, np.asarray(ex.amplitude, dtype=float), rng)
     hold_start = np.concatenate([start.p, np.zeros((n, 3))], axis=1)
     kp, kd = ph.behaviour_gains
+    behaviour = pd_gain(kp, kd)
+    if integral:
+        behaviour = np.hstack([behaviour, ph.behaviour_integral_gain * np.eye(3)])
     config = FormationConfig(
         attitude_period=t_att,
         position_every=scenario.attitude_per_position(),
-        position_policy=PolynomialPolicy.linear(np.broadcast_to(pd_gain(kp, kd), (n, 3, 12))),
+        position_policy=PolynomialPolicy.linear(np.broadcast_to(behaviour, (n,) + behaviour.shape)),
+        position_integral=integral,
         attitude_policy=attitude,
         hover_command=hover,
         attitude_reference=scenario.controller.attitude_reference,

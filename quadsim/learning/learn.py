@@ -101,7 +101,7 @@ def learn_subsystem(scenario: Scenario, name: str, data: FlightData, lag: float 
         T = with_integral(T if T is not None else np.eye(data.X.shape[-1]))
         Q_X = np.pad(Q_X, ((0, 3), (0, 3)))
         Q_X[-3:, -3:] = np.diag(sub.Q_integral)
-        K0 = np.pad(K0, ((0, 0), (0, 3)))
+        K0 = np.hstack([K0, phase.behaviour_integral_gain * np.eye(3)])  # the behaviour policy's own k_i
     reference_rate = (per_axis or phase.reference_rate) and T is not None  # error coordinates: the rate may be needed (with_reference_rate)
     if reference_rate:
         skipped = data.X.shape[1] - X_all.shape[1]
@@ -335,7 +335,18 @@ def learn(scenario: Scenario, progress: bool = False) -> tuple[PolicySet, dict[s
         raise_if_failed(scenario, {"attitude": attitude})
         attitude_policy = attitude.policy()
         t_mid = time.perf_counter()
-        pos_data, pos_samples = position_flight(scenario, spec, team, attitude_policy, hover, rng, bar, lag, attitude.velocity)
+        pos_data, pos_samples = position_flight(
+            scenario,
+            spec,
+            team,
+            attitude_policy,
+            hover,
+            rng,
+            bar,
+            lag,
+            attitude.velocity,
+            scenario.controller.position.Q_integral is not None,
+        )
         t_fly_pos = time.perf_counter() - t_mid
         position = learn_subsystem(scenario, "position", pos_data)
         raise_if_failed(scenario, {"attitude": attitude, "position": position})

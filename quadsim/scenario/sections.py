@@ -409,6 +409,12 @@ class PositionLearning(LearnPhase):
     reference_amplitude: float = Field(1.0, gt=0, description="reference speed bound per axis [m/s]")
     reference_hold: float = Field(0.5, gt=0, description="time between reference velocity changes [s]")
     behaviour_gains: tuple[float, float] = Field((2.0, 2.5), description="(k_p, k_d) of the behaviour PD on p")
+    behaviour_integral_gain: float = Field(
+        0.5,
+        ge=0,
+        description="k_i on ∫e of the behaviour policy when the position policy is learned with integral action "
+        "(controller.position.Q_integral): it keeps ∫e bounded against a steady force (drag, wind) during the flight",
+    )
     critic_degrees: list[int] = Field([0, 1, 2], description="monomial degrees of the critic basis φ (affine: gravity)")
     actor_degrees: list[int] = Field([0, 1], description="monomial degrees of the actor basis ψ (affine: gravity)")
 

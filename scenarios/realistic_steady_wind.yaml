@@ -1,0 +1,65 @@
+# The realistic F450 team in a steady 2 m/s wind, no gusts, no sensor noise, no fault: the steady-state
+# formation error integral action must remove (issue 25: <= 1 cm).  Otherwise realistic_triangle.
+# Indices of quadrotors and rotors are 1-based.  models/f450/README.md gives every airframe number.
+name: realistic_steady_wind
+seed: 0
+plant: mujoco
+duration: 30.0                      # s
+airframe: models/f450/f450.xml      # 1.4 kg, T/W = 2, drag-to-thrust 0.016 m; ctrl = c_T w^2 [N]
+
+physics:
+  timestep: 0.001                   # s
+  contacts: false
+  effects:
+    motor_lag: {enabled: true, time_constant: 0.05}      # s, ESC + motor (models/f450/README.md)
+    saturation: true                                      # 0 .. 6.867 N per rotor
+    drag: {rotor_coefficient: 0.105, body_coefficient: 0.055}   # N s/m per rotor; N/(m/s)^2
+    wind: {mean: [2.0, 0.0, 0.0], gusts: false}            # m/s, steady
+
+rates:
+  attitude: 250.0                   # Hz, a flight stack's attitude loop
+  position: 50.0                    # Hz
+
+team:
+  initial_positions:                # m, the paper's start
+    - [2.25, 2.25, 1.00]
+    - [-2.25, 3.38, 0.00]
+    - [0.00, -3.38, 0.50]
+
+leader:
+  initial_state: [0.0, 0.0, 0.0, 1.0, 1.0, 1.0]
+
+graph:
+  adjacency:
+    - [0, 0, 1]
+    - [1, 0, 0]
+    - [0, 1, 0]
+  pin_gains: [1, 0, 0]
+
+formation:
+  pair_offsets:
+    - {i: 1, j: 3, delta: [1.5, 3.75, 0.0]}
+    - {i: 2, j: 1, delta: [-3.0, 0.75, 0.0]}
+    - {i: 3, j: 2, delta: [1.5, -4.5, 0.0]}
+
+controller:
+  name: realloc                     # the best controller on the paper airframe
+  position: {Q: [10.0, 10.0, 10.0], Q_integral: [5.0, 5.0, 5.0]}   # integral action against drag and wind
+  attitude: {Q: [100.0, 100.0, 100.0]}
+
+learning:
+  interval: 0.04                    # s: 10 attitude periods at 250 Hz
+  attitude:
+    behaviour_gains: [2.0, 0.3]     # N per rad, N s per rad: b_tau is 10.5 here (41 on the paper airframe)
+    reference_amplitude: 0.0025     # rad: Euler coupling into yaw (phi theta'' + phi' theta') is quadratic in roll/pitch,
+                                    # yaw's own response linear and b_psi = 0.44 is 24x weaker than b_phi; that share (80 % at
+                                    # 0.05 rad, 4 % here) and the learned gains' error scale with the amplitude
+    exploration: {amplitude: [0.004, 0.004, 0.04]}  # N: scaled with the reference amplitude, for the same reason;
+                                    # yaw 10x, so that its own response stands out of the roll/pitch coupling
+    structure: per_axis             # one IRL per axis on [e; de; tau_d]: 9 unknowns each (docs/learning.md)
+    reference_hold: 0.24            # s, a whole number of intervals
+  position:
+    reference_hold: 0.48            # s
+    structure: per_axis             # x, y, z each on [e; de; integral of e] (+ v_r, affine) as their data need (docs/learning.md)
+
+faults: []
