@@ -297,3 +297,17 @@ def test_wind_axes_follow_the_mean_wind():
     np.testing.assert_allclose(wind.airspeed_used, [3.0, 2.0])
     with pytest.raises(TypeError):
         DrydenWind(1, 0.01, 42)
+
+
+def test_motor_lag_step_mean_is_the_impulse_of_the_continuous_lag():
+    """The force a plant holds over a step is the lag's mean over it: its integral, by quadrature, over the step."""
+    from scipy.integrate import quad
+
+    tau, h = 0.05, 1e-3
+    lag = MotorLag(tau, dt=h, n_quads=1)
+    lag.reset(1.0)
+    x0 = lag.state.copy()
+    mean = lag.step_mean(3.0)
+    want = quad(lambda s: 3.0 + (x0[0, 0] - 3.0) * np.exp(-s / tau), 0.0, h)[0] / h
+    np.testing.assert_allclose(mean, want, rtol=1e-12)
+    np.testing.assert_allclose(lag.state, 3.0 + (x0 - 3.0) * np.exp(-h / tau), rtol=1e-14)

@@ -218,11 +218,12 @@ def solve_per_axis(
             exogenous = [k for k, j in enumerate(idx) if j == reference_slot]  # the reference rate: no input moves it
             fits.append((idx, affine, a_a, c_a, res, checks(intervals, R_a, W0, res, c_a, exogenous)))
         idx, affine, a_a, c_a, res, chk = fits[simplest_adequate([f[5] for f in fits], passes)]
+        tried = [{"states": int(f[0].size), "affine": f[1], "passes": bool(passes(f[5])), **f[5]} for f in fits]
         W[actor.linear_indices()[idx], a] = -actor_gain(a_a, res.actor_weights[-1])[0]
         W[actor.constant_index(), a] = actor_offset(a_a, res.actor_weights[-1])[0]
         P[np.ix_(idx, idx)] = critic_quadratic_form(c_a, res.critic_weights[-1])
         optional_states = [int(np.flatnonzero(extra == j)[0]) for j in idx if j in extra]
-        axes.append(dict(res.report, checks=chk, optional_states=optional_states, affine=affine, structures_tried=len(fits)))
+        axes.append(dict(res.report, checks=chk, optional_states=optional_states, affine=affine, tried=tried))
     report = _merged(axes)
     return W, weights_of_form(critic, P), report
 
@@ -257,7 +258,7 @@ def _merged(axes: list[dict[str, Any]]) -> dict[str, Any]:
         "condition_number": max(a["condition_number"] for a in axes),
         "residual_rms": [max(a["residual_rms"][-1] for a in axes)],
         "per_axis": [
-            {k: a[k] for k in ("iterations", "converged", "condition_number", "optional_states", "affine", "structures_tried")}
+            {k: a[k] for k in ("iterations", "converged", "condition_number", "optional_states", "affine", "tried")}
             | {"checks": a["checks"]}
             for a in axes
         ],

@@ -23,7 +23,7 @@ import numpy as np
 
 from quadsim.assembly import build
 from quadsim.assembly.spec import RunSpec
-from quadsim.controllers.actuator import decay
+from quadsim.controllers.actuator import decay, mean_fraction
 from quadsim.controllers.allocation import allocate, virtual_inputs
 from quadsim.controllers.exploration import SumOfSinusoids
 from quadsim.controllers.formation import FormationConfig, FormationController
@@ -314,7 +314,7 @@ def position_flight(
     leader = np.zeros(6)
     bounds = spec.clip_range
     u_z = {"applied": hover.copy(), "delivered": hover.copy()}
-    lag_decay = decay(scenario.physics.timestep, lag)
+    lag_decay, lag_mean = decay(scenario.physics.timestep, lag), mean_fraction(scenario.physics.timestep, lag)
     recorder = _SampleRecorder(t_att)
 
     def control(k, meas):
@@ -325,9 +325,9 @@ def position_flight(
         return commands
 
     def probe(meas):
-        # u_p = R(Θ) e3 u_z, eq. (5), with the collective the lagging rotors deliver at this sample (the
-        # command itself with no lag); the delivered collective then takes its physics step
-        collective = u_z["delivered"] if lag > 0 else u_z["applied"]
+        # u_p = R(Θ) e3 u_z, eq. (5), with the collective the lagging rotors deliver over this physics step
+        # (its mean: the input held over the step; the command itself with no lag); then it takes its step
+        collective = u_z["applied"] + (u_z["delivered"] - u_z["applied"]) * lag_mean if lag > 0 else u_z["applied"]
         applied = thrust_direction(meas.euler) * collective[:, None]
         applied[:, 2] -= hover
         if lag > 0:

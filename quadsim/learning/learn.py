@@ -71,8 +71,8 @@ class SubsystemResult:
 def learn_subsystem(scenario: Scenario, name: str, data: FlightData, lag: float = 0.0) -> SubsystemResult:
     """Off-policy IRL (16)/(24) for every quadrotor of one subsystem.
 
-    With ``lag > 0`` (the attitude subsystem, the rotors' identified lag) the state gains the
-    delivered input ``τ_d`` (:mod:`.actuated`), weighed zero by the cost.  ``learning.<name>.structure``
+    With ``lag > 0`` (the rotors' identified lag) the attitude state gains the delivered input ``τ_d``
+    (:mod:`.actuated`), weighed zero by the cost, and both subsystems drop the start of their data.  ``learning.<name>.structure``
     ``per_axis`` learns each axis on its own (:func:`.actuated.solve_per_axis`).
     """
     phase: LearnPhase = getattr(scenario.learning, name)
@@ -85,15 +85,16 @@ def learn_subsystem(scenario: Scenario, name: str, data: FlightData, lag: float 
     else:
         X_all, Q_X, K0 = data.X @ T.T, error_state_weight(np.diag(sub.Q)), behaviour[:, :6]
     U = data.U
-    if lag > 0:
+    if lag > 0 and name == "attitude":
         X_all = actuated_states(X_all, delivered_samples(U, data.sample_time, lag))
-        # τ_d starts at the first recorded input, not the unrecorded one before it: drop the
-        # intervals until that start-up error has decayed by e^{-SETTLE_LAGS}
-        skip = int(np.ceil(SETTLE_LAGS * lag / scenario.learning.interval))
-        X_all, U = X_all[:, skip:], U[:, skip:]
         T = actuated_map(T, data.X.shape[-1])
         Q_X = np.pad(Q_X, ((0, 3), (0, 3)))
         K0 = np.pad(K0, ((0, 0), (0, 3)))
+    if lag > 0:
+        # the delivered input (τ_d, the position flight's collective) starts at the first recorded input, not
+        # the unrecorded one before it: drop the intervals until that start-up error has decayed by e^{-SETTLE_LAGS}
+        skip = int(np.ceil(SETTLE_LAGS * lag / scenario.learning.interval))
+        X_all, U = X_all[:, skip:], U[:, skip:]
     integral = name == "position" and sub.Q_integral is not None  # integral action: ∫e in the state
     if integral:
         skipped = data.X.shape[1] - X_all.shape[1]
@@ -348,7 +349,7 @@ def learn(scenario: Scenario, progress: bool = False) -> tuple[PolicySet, dict[s
             scenario.controller.position.Q_integral is not None,
         )
         t_fly_pos = time.perf_counter() - t_mid
-        position = learn_subsystem(scenario, "position", pos_data)
+        position = learn_subsystem(scenario, "position", pos_data, lag)
         raise_if_failed(scenario, {"attitude": attitude, "position": position})
         input_map = learn_input_map(scenario, [att_samples, pos_samples], lag)
     wall = time.perf_counter() - started

@@ -49,6 +49,7 @@ class MotorLag:
             raise ValueError(f"step must be positive, got {dt}")
         self.dt = float(dt)
         self._decay = np.exp(-self.dt / self.tau)
+        self._mean_fraction = -np.expm1(-self.dt / self.tau) * self.tau / self.dt
         self.state = np.zeros(self.shape)
 
     def reset(self, initial) -> np.ndarray:
@@ -70,3 +71,12 @@ class MotorLag:
         decay = self._decay if dt is None else np.exp(-float(dt) / self.tau)
         self.state = u + (self.state - u) * decay
         return self.state.copy()
+
+    def step_mean(self, command) -> np.ndarray:
+        """Advance by one step with ``command`` held; returns the delivered ω² *averaged over the step*,
+        ``u + (x − u) (τ/h)(1 − e^{−h/τ})``: what a force held over the step must be for the impulse the
+        rotors really deliver (the end-of-step value of :meth:`step` runs ahead of it by about half a step)."""
+        u = np.broadcast_to(np.asarray(command, dtype=float), self.shape)
+        mean = u + (self.state - u) * self._mean_fraction
+        self.state = u + (self.state - u) * self._decay
+        return mean

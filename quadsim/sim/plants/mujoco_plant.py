@@ -350,8 +350,13 @@ class FidelityEffects:
 
     def advance(self, commands: np.ndarray, n_steps: int) -> None:
         plant = self.plant
+        if self.lag is not None and self.spec.saturation:
+            # the ESC takes a command within its range, and the motor then lags towards it: the lag runs
+            # on the clipped command (clipping the lag's output instead would let it wind up out of range)
+            r = plant.team.rotors.ctrlrange.reshape(-1, 4, 2)
+            commands = np.clip(commands, r[..., 0], r[..., 1])
         for _ in range(n_steps):
-            plant._command(commands if self.lag is None else self.lag.step(commands))
+            plant._command(commands if self.lag is None else self.lag.step_mean(commands))
             plant._physics_steps(1, self._drag())
 
     def _drag(self) -> tuple[np.ndarray, np.ndarray] | None:
