@@ -56,6 +56,7 @@ controller:
   attitude: {Q: [100.0, 100.0, 100.0]}
 
 learning:
+  wind: still                       # learn the airframe in still air; integral action takes the wind (docs/learning.md)
   interval: 0.04                    # s: 10 attitude periods at 250 Hz
   attitude:
     behaviour_gains: [2.0, 0.3]     # N per rad, N s per rad: b_tau is 10.5 here (41 on the paper airframe)

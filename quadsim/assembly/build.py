@@ -63,8 +63,9 @@ def build_plant(spec: RunSpec, with_faults: bool = True, learning: bool = False,
     if spec.plant == "mujoco":
         effects = spec.effects
         if learning:
+            still = spec.learning_wind == "still"  # no wind at all: its drag is then left to the integral action
             calm = {
-                "wind": effects.wind.model_copy(update={"gusts": False}),
+                "wind": effects.wind.model_copy(update={"gusts": False, **({"mean": (0.0, 0.0, 0.0)} if still else {})}),
                 "noise": type(effects.noise)(),
                 "sensors": type(effects.sensors)(),
             }

@@ -54,6 +54,7 @@ class RunSpec:
     timestep, integrator, contacts, paper_attitude_model : ``physics``
     rotor_forces : whether the MuJoCo plant applies the rotors as generalised forces (:func:`rotor_forces`)
     effects : ``physics.effects``
+    learning_wind : ``learning.wind``: the learning flights in the scenario's steady wind, or in still air
     attitude_period : [s]; ``steps_per_attitude`` physics steps each, ``position_every`` per position step
     offsets : (N, 3) δ_i [m]
     faults : ``(quad, rotor, effectiveness, time)`` per fault, 1-based, in scenario order
@@ -83,6 +84,7 @@ class RunSpec:
     paper_attitude_model: str
     rotor_forces: bool
     effects: Effects
+    learning_wind: str
     attitude_period: float
     steps_per_attitude: int
     position_every: int
@@ -153,6 +155,7 @@ def run_spec(scenario: Scenario) -> RunSpec:
         paper_attitude_model=ph.paper_attitude_model,
         rotor_forces=rotor_forces(scenario),
         effects=ph.effects,
+        learning_wind=scenario.learning.wind,
         attitude_period=1.0 / scenario.rates.attitude,
         steps_per_attitude=scenario.steps_per_attitude(),
         position_every=scenario.attitude_per_position(),

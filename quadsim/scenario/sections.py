@@ -440,6 +440,12 @@ class Learning(StrictModel):
         "delivered input in the attitude state (identify; an ideal actuator is found to have none), or take the "
         "command as delivered (none)",
     )
+    wind: Literal["steady", "still"] = Field(
+        "steady",
+        description="the learning flights fly in the scenario's steady wind (gusts off, decision D14) or in still air: a "
+        "wind's drag couples the tilt into the vertical force, which per-axis learning cannot represent; in still air "
+        "the integral action (controller.position.Q_integral) takes the wind in flight (docs/learning.md)",
+    )
     attitude: AttitudeLearning = AttitudeLearning()
     position: PositionLearning = PositionLearning()
 
