@@ -52,7 +52,7 @@ formation:
 
 controller:
   name: realloc                     # the best controller on the paper airframe
-  effectiveness: {detector: {kind: cusum}}   # a sequential test: no false alarm from lag, drag or noise (docs/detection.md)
+  effectiveness: {detector: {kind: cusum, arm: 2.0}}   # a sequential test (docs/detection.md), armed once the team has formed
   position: {Q: [250.0, 250.0, 250.0], Q_integral: [250.0, 250.0, 250.0]}   # integral action; Q from a 9-point search (docs/validation.md)
   attitude: {Q: [100.0, 100.0, 100.0]}
 

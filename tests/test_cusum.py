@@ -221,7 +221,14 @@ def calibration(tmp_path_factory):
     from quadsim.experiments.calibrate import calibrate_detector
     from quadsim.scenario import load_scenario
 
-    sets = ["controller.policy=model", "controller.effectiveness.detector.kind=cusum", "duration=5", "seed=4"]
+    # the model's policies at the scenario's learned-policy weights would be too stiff for the lagging rotors
+    sets = [
+        "controller.policy=model",
+        "controller.position={Q: [10, 10, 10]}",
+        "controller.effectiveness.detector.kind=cusum",
+        "duration=5",
+        "seed=4",
+    ]
     scenario = load_scenario("realistic_triangle", sets)
     out = tmp_path_factory.mktemp("calibration")
     return scenario, out, calibrate_detector(scenario, out, seeds=2, duration=5.0, margin=1.5)

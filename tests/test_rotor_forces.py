@@ -182,7 +182,8 @@ FLIGHTS = {
         "ring10_effects",
     ),
     "realistic N=3 (F450, every effect)": lambda: load_scenario(
-        REPO / "scenarios" / "realistic_triangle.yaml", ["duration=1.0", "controller.policy=model", "controller.name=model_based", FAULTS]
+        REPO / "scenarios" / "realistic_triangle.yaml",
+        ["duration=1.0", "controller.policy=model", "controller.name=model_based", "controller.position={Q: [10, 10, 10]}", FAULTS],
     ),
 }
 

@@ -47,7 +47,8 @@ def _vertical_acceleration(plant) -> np.ndarray:
 
 def test_motor_lag_reaches_63_percent_after_one_time_constant():
     """From hover, the command steps up by 10 %: the vertical acceleration (thrust/m − g, read from
-    MuJoCo) reaches 1 − e⁻¹ of its final value after τ = 50 ms (exact discretisation: to 1e-9)."""
+    MuJoCo) reaches 1 − e⁻¹ of its final value after τ = 50 ms, as the plant holds over each physics step
+    the lag's mean over it: over the last step, 1 − e^{−(τ−h)/τ} (τ/h)(1 − e^{−h/τ}) (exact: to 1e-6)."""
     scenario, plant = _plant("physics.effects.motor_lag.enabled=true")
     af = Airframe.from_mjcf(scenario.airframe_path)
     hover = af.hover_command / 4
@@ -57,7 +58,9 @@ def test_motor_lag_reaches_63_percent_after_one_time_constant():
     # ctrl now holds the command after τ/h lag updates (one per physics step): its acceleration
     mujoco.mj_forward(plant.model, plant.data)
     reached = _vertical_acceleration(plant) / final
-    np.testing.assert_allclose(reached, 1.0 - np.exp(-1.0), rtol=1e-6)
+    h = plant.timestep
+    np.testing.assert_allclose(reached, 1.0 - np.exp(-(tau - h) / tau) * (tau / h) * -np.expm1(-h / tau), rtol=1e-6)
+    assert abs(reached - (1.0 - np.exp(-1.0))).max() < h / tau  # within half a step of the continuous lag's 63.2 %
 
 
 def test_body_drag_is_minus_cd_v_abs_v_over_m():

@@ -222,7 +222,8 @@ class Subsystem(StrictModel):
     alpha: float = Field(0.1, ge=0, description="discount α of (11)/(20) [1/s]")
     Q_integral: tuple[Positive, Positive, Positive] | None = Field(
         None,
-        description="position only: diagonal of the weight on the tracking error's integral ∫e; set, the position policy "
+        description="position only, learned policies (controller.policy: model ignores it): diagonal of the weight on "
+        "the tracking error's integral ∫e; set, the position policy "
         "is learned with ∫e in its state (integral action, held while the thrust-vector limit acts; docs/learning.md)",
     )
 
