@@ -148,8 +148,10 @@ class FormationController(NumpyLoops):
         if e is None:
             return
         # the map was fitted at a noise level; a floor of 1 % of each output's hover scale keeps
-        # a near-perfect fit (noiseless simulation) from being trusted beyond the model's fidelity
-        hover_scale = np.abs(e.B).sum(axis=2) * np.mean(self.config.hover_command) / 4.0
+        # a near-perfect fit (noiseless simulation) from being trusted beyond the model's fidelity.
+        # Each vehicle's own hover command: a vehicle knows its own, not the team's mean
+        hover = np.asarray(self.config.hover_command, dtype=float)
+        hover_scale = np.abs(e.B).sum(axis=2) * hover[:, None] / 4.0
         sigma = np.maximum(np.asarray(e.residual_std, dtype=float), 0.01 * hover_scale)
         self.estimator = EffectivenessEstimator(e.B, e.offset, e.forgetting_time, self.config.attitude_period, residual_std=sigma)
         if e.detector not in DETECTOR_KINDS:
