@@ -5,7 +5,7 @@ estimate ``ρ̂_k`` of rotor *j* and that estimate's standard error ``σ_k``
 (:func:`.kernels.confidence_of`).  Both raise a flag only after their alarm condition has held
 for a hold time, and clear it with hysteresis (:func:`.kernels.detector_update`).
 
-* ``threshold`` (:class:`.effectiveness.FaultDetector`): the flag rises when the upper
+* ``threshold`` (:class:`FaultDetector`): the flag rises when the upper
   confidence level ``ρ̂_k + c σ_k`` stays below ``1 − threshold`` for ``dwell`` seconds.
 * ``cusum`` (:class:`CusumDetector`): a one-sided, downward cumulative-sum test (Page 1954;
   Basseville & Nikiforov 1993, §2.2) on the normalised shortfall of the estimate.
@@ -64,7 +64,10 @@ import numpy as np
 from .jit import compiled
 from .kernels import confidence_of, detector_update
 
-__all__ = ["THRESHOLD", "CUSUM", "DETECTOR_KINDS", "CusumLaw", "CusumDetector", "cusum_update", "cusum_detect", "detect"]
+__all__ = [
+    "THRESHOLD", "CUSUM", "DETECTOR_KINDS", "CusumLaw", "RotorFlags", "FaultDetector", "CusumDetector", "cusum_update", "cusum_detect",
+    "detect",
+]  # fmt: skip
 
 #: Detector kinds of the compiled chain (``EffectivenessLaw.detector_kind``).
 THRESHOLD, CUSUM = 0, 1
@@ -180,7 +183,107 @@ def detect(law, state, t):
         detector_update(state.flags, state.below_since, state.first, t, stat, law.raise_level, law.clear_level, law.dwell)
 
 
-class CusumDetector:
+class RotorFlags:
+    """The state both detectors keep per rotor, ``(N, 4)`` each: the flags, since when the test has been
+    past its raise level (``since``, NaN when not), the first raise time (NaN until then) and the
+    statistic last tested; a compiled step updates them in place (:attr:`buffers`, :attr:`statistic`)."""
+
+    n: int
+
+    def _clear(self, statistic: float) -> None:
+        self._flags = np.zeros((self.n, 4), dtype=bool)
+        self._since = np.full((self.n, 4), np.nan)
+        self._first = np.full((self.n, 4), np.nan)
+        self._statistic = np.full((self.n, 4), statistic)
+
+    @property
+    def buffers(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The live state ``(flags, since, first)``, each ``(N, 4)``, that a compiled step updates in place."""
+        return self._flags, self._since, self._first
+
+    @property
+    def statistic(self) -> np.ndarray:
+        """The live statistic last tested, ``(N, 4)`` (a compiled step writes it in place)."""
+        return self._statistic
+
+    @property
+    def flags(self) -> np.ndarray:
+        """Current flags, ``(N, 4)`` bool (a copy)."""
+        return self._flags.copy()
+
+    @property
+    def first_detection_time(self) -> np.ndarray:
+        """Time of each rotor's first raise, ``(N, 4)``, NaN where never raised."""
+        return self._first.copy()
+
+
+class FaultDetector(RotorFlags):
+    """Per-rotor fault flags from ρ̂ with a dwell time and hysteresis, ``(N, 4)`` bool.
+
+    A flag is raised when ρ̂_j < ``1 − threshold`` at every sample of a stretch lasting at least
+    ``dwell`` seconds (first sample below at ``t_b``: raised at the first ``t ≥ t_b + dwell``),
+    and cleared only when ρ̂_j > ``1 − threshold·release_ratio``.  Between the two levels the
+    flag keeps its state, so an estimate hovering around ``1 − threshold`` does not chatter.
+    The first raise time per rotor is kept (NaN if never).
+
+    Defaults and why:
+
+    * ``threshold = 0.15``: a healthy ρ̂ scatters with the estimator's standard error
+      (:attr:`.effectiveness.EffectivenessEstimator.confidence`, a few 0.01 for reasonable sensor noise and
+      ``T_f ≈ 0.1 s``) and is biased by input-map errors of a few percent; 0.15 is ≥ 5 such
+      standard deviations above that bias, so false alarms are negligible (< 1e-6 per
+      sample for Gaussian scatter).  A loss below ~15 % is also not worth naming: a rotor at
+      85 % needs only ~18 % more command, well inside the actuator range, and the baseline
+      controller's integral/compensator action absorbs it.  Check ``confidence < threshold/5``
+      for the sensors at hand.
+    * ``dwell = 0.05 s`` (10 samples at 200 Hz): rejects short excursions — the transients of
+      saturation, touchdown or an estimate re-converging after a long unexcited stretch —
+      while being short compared with how fast a quadrotor with a failed rotor diverges in
+      attitude (a few tenths of a second).  The detection delay of a step fault is the
+      estimator's lag to cross ``1 − threshold`` (``≈ T_f ln((1 − ρ)/(1 − threshold − ρ))``
+      for a step to ρ) plus ``dwell``.
+    * ``release_ratio = 0.5``: a flag clears only at ρ̂ > 0.925 — halfway back to healthy.
+
+    Parameters
+    ----------
+    n_quads : int
+        Team size N.
+    threshold : float
+        Relative loss that counts as a fault (0 < threshold < 1).
+    dwell : float
+        Seconds ρ̂ must stay below ``1 − threshold`` before the flag is raised (≥ 0).
+    release_ratio : float
+        Clear level as a fraction of the threshold, ``0 ≤ release_ratio < 1``.
+    """
+
+    def __init__(self, n_quads: int, threshold: float = 0.15, dwell: float = 0.05, release_ratio: float = 0.5):
+        if not 0 < threshold < 1:
+            raise ValueError(f"threshold must lie in (0, 1), got {threshold}")
+        if not dwell >= 0:
+            raise ValueError(f"dwell must be >= 0, got {dwell}")
+        if not 0 <= release_ratio < 1:
+            raise ValueError(f"release_ratio must lie in [0, 1), got {release_ratio}")
+        self.n = int(n_quads)
+        self.threshold, self.dwell, self.release_ratio = float(threshold), float(dwell), float(release_ratio)
+        self.raise_level = 1.0 - self.threshold
+        self.clear_level = 1.0 - self.threshold * self.release_ratio
+        self.reset()
+
+    def reset(self) -> None:
+        """All flags down, no detection recorded."""
+        self._clear(statistic=1.0)
+
+    def update(self, t: float, rho_hat) -> np.ndarray:
+        """Process the estimate (or its upper confidence level) at time ``t`` [s]; returns the flags ``(N, 4)`` (a copy)."""
+        rho_hat = np.ascontiguousarray(rho_hat, dtype=float)
+        if rho_hat.shape != (self.n, 4):
+            raise ValueError(f"rho_hat must be ({self.n}, 4), got {rho_hat.shape}")
+        self._statistic[:] = rho_hat
+        detector_update(self._flags, self._since, self._first, float(t), rho_hat, self.raise_level, self.clear_level, self.dwell)
+        return self._flags.copy()
+
+
+class CusumDetector(RotorFlags):
     """Per-rotor CUSUM fault flags from ρ̂ and its standard error, ``(N, 4)`` bool (the numpy form of :func:`cusum_detect`).
 
     Parameters
@@ -198,10 +301,7 @@ class CusumDetector:
 
     def reset(self) -> None:
         """Statistic 0, all flags down, no detection recorded."""
-        self._statistic = np.zeros((self.n, 4))
-        self._flags = np.zeros((self.n, 4), dtype=bool)
-        self._above_since = np.full((self.n, 4), np.nan)
-        self._first = np.full((self.n, 4), np.nan)
+        self._clear(statistic=0.0)
 
     def update(self, t: float, rho_hat, std) -> np.ndarray:
         """Process the estimate ``rho_hat`` and its standard error ``std`` (each ``(N, 4)``) at time ``t`` [s]; the flags (a copy)."""
@@ -209,25 +309,5 @@ class CusumDetector:
         std = np.ascontiguousarray(std, dtype=float)
         if rho_hat.shape != (self.n, 4) or std.shape != (self.n, 4):
             raise ValueError(f"rho_hat and std must be ({self.n}, 4), got {rho_hat.shape} and {std.shape}")
-        cusum_detect(self.law, self._statistic, self._flags, self._above_since, self._first, float(t), rho_hat, std)
+        cusum_detect(self.law, self._statistic, self._flags, self._since, self._first, float(t), rho_hat, std)
         return self._flags.copy()
-
-    @property
-    def buffers(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The live state ``(flags, above_since, first)``, each ``(N, 4)``, that a compiled step updates in place."""
-        return self._flags, self._above_since, self._first
-
-    @property
-    def statistic(self) -> np.ndarray:
-        """The live statistic ``s``, ``(N, 4)`` (a compiled step updates it in place)."""
-        return self._statistic
-
-    @property
-    def flags(self) -> np.ndarray:
-        """Current flags, ``(N, 4)`` bool (a copy)."""
-        return self._flags.copy()
-
-    @property
-    def first_detection_time(self) -> np.ndarray:
-        """Time of each rotor's first raise, ``(N, 4)``, NaN where never raised."""
-        return self._first.copy()

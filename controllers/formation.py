@@ -31,8 +31,8 @@ import numpy as np
 from .actuator import decay, mean_fraction
 from .allocation import mixer_inverse
 from .attitude_reference import NO_TILT_LIMIT, limit_constants
-from .detectors import DETECTOR_KINDS, CusumDetector
-from .effectiveness import STANDARD_GRAVITY, EffectivenessEstimator, FaultDetector
+from .detectors import DETECTOR_KINDS, CusumDetector, FaultDetector
+from .effectiveness import STANDARD_GRAVITY, EffectivenessEstimator
 from .entry import c_float64, call_and_bind
 from .fault_allocation import allocate_with_effectiveness
 from .formation_config import EffectivenessConfig, FormationConfig

@@ -31,7 +31,7 @@ class EffectivenessConfig:
     rotor_range : (low, high) the actuators' command range (ω²), the flight computer's own limits
     forgetting_time : memory of the recursive least squares [s]
     gravity : g [m/s²] of the accelerometer reference
-    threshold, dwell, release_ratio : the fault detector's (:class:`~.effectiveness.FaultDetector`)
+    threshold, dwell, release_ratio : the fault detector's (:class:`~.detectors.FaultDetector`)
     reallocate : invert the estimated map (True) or only estimate and detect (False, allocation (4))
     confidence_sigmas : the detector sees ``ρ̂ + this · standard error``, an upper confidence bound
     actuator_time_constant : the rotors' lag ``T`` [s] (0: none): the estimator then pairs the

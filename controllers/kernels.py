@@ -6,7 +6,7 @@ per-call overhead (≈ 1 µs a call) is the whole cost: about 1 ms per step for 
 alone.  Here each is one compiled call whose cost is the arithmetic.
 
 Here: the measured outputs and the forgetting RLS of :mod:`.effectiveness`, the fault
-detector's flags (:class:`.effectiveness.FaultDetector`) and the exact observer periods of
+detector's flags (:class:`.detectors.FaultDetector`) and the exact observer periods of
 :mod:`.observer`.  Each law's kernel lives with the law and is named here too, for the compiled
 chains (:mod:`.formation_kernels`): compensation (14)/(15), (22)/(23) in :mod:`.ftc`, the affine
 policy in :mod:`.policy`, allocation (4) in :mod:`.allocation`, the attitude references and the

@@ -12,8 +12,8 @@ import math
 
 import numpy as np
 import pytest
-from quadsim.controllers.detectors import CUSUM, THRESHOLD, CusumDetector, CusumLaw, detect
-from quadsim.controllers.effectiveness import EffectivenessEstimator, FaultDetector
+from quadsim.controllers.detectors import CUSUM, THRESHOLD, CusumDetector, CusumLaw, FaultDetector, detect
+from quadsim.controllers.effectiveness import EffectivenessEstimator
 from quadsim.controllers.formation_plan import EffectivenessLaw, EffectivenessState
 from scipy.stats import norm
 

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from quadsim.controllers.detectors import FaultDetector
 from quadsim.controllers.effectiveness import (
     EffectivenessEstimator,
-    FaultDetector,
     euler_rate_matrix,
     identify_input_map,
     measured_outputs,
