@@ -35,7 +35,7 @@ from .detectors import DETECTOR_KINDS, CusumDetector, FaultDetector
 from .effectiveness import STANDARD_GRAVITY, EffectivenessEstimator
 from .entry import c_float64, call_and_bind
 from .fault_allocation import allocate_with_effectiveness
-from .formation_config import EffectivenessConfig, FormationConfig
+from .formation_config import EffectivenessConfig, FormationConfig, check_policy_states
 from .formation_kernels import BOUND, SIGNED, formation_step, position_attitude_step
 from .formation_numpy import NumpyLoops
 from .formation_plan import (
@@ -84,20 +84,7 @@ class FormationController(NumpyLoops):
         self.n = observer.n
         self.position_period = config.attitude_period * config.position_every
         self.actuated = config.actuator_time_constant > 0
-        expected = 12 + 3 * self.actuated + 3 * bool(config.attitude_velocity)
-        position_reads = getattr(config.position_policy, "n_states", 12 + 3 * bool(config.position_integral))
-        if position_reads != 12 + 3 * bool(config.position_integral):
-            raise ValueError(
-                f"the position policy reads {position_reads} states; with position_integral = {config.position_integral} it must "
-                f"read {12 + 3 * bool(config.position_integral)} ([p; ṗ; ς{'; ∫e' if config.position_integral else ''}])"
-            )
-        reads = getattr(config.attitude_policy, "n_states", expected)
-        if reads != expected:
-            parts = "[Θ; dΘ; Θ_r; dΘ_r" + ("; τ_d" if self.actuated else "") + ("; v_h" if config.attitude_velocity else "") + "]"
-            raise ValueError(
-                f"the attitude policy reads {reads} states; with actuator_time_constant = "
-                f"{config.actuator_time_constant:g} s and attitude_velocity = {config.attitude_velocity} it must read {expected} {parts}"
-            )
+        check_policy_states(config)
         # over a network the observer hears its neighbours only through their messages (.network_observer)
         self._integrator = ObserverIntegrator(observer, config.attitude_period) if network is None else network
         self.fused = bool(
@@ -148,10 +135,9 @@ class FormationController(NumpyLoops):
         if e is None:
             return
         # the map was fitted at a noise level; a floor of 1 % of each output's hover scale keeps
-        # a near-perfect fit (noiseless simulation) from being trusted beyond the model's fidelity.
-        # Each vehicle's own hover command: a vehicle knows its own, not the team's mean
-        hover = np.asarray(self.config.hover_command, dtype=float)
-        hover_scale = np.abs(e.B).sum(axis=2) * hover[:, None] / 4.0
+        # a near-perfect fit (noiseless simulation) from being trusted beyond the model's fidelity
+        # (each vehicle's own hover command: a vehicle knows its own, not the team's mean)
+        hover_scale = np.abs(e.B).sum(axis=2) * np.asarray(self.config.hover_command, dtype=float)[:, None] / 4.0
         sigma = np.maximum(np.asarray(e.residual_std, dtype=float), 0.01 * hover_scale)
         self.estimator = EffectivenessEstimator(e.B, e.offset, e.forgetting_time, self.config.attitude_period, residual_std=sigma)
         if e.detector not in DETECTOR_KINDS:

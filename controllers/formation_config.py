@@ -124,3 +124,25 @@ class FormationConfig:
     position_integral: bool = False
     reference_feedforward: bool = False
     mixer: np.ndarray = field(default_factory=lambda: G_M)
+
+
+def check_policy_states(config: FormationConfig) -> None:
+    """Raise ValueError unless each policy reads the states its configuration gives it: position
+    ``[p; ṗ; ς]`` (12), ``; ∫e`` with ``position_integral``; attitude ``[Θ; dΘ; Θ_r; dΘ_r]`` (12),
+    ``; τ_d`` with an actuator lag, ``; v_h`` with ``attitude_velocity``."""
+    integral, lagged, velocity = bool(config.position_integral), config.actuator_time_constant > 0, bool(config.attitude_velocity)
+    position = 12 + 3 * integral
+    reads = getattr(config.position_policy, "n_states", position)
+    if reads != position:
+        raise ValueError(
+            f"the position policy reads {reads} states; with position_integral = {config.position_integral} it must "
+            f"read {position} ([p; ṗ; ς{'; ∫e' if integral else ''}])"
+        )
+    attitude = 12 + 3 * lagged + 3 * velocity
+    reads = getattr(config.attitude_policy, "n_states", attitude)
+    if reads != attitude:
+        parts = "[Θ; dΘ; Θ_r; dΘ_r" + ("; τ_d" if lagged else "") + ("; v_h" if velocity else "") + "]"
+        raise ValueError(
+            f"the attitude policy reads {reads} states; with actuator_time_constant = "
+            f"{config.actuator_time_constant:g} s and attitude_velocity = {config.attitude_velocity} it must read {attitude} {parts}"
+        )

@@ -20,7 +20,7 @@ by the command of the same period (docs/learning.md).  Here:
 from __future__ import annotations
 
 import itertools
-from typing import Any, Callable
+from typing import Any, Callable, NamedTuple
 
 import numpy as np
 
@@ -154,6 +154,29 @@ def weights_of_form(basis: PolynomialBasis, P: np.ndarray) -> np.ndarray:
     return W
 
 
+class Fit(NamedTuple):
+    """One structure fitted by :func:`fit_structure`: its coordinates ``idx``, bases, solver result and checks."""
+
+    idx: np.ndarray
+    actor: PolynomialBasis
+    critic: PolynomialBasis
+    result: Any
+    checks: dict[str, Any]
+
+
+def fit_structure(Z, U, sample_time, alpha, Q, R, K0, idx, critic_degrees, actor_degrees, solve, checks, exogenous) -> Fit:
+    """Off-policy IRL on the coordinates ``idx`` of ``Z`` with the inputs ``U`` (K, S, m): the bases of the
+    given degrees, the behaviour gain ``K0`` (m, n) as the initial actor, and the self-checks (with the
+    ``exogenous`` local coordinates left out of the value check)."""
+    critic = PolynomialBasis(idx.size, critic_degrees)
+    actor = PolynomialBasis(idx.size, actor_degrees)
+    intervals = integrate_intervals(Z[..., idx], U, sample_time, alpha, Q[np.ix_(idx, idx)], critic, actor)
+    W0 = np.zeros((actor.n_features, U.shape[-1]))
+    W0[actor.linear_indices()] = -K0[:, idx].T
+    result = solve(intervals, R, W0)
+    return Fit(idx, actor, critic, result, checks(intervals, R, W0, result, critic, exogenous))
+
+
 def solve_per_axis(
     Z: np.ndarray,
     U: np.ndarray,
@@ -208,22 +231,35 @@ def solve_per_axis(
         for idx, affine in structures:
             # affine: a constant drift (a steady wind's drag, a bias) makes the value gain a linear part
             # and the policy a constant one
-            c_a = PolynomialBasis(idx.size, [1, 2] if affine else [2])
-            a_a = PolynomialBasis(idx.size, [0, 1] if affine else [1])
-            intervals = integrate_intervals(Z[..., idx], U[..., a : a + 1], sample_time, alpha, Q[np.ix_(idx, idx)], c_a, a_a)
-            R_a = R[a : a + 1, a : a + 1]
-            W0 = np.zeros((a_a.n_features, 1))
-            W0[a_a.linear_indices(), 0] = -K0[a, idx]
-            res = solve(intervals, R_a, W0)
             exogenous = [k for k, j in enumerate(idx) if j == reference_slot]  # the reference rate: no input moves it
-            fits.append((idx, affine, a_a, c_a, res, checks(intervals, R_a, W0, res, c_a, exogenous)))
-        idx, affine, a_a, c_a, res, chk = fits[simplest_adequate([f[5] for f in fits], passes)]
-        tried = [{"states": int(f[0].size), "affine": f[1], "passes": bool(passes(f[5])), **f[5]} for f in fits]
-        W[actor.linear_indices()[idx], a] = -actor_gain(a_a, res.actor_weights[-1])[0]
-        W[actor.constant_index(), a] = actor_offset(a_a, res.actor_weights[-1])[0]
-        P[np.ix_(idx, idx)] = critic_quadratic_form(c_a, res.critic_weights[-1])
+            fits.append(
+                fit_structure(
+                    Z,
+                    U[..., a : a + 1],
+                    sample_time,
+                    alpha,
+                    Q,
+                    R[a : a + 1, a : a + 1],
+                    K0[a : a + 1],
+                    idx,
+                    [1, 2] if affine else [2],
+                    [0, 1] if affine else [1],
+                    solve,
+                    checks,
+                    exogenous,
+                )  # fmt: skip
+            )
+        kept = simplest_adequate([f.checks for f in fits], passes)
+        fit, affine = fits[kept], structures[kept][1]
+        tried = [
+            {"states": int(f.idx.size), "affine": s[1], "passes": bool(passes(f.checks)), **f.checks} for f, s in zip(fits, structures)
+        ]
+        idx, res = fit.idx, fit.result
+        W[actor.linear_indices()[idx], a] = -actor_gain(fit.actor, res.actor_weights[-1])[0]
+        W[actor.constant_index(), a] = actor_offset(fit.actor, res.actor_weights[-1])[0]
+        P[np.ix_(idx, idx)] = critic_quadratic_form(fit.critic, res.critic_weights[-1])
         optional_states = [int(np.flatnonzero(extra == j)[0]) for j in idx if j in extra]
-        axes.append(dict(res.report, checks=chk, optional_states=optional_states, affine=affine, tried=tried))
+        axes.append(dict(res.report, checks=fit.checks, optional_states=optional_states, affine=affine, tried=tried))
     report = _merged(axes)
     return W, weights_of_form(critic, P), report
 
@@ -308,16 +344,11 @@ def solve_coupled(
     n = Z.shape[-1]
     fits = []
     for idx in [np.arange(n - optional), np.arange(n)] if optional else [np.arange(n)]:
-        c_p = PolynomialBasis(idx.size, critic.degrees)
-        a_p = PolynomialBasis(idx.size, actor.degrees)
-        intervals = integrate_intervals(Z[..., idx], U, sample_time, alpha, Q[np.ix_(idx, idx)], c_p, a_p)
-        W0 = np.zeros((a_p.n_features, U.shape[-1]))
-        W0[a_p.linear_indices()] = -K0[:, idx].T
-        res = solve(intervals, R, W0)
         exogenous = list(range(n - optional, n)) if idx.size == n else []  # the reference rate: no input moves it
-        fits.append((idx, a_p, c_p, res, checks(intervals, R, W0, res, c_p, exogenous)))
-    idx, a_p, c_p, res, chk = fits[simplest_adequate([f[4] for f in fits], accept)]
-    tried = [{"states": int(f[0].size), "passes": bool(accept(f[4])), **f[4]} for f in fits]
+        fits.append(fit_structure(Z, U, sample_time, alpha, Q, R, K0, idx, critic.degrees, actor.degrees, solve, checks, exogenous))
+    fit = fits[simplest_adequate([f.checks for f in fits], accept)]
+    idx, a_p, c_p, res, chk = fit
+    tried = [{"states": int(f.idx.size), "passes": bool(accept(f.checks)), **f.checks} for f in fits]
     if idx.size == n:
         return (
             res.actor_weights[-1],

@@ -17,8 +17,9 @@ from typing import Any
 
 from quadsim.assembly.policy_set import PolicySet
 from quadsim.atomic import write_json, write_npz
+from quadsim.learning.checks import LearningFailure
 from quadsim.learning.key import learning_key
-from quadsim.learning.learn import LearningFailure, learn
+from quadsim.learning.learn import learn
 from quadsim.learning.policy_npz import load_policy, load_policy_file
 from quadsim.scenario import Scenario
 

@@ -17,24 +17,27 @@ import numpy as np
 from pydantic import BaseModel, Field, PrivateAttr
 
 from quadsim.resources import portable_model_name, resolve_model_path
+from quadsim.scenario.learning_section import (  # noqa: F401  (importable from the schema too)
+    AttitudeLearning,
+    Exploration,
+    Learning,
+    LearnPhase,
+    PositionLearning,
+)
 from quadsim.scenario.network_section import Network
 from quadsim.scenario.offsets import resolve_offsets
 from quadsim.scenario.sections import (  # noqa: F401  (the sections, importable from the schema too)
     BUILTIN_CONTROLLERS,
-    AttitudeLearning,
     Compensation,
     Controller,
     ControllerName,
     DragEffect,
     Effectiveness,
     Effects,
-    Exploration,
     FaultSpec,
     Formation,
     Graph,
     Leader,
-    Learning,
-    LearnPhase,
     Limits,
     MotorLagEffect,
     NoiseEffect,
@@ -43,7 +46,6 @@ from quadsim.scenario.sections import (  # noqa: F401  (the sections, importable
     PairOffset,
     Physics,
     PlantName,
-    PositionLearning,
     Positive,
     PracticalCompensation,
     Rates,
