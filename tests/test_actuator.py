@@ -170,7 +170,7 @@ def test_per_axis_picks_the_reference_rate_where_drag_damps_the_absolute_rate():
     def checks(intervals, R_, W0_, res, critic, exogenous=()):
         from quadsim.controllers.irl import bellman_residual
 
-        from quadsim.learning.checks import HOLDOUT_EVERY
+        from quadsim.learning.verification import HOLDOUT_EVERY
 
         held = np.arange(intervals.n_intervals) % HOLDOUT_EVERY == HOLDOUT_EVERY - 1
         fit = solve(intervals.select(~held), R_, W0_)
@@ -246,7 +246,7 @@ def test_the_value_check_leaves_out_the_reference_rate():
     from quadsim.controllers.irl import ExcitationError, IRLResult
 
     from quadsim.learning.actuated import weights_of_form
-    from quadsim.learning.checks import self_checks
+    from quadsim.learning.verification import self_checks
 
     basis = PolynomialBasis(2, [2])
     W = weights_of_form(basis, np.array([[1.0, -2.0], [-2.0, 0.0]]))

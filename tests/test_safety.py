@@ -23,8 +23,8 @@ from quadsim.controllers.ftc import Compensator, CompensatorConfig
 from quadsim.experiments.common import passes
 from quadsim.learning import flights as flights_module
 from quadsim.learning.cache import CacheSettings, learn_and_write, learned_policies
-from quadsim.learning.checks import LearningFailure
 from quadsim.learning.learn import learn
+from quadsim.learning.verification import LearningFailure
 from quadsim.run import fly
 from quadsim.scenario import load_scenario, parse_scenario
 from quadsim.sim.plants.base import SANE_BOUNDS, TeamState, first_bad_quad, surely_sane

@@ -17,10 +17,10 @@ from typing import Any
 
 from quadsim.assembly.policy_set import PolicySet
 from quadsim.atomic import write_json, write_npz
-from quadsim.learning.checks import LearningFailure
 from quadsim.learning.key import learning_key
 from quadsim.learning.learn import learn
 from quadsim.learning.policy_npz import load_policy, load_policy_file
+from quadsim.learning.verification import LearningFailure
 from quadsim.scenario import Scenario
 
 ENV_VAR = "QUADSIM_CACHE_DIR"

@@ -39,11 +39,11 @@ from quadsim.learning.actuated import (
     with_reference_rate,
     with_velocity,
 )
-from quadsim.learning.checks import failed_checks, raise_if_failed, self_checks
 from quadsim.learning.flights import WARMUP_S, ControlSamples, FlightData, LearningError, attitude_flight, position_flight
 from quadsim.learning.key import learning_key
 from quadsim.learning.policy_npz import coordinate_map
 from quadsim.learning.report import learning_report
+from quadsim.learning.verification import failed_checks, raise_if_failed, self_checks
 from quadsim.progress import Progress
 from quadsim.scenario import LearnPhase, Scenario
 from quadsim.sim.blas_threads import one_blas_thread
